@@ -1,0 +1,168 @@
+"""Batched volume ray marching: all requested views' rays in one pass, with the depth heuristics.
+
+``render(volume, tf, camera, views=..., step=..., heuristics=...)`` is the public entry point. Two backends
+share one set of semantics (:mod:`lfnet.render.prepare`): a compiled numba kernel for the CPU (the fast
+path) and a torch ``grid_sample`` marcher for CUDA, which is also the reference the kernel is tested against.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from lfnet.camera import LightFieldCamera
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume
+
+from .prepare import MarchInputs, default_step, prepare
+from .settings import HEURISTICS, RenderSettings, Shading
+
+__all__ = ["HEURISTICS", "RenderResult", "RenderSettings", "Shading", "default_step", "prepare", "render"]
+
+_BACKENDS = ("auto", "numba", "torch")
+
+
+@dataclass
+class RenderResult:
+    """What :func:`render` returns (tensors on the render device, float32).
+
+    Attributes:
+        rgb: ``[V, 3, H, W]`` colour composited over the background.
+        alpha: ``[V, 1, H, W]`` accumulated opacity.
+        depth: heuristic name → Z-buffer ``[V, 1, H, W]`` in [0, 1] (1.0 where the heuristic is unmet).
+        eye_depth: heuristic name → linear eye depth ``[V, 1, H, W]`` (``far`` where unmet), float64 precision
+            kept in a float32 tensor; present when ``return_eye_depth=True``.
+        views: the rendered view indices (order of the first axis).
+        timings: ``{"prepare": ms, "march": ms}``.
+        samples: mean number of volume samples evaluated per ray (numba backend; ``None`` for torch).
+    """
+
+    rgb: torch.Tensor
+    alpha: torch.Tensor
+    depth: dict[str, torch.Tensor]
+    views: list[int]
+    eye_depth: dict[str, torch.Tensor] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    samples: float | None = None
+
+
+def _check_heuristics(heuristics) -> tuple[str, ...]:
+    if isinstance(heuristics, str):
+        heuristics = (heuristics,)
+    hs = tuple(heuristics)
+    unknown = [h for h in hs if h not in HEURISTICS]
+    if unknown:
+        raise ValueError(f"unknown depth heuristic(s) {unknown}; known: {', '.join(HEURISTICS)}")
+    return hs
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def render(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: LightFieldCamera,
+    views="all",
+    step: float | None = None,
+    heuristics=("two_layer",),
+    *,
+    settings: RenderSettings | None = None,
+    backend: str = "auto",
+    device: torch.device | str | None = None,
+    return_eye_depth: bool = False,
+    **overrides,
+) -> RenderResult:
+    """Ray-cast ``views`` of ``camera`` through ``volume`` under ``tf``.
+
+    Args:
+        volume: the scalar volume (world placement per DESIGN §4: longest side 1, centred at the origin).
+        tf: transfer function (alpha per unit distance = one voxel along the longest axis).
+        camera: the light-field camera grid.
+        views: ``"all"``, ``"reference"`` or a list of view indices (rendered together in one pass).
+        step: sample spacing in world units (``None``: half a voxel); overrides ``settings.step``.
+        heuristics: any subset of :data:`HEURISTICS`; each is returned as a Z-buffer.
+        settings: :class:`RenderSettings`; keyword ``overrides`` (e.g. ``early_termination=None``) replace
+            fields of it.
+        backend: ``"numba"`` (compiled CPU kernel), ``"torch"`` (grid_sample; CPU or CUDA) or ``"auto"``
+            (numba on the CPU, torch on CUDA).
+        device: where the torch backend runs and where results are returned (default: the volume's device).
+        return_eye_depth: also return linear eye depths (for the precision-safe disparity path).
+
+    Returns:
+        :class:`RenderResult`.
+
+    Raises:
+        ValueError: for unknown heuristics/backends or bad settings.
+    """
+    if not isinstance(volume, Volume):
+        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
+    if not isinstance(tf, TransferFunction):
+        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
+    if not isinstance(camera, LightFieldCamera):
+        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
+    hs = _check_heuristics(heuristics)
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}; got {backend!r}")
+    settings = settings or RenderSettings()
+    if step is not None:
+        overrides["step"] = step
+    if overrides:
+        settings = RenderSettings(**{**settings.__dict__, **overrides})
+    device = torch.device(device) if device is not None else volume.data.device
+    if backend == "auto":
+        backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
+    idx = camera.resolve_views(views)
+
+    _sync(device)
+    t_start = time.perf_counter()
+    inputs: MarchInputs = prepare(volume, tf, settings)
+    t_prep = time.perf_counter()
+    samples = None
+    if backend == "numba":
+        from .numba_marcher import march_numba
+
+        rgba_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings)
+        rgba = torch.from_numpy(rgba_np).to(torch.float64)
+        eye = torch.from_numpy(depth_np)
+        samples = float(samples_np.mean())
+    else:
+        from .torch_marcher import march_torch
+
+        rgba, eye = march_torch(inputs, camera, idx, settings, device=device)
+    _sync(device)
+    t_march = time.perf_counter()
+
+    V, H, W = len(idx), camera.height, camera.width
+    bg = torch.as_tensor(settings.background, dtype=rgba.dtype, device=rgba.device)
+    acc = rgba[:, 3:4]
+    rgb = (rgba[:, :3] + (1.0 - acc) * bg).clamp(0.0, 1.0)
+    rgb = rgb.to(torch.float32).reshape(V, H, W, 3).permute(0, 3, 1, 2).contiguous()
+    alpha = acc.to(torch.float32).reshape(V, 1, H, W)
+    # the expected depth needs enough opacity to mean anything
+    eye[5] = torch.where(acc[:, 0] >= settings.expected_min_alpha, eye[5], torch.full_like(eye[5], np.inf))
+    depth: dict[str, torch.Tensor] = {}
+    eye_out: dict[str, torch.Tensor] = {}
+    for h in hs:
+        z = eye[HEURISTICS.index(h)].to(torch.float64)
+        unmet = torch.isinf(z)
+        zb = camera.eye_to_zbuffer(torch.where(unmet, torch.full_like(z, camera.far), z))
+        zb = torch.where(unmet, torch.ones_like(zb), zb)
+        depth[h] = zb.to(torch.float32).reshape(V, 1, H, W).to(device)
+        if return_eye_depth:
+            ze = torch.where(unmet, torch.full_like(z, camera.far), z)
+            eye_out[h] = ze.to(torch.float32).reshape(V, 1, H, W).to(device)
+    return RenderResult(
+        rgb=rgb.to(device),
+        alpha=alpha.to(device),
+        depth=depth,
+        views=idx,
+        eye_depth=eye_out,
+        timings={"prepare": 1e3 * (t_prep - t_start), "march": 1e3 * (t_march - t_prep)},
+        samples=samples,
+    )

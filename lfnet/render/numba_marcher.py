@@ -1,0 +1,262 @@
+"""The compiled CPU marcher: one numba-parallel loop over all rays of all requested views.
+
+It generates each ray from the camera parameters inside the kernel (no per-ray arrays to build), clips it
+to the near/far planes and to the box of visible bricks, then marches the fixed sample lattice
+``t_k = k·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
+accumulated opacity reaches the termination threshold. Every depth heuristic is tracked in the same loop.
+The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same semantics and is the
+reference this kernel is tested against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from lfnet.camera import LightFieldCamera
+
+from .prepare import MarchInputs
+from .settings import RenderSettings
+
+__all__ = ["march_numba"]
+
+# Output depth planes, in this order (eye depths; +inf where a heuristic is never met)
+_FIRST, _THRESH, _TWO, _PEAK, _GRAD, _EXP = range(6)
+_NAMES = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expected")
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _trilinear(vol, ux, uy, uz):
+    D, H, W = vol.shape
+    ix = min(int(ux), W - 2)
+    iy = min(int(uy), H - 2)
+    iz = min(int(uz), D - 2)
+    fx = ux - ix
+    fy = uy - iy
+    fz = uz - iz
+    c00 = vol[iz, iy, ix] * (1.0 - fx) + vol[iz, iy, ix + 1] * fx
+    c01 = vol[iz, iy + 1, ix] * (1.0 - fx) + vol[iz, iy + 1, ix + 1] * fx
+    c10 = vol[iz + 1, iy, ix] * (1.0 - fx) + vol[iz + 1, iy, ix + 1] * fx
+    c11 = vol[iz + 1, iy + 1, ix] * (1.0 - fx) + vol[iz + 1, iy + 1, ix + 1] * fx
+    c0 = c00 * (1.0 - fy) + c01 * fy
+    c1 = c10 * (1.0 - fy) + c11 * fy
+    return c0 * (1.0 - fz) + c1 * fz
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _slab(o, d, lo, hi, t0, t1):
+    """Intersect [t0, t1] with the ray's passage through the slab lo ≤ o + t·d ≤ hi."""
+    if abs(d) < 1e-15:
+        if o < lo or o > hi:
+            return 1.0, 0.0
+        return t0, t1
+    a = (lo - o) / d
+    b = (hi - o) / d
+    if a > b:
+        a, b = b, a
+    return max(t0, a), min(t1, b)
+
+
+@numba.njit(parallel=True, cache=True, fastmath=False)
+def _march_kernel(
+    origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
+    vis_min, vis_max, box_min, vpw,
+    vol, lut, grad, occ, brick, use_ess,
+    step, term, fh_alpha, thr, low, high,
+    shade, ka, kd, ks, shin, headlight, light,
+    out_rgba, out_depth, out_samples,
+):  # fmt: skip
+    V = origins.shape[0]
+    D, H, W = vol.shape
+    L = lut.shape[0]
+    nbz, nby, nbx = occ.shape
+    n_rays = V * height * width
+    for r in numba.prange(n_rays):
+        v = r // (height * width)
+        p = r - v * height * width
+        py = p // width
+        px = p - py * width
+        cx = (2.0 * (px + 0.5) / width - 1.0) * tanx + shifts[v, 0]
+        cy = (1.0 - 2.0 * (py + 0.5) / height) * tany + shifts[v, 1]
+        dx = cx * basis[0, 0] + cy * basis[1, 0] + basis[2, 0]
+        dy = cx * basis[0, 1] + cy * basis[1, 1] + basis[2, 1]
+        dz = cx * basis[0, 2] + cy * basis[1, 2] + basis[2, 2]
+        nrm = math.sqrt(dx * dx + dy * dy + dz * dz)
+        dx /= nrm
+        dy /= nrm
+        dz /= nrm
+        zpt = 1.0 / nrm
+        ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
+        t0 = z_start / zpt
+        t1 = z_far / zpt
+        t0, t1 = _slab(ox, dx, vis_min[0], vis_max[0], t0, t1)
+        t0, t1 = _slab(oy, dy, vis_min[1], vis_max[1], t0, t1)
+        t0, t1 = _slab(oz, dz, vis_min[2], vis_max[2], t0, t1)
+        cr = 0.0
+        cg = 0.0
+        cb = 0.0
+        acc = 0.0
+        z_first = math.inf
+        z_thr = math.inf
+        z_low = math.inf
+        z_high = math.inf
+        z_peak = math.inf
+        a_peak = 0.0
+        z_grad = math.inf
+        w_max = 0.0
+        sw = 0.0
+        swz = 0.0
+        n_samples = 0
+        if t1 >= t0:
+            k = int(math.ceil(t0 / step))
+            k_end = int(math.floor(t1 / step))
+            while k <= k_end:
+                t = k * step
+                ux = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+                uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+                uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+                if use_ess:
+                    bx = min(int(ux / brick), nbx - 1)
+                    by = min(int(uy / brick), nby - 1)
+                    bz = min(int(uz / brick), nbz - 1)
+                    if occ[bz, by, bx] == 0:
+                        # jump to the first lattice sample past this brick's exit
+                        t_exit = math.inf
+                        if dx > 1e-15:
+                            t_exit = min(t_exit, ((bx + 1) * brick / vpw[0] + box_min[0] - ox) / dx)
+                        elif dx < -1e-15:
+                            t_exit = min(t_exit, (bx * brick / vpw[0] + box_min[0] - ox) / dx)
+                        if dy > 1e-15:
+                            t_exit = min(t_exit, ((by + 1) * brick / vpw[1] + box_min[1] - oy) / dy)
+                        elif dy < -1e-15:
+                            t_exit = min(t_exit, (by * brick / vpw[1] + box_min[1] - oy) / dy)
+                        if dz > 1e-15:
+                            t_exit = min(t_exit, ((bz + 1) * brick / vpw[2] + box_min[2] - oz) / dz)
+                        elif dz < -1e-15:
+                            t_exit = min(t_exit, (bz * brick / vpw[2] + box_min[2] - oz) / dz)
+                        k_next = int(math.ceil(t_exit / step)) if t_exit < math.inf else k_end + 1
+                        k = max(k + 1, k_next)
+                        continue
+                n_samples += 1
+                val = _trilinear(vol, ux, uy, uz)
+                xl = val * (L - 1)
+                il = min(max(int(xl), 0), L - 2)
+                fl = xl - il
+                a = lut[il, 3] * (1.0 - fl) + lut[il + 1, 3] * fl
+                if a > 0.0:
+                    sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
+                    sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
+                    sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
+                    if shade:
+                        gx = _trilinear(grad[0], ux, uy, uz)
+                        gy = _trilinear(grad[1], ux, uy, uz)
+                        gz = _trilinear(grad[2], ux, uy, uz)
+                        gl = math.sqrt(gx * gx + gy * gy + gz * gz)
+                        if gl > 1e-6:
+                            nx, ny, nz = -gx / gl, -gy / gl, -gz / gl
+                            if headlight:
+                                lx, ly, lz = -dx, -dy, -dz
+                            else:
+                                lx, ly, lz = light[0], light[1], light[2]
+                            hx, hy, hz = lx - dx, ly - dy, lz - dz
+                            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
+                            ndl = abs(nx * lx + ny * ly + nz * lz)
+                            ndh = abs(nx * hx + ny * hy + nz * hz) / hl if hl > 1e-12 else 1.0
+                            spec = ks * ndh**shin
+                            diff = ka + kd * ndl
+                            sr = min(sr * diff + spec, 1.0)
+                            sg = min(sg * diff + spec, 1.0)
+                            sb = min(sb * diff + spec, 1.0)
+                    z = t * zpt
+                    w = (1.0 - acc) * a
+                    cr += w * sr
+                    cg += w * sg
+                    cb += w * sb
+                    acc += w
+                    if z_first == math.inf and a > fh_alpha:
+                        z_first = z
+                    if z_thr == math.inf and acc >= thr:
+                        z_thr = z
+                    if z_low == math.inf and acc >= low:
+                        z_low = z
+                    if z_high == math.inf and acc >= high:
+                        z_high = z
+                    if a > a_peak:
+                        a_peak = a
+                        z_peak = z
+                    if w > w_max:
+                        w_max = w
+                        z_grad = z
+                    sw += w
+                    swz += w * z
+                    if acc >= term:
+                        break
+                k += 1
+        out_rgba[r, 0] = cr
+        out_rgba[r, 1] = cg
+        out_rgba[r, 2] = cb
+        out_rgba[r, 3] = acc
+        out_depth[_FIRST, r] = z_first
+        out_depth[_THRESH, r] = z_thr
+        out_depth[_TWO, r] = z_high if z_high < math.inf else z_low
+        out_depth[_PEAK, r] = z_peak
+        out_depth[_GRAD, r] = z_grad
+        out_depth[_EXP, r] = swz / sw if sw > 0.0 else math.inf
+        out_samples[r] = n_samples
+
+
+def view_shifts(camera: LightFieldCamera, views: list[int]) -> np.ndarray:
+    """Per-view image-plane window shift (sheared views), ``[V, 2]`` in units of depth-1 image coordinates."""
+    off = np.asarray([camera.view_offset(v) for v in views], dtype=np.float64)
+    if camera.convergence is None:
+        return np.zeros((len(views), 2))
+    return np.stack([-off[:, 0], off[:, 1]], axis=1) * camera.baseline / camera.convergence
+
+
+def march_numba(
+    inputs: MarchInputs, camera: LightFieldCamera, views: list[int], settings: RenderSettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """March every pixel of ``views``.
+
+    Returns:
+        ``(rgba [N, 4], eye_depth [6, N], samples [N])`` with ``N = len(views)·H·W`` rays in view-major order;
+        colour is *not* yet composited over the background; eye depth is +inf where a heuristic is unmet.
+    """
+    H, W = camera.height, camera.width
+    n = len(views) * H * W
+    origins = np.stack([camera.view_position(v) for v in views]).astype(np.float64)
+    basis = np.stack([camera.right, camera.true_up, camera.forward]).astype(np.float64)
+    z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
+    shading = settings.shading
+    grad = inputs.gradient if shading is not None else np.zeros((3, 2, 2, 2), np.float32)
+    light = np.zeros(3)
+    headlight = True
+    if shading is not None and shading.light is not None:
+        light = np.asarray(shading.light, dtype=np.float64)
+        light = light / np.linalg.norm(light)
+        headlight = False
+    out_rgba = np.empty((n, 4), np.float32)
+    out_depth = np.empty((6, n), np.float64)
+    out_samples = np.empty(n, np.int32)
+    lo, hi = settings.two_layer
+    sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
+    old = numba.get_parallel_chunksize()
+    numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
+    try:
+        _march_kernel(
+            origins, view_shifts(camera, views), basis, camera.tan_half_fov_x, camera.tan_half_fov_y, W, H,
+            float(z_start), float(camera.far),
+            inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
+            inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
+            inputs.volume, inputs.lut, grad, inputs.occupancy, int(inputs.brick), bool(settings.empty_space_skipping),
+            float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
+            float(settings.threshold), float(lo), float(hi),
+            shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular), float(sh.shininess),
+            headlight, light,
+            out_rgba, out_depth, out_samples,
+        )  # fmt: skip
+    finally:
+        numba.set_parallel_chunksize(old)
+    return out_rgba, out_depth, out_samples

@@ -1,0 +1,172 @@
+"""What every marcher backend needs before marching: the volume's box, the opacity-corrected TF table,
+the occupancy grid for empty-space skipping and (for shading) the gradient volume.
+
+Sampling convention (identical in every backend, so their images agree):
+    sample ``k`` of a ray sits at distance ``t_k = k·Δs`` from the ray's origin (the view's eye), for every
+    integer ``k`` with ``t_entry ≤ t_k ≤ t_exit``. Samples sit on this fixed lattice — not relative to the
+    entry point — so tightening the entry (clipping, empty-space skipping) never moves a sample.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from lfnet.transfer import TransferFunction, correct_opacity
+from lfnet.volume import Volume
+
+from .settings import RenderSettings
+
+__all__ = ["MarchInputs", "brick_ranges", "occupancy_grid", "prepare"]
+
+
+@dataclass
+class MarchInputs:
+    """Arrays shared by the backends (numpy, float32 unless noted).
+
+    Attributes:
+        volume: ``[D, H, W]`` intensities.
+        box_min: world position ``(x, y, z)`` of voxel ``(0, 0, 0)``.
+        box_max: world position of the last voxel.
+        voxel_per_world: voxels per world unit along ``(x, y, z)``.
+        shape_xyz: ``(W, H, D)``.
+        lut: ``[L, 4]`` RGBA with alpha already corrected for the step.
+        step: Δs in world units.
+        unit: the TF's opacity unit distance in world units.
+        occupancy: ``[nbz, nby, nbx]`` uint8, 1 where a brick can be non-transparent.
+        brick: brick edge in voxels.
+        visible_min, visible_max: world AABB of the visible bricks (empty: min > max).
+        first_hit_alpha: the corrected-opacity threshold equivalent to ``first_hit_eps`` on TF opacity.
+        gradient: ``[3, D, H, W]`` intensity gradient (world units, components x, y, z) or ``None``.
+    """
+
+    volume: np.ndarray
+    box_min: np.ndarray
+    box_max: np.ndarray
+    voxel_per_world: np.ndarray
+    shape_xyz: tuple[int, int, int]
+    lut: np.ndarray
+    step: float
+    unit: float
+    occupancy: np.ndarray
+    brick: int
+    visible_min: np.ndarray
+    visible_max: np.ndarray
+    first_hit_alpha: float
+    gradient: np.ndarray | None
+
+
+def default_step(volume: Volume) -> float:
+    """Half a voxel along the longest axis, in world units."""
+    return 0.5 * volume.unit_distance
+
+
+def brick_ranges(data: torch.Tensor, brick: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-brick min and max intensity over the voxels its samples can interpolate from.
+
+    Brick ``b`` along an axis holds voxel coordinates ``[b·brick, (b+1)·brick)``; a trilinear sample there
+    reads voxels ``b·brick … (b+1)·brick`` inclusive, so neighbouring bricks share one voxel plane.
+
+    Args:
+        data: ``[D, H, W]``.
+
+    Returns:
+        ``(lo, hi)``, each ``[ceil((D−1)/brick), ceil((H−1)/brick), ceil((W−1)/brick)]``.
+    """
+    D, H, W = data.shape
+    nb = [max(1, -(-(n - 1) // brick)) for n in (D, H, W)]
+    pad = [nb[i] * brick + 1 - n for i, n in enumerate((D, H, W))]
+    x = data[None, None].float()
+    # F.pad orders pads from the last axis: (W_lo, W_hi, H_lo, H_hi, D_lo, D_hi)
+    x = F.pad(x, (0, pad[2], 0, pad[1], 0, pad[0]), mode="replicate")
+    hi = F.max_pool3d(x, kernel_size=brick + 1, stride=brick)[0, 0]
+    lo = -F.max_pool3d(-x, kernel_size=brick + 1, stride=brick)[0, 0]
+    return lo, hi
+
+
+def occupancy_grid(lo: np.ndarray, hi: np.ndarray, alpha_lut: np.ndarray) -> np.ndarray:
+    """1 where some intensity in a brick's range has non-zero opacity under the (sampled) TF.
+
+    The lookup interpolates between table entries ``floor(v·(L−1))`` and the next, so a brick is visible when
+    any entry from ``floor(lo·(L−1))`` to ``floor(hi·(L−1)) + 1`` is non-zero (conservative by construction).
+    """
+    L = alpha_lut.shape[0]
+    nonzero = alpha_lut > 0
+    # next_nz[i] = smallest j >= i with a non-zero entry (L if none)
+    idx = np.where(nonzero, np.arange(L), L)
+    next_nz = np.minimum.accumulate(idx[::-1])[::-1]
+    i0 = np.clip(np.floor(lo * (L - 1)).astype(np.int64), 0, L - 1)
+    i1 = np.clip(np.floor(hi * (L - 1)).astype(np.int64) + 1, 0, L - 1)
+    return (next_nz[i0] <= i1).astype(np.uint8)
+
+
+def _gradient_world(data: torch.Tensor, voxel_world: tuple[float, float, float]) -> np.ndarray:
+    """Central-difference gradient (one-sided at the borders), components ``(x, y, z)``, world units."""
+    d = data.float()
+    gz, gy, gx = torch.gradient(d, spacing=(voxel_world[0], voxel_world[1], voxel_world[2]))
+    return torch.stack([gx, gy, gz]).contiguous().numpy()
+
+
+def _cached(volume: Volume, key, make):
+    """Per-volume cache: brick ranges and gradients depend on the volume only, not on the TF or camera."""
+    cache = volume.__dict__.setdefault("_render_cache", {})
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
+
+
+def prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> MarchInputs:
+    """Build the shared marching inputs for one volume, TF and settings."""
+    data = volume.data.detach().to("cpu", torch.float32).contiguous()
+    D, H, W = data.shape
+    ez, ey, ex = volume.extent
+    box_min = np.array([-ex / 2, -ey / 2, -ez / 2])
+    box_max = -box_min
+    voxel_per_world = np.array([(W - 1) / ex, (H - 1) / ey, (D - 1) / ez])
+    step = float(settings.step) if settings.step is not None else default_step(volume)
+    unit = volume.unit_distance
+    lut = tf.lut(settings.lut_size).astype(np.float64)
+    lut[:, 3] = correct_opacity(lut[:, 3], step, unit)
+    lut = lut.astype(np.float32)
+
+    lo, hi = _cached(
+        volume,
+        ("bricks", settings.brick_size),
+        lambda: tuple(t.numpy() for t in brick_ranges(data, settings.brick_size)),
+    )
+    occ = occupancy_grid(lo, hi, lut[:, 3])
+    if not settings.empty_space_skipping:
+        occ = np.ones_like(occ)
+    b = settings.brick_size
+    nz = np.argwhere(occ > 0)  # (bz, by, bx)
+    if len(nz):
+        vmin_vox = nz.min(axis=0)[::-1] * b  # (x, y, z) voxel coordinates
+        vmax_vox = np.minimum((nz.max(axis=0)[::-1] + 1) * b, np.array([W - 1, H - 1, D - 1]))
+        visible_min = box_min + vmin_vox / voxel_per_world
+        visible_max = box_min + vmax_vox / voxel_per_world
+    else:
+        visible_min, visible_max = np.ones(3), -np.ones(3)
+    fh = settings.first_hit_eps
+    first_hit_alpha = float(correct_opacity(np.array(fh), step, unit)) if fh > 0 else 0.0
+    gradient = None
+    if settings.shading is not None:
+        gradient = _cached(volume, "gradient", lambda: _gradient_world(data, volume.voxel_size_world))
+    return MarchInputs(
+        volume=data.numpy(),
+        box_min=box_min,
+        box_max=box_max,
+        voxel_per_world=voxel_per_world,
+        shape_xyz=(W, H, D),
+        lut=lut,
+        step=step,
+        unit=unit,
+        occupancy=occ,
+        brick=b,
+        visible_min=visible_min,
+        visible_max=visible_max,
+        first_hit_alpha=first_hit_alpha,
+        gradient=gradient,
+    )

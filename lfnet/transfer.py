@@ -1,0 +1,235 @@
+"""Transfer functions: piecewise-linear RGBA control points → lookup tables, presets and random TFs.
+
+Convention (DESIGN §3, ``docs/conventions.md``):
+    A transfer function maps normalised intensity in [0, 1] to RGBA with colour *not* premultiplied. Alpha is
+    the opacity of a slab one *unit distance* thick (default: one voxel spacing along the volume's longest
+    axis, i.e. VTK's ``ScalarOpacityUnitDistance``). The marcher interpolates intensity trilinearly *before*
+    the lookup and corrects alpha for its step ``Δs`` as ``α = 1 − (1 − α_tf)^(Δs / unit)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+__all__ = ["TransferFunction", "correct_opacity"]
+
+DEFAULT_LUT_SIZE = 4096
+
+
+def correct_opacity(alpha: np.ndarray | torch.Tensor, step: float, unit: float):
+    """Opacity of a slab ``step`` thick given the opacity ``alpha`` of a slab ``unit`` thick.
+
+    ``1 − (1 − α)^(step / unit)``, evaluated as ``−expm1(r·log1p(−α))`` so that tiny opacities keep their
+    precision; ``α = 1`` stays exactly 1.
+
+    >>> float(correct_opacity(np.array(0.5), 2.0, 1.0))
+    0.75
+    """
+    if not (step > 0 and unit > 0 and math.isfinite(step) and math.isfinite(unit)):
+        raise ValueError(f"step and unit must be positive and finite; got step={step}, unit={unit}")
+    ratio = step / unit
+    if isinstance(alpha, torch.Tensor):
+        a = alpha.clamp(0.0, 1.0)
+        out = -torch.expm1(ratio * torch.log1p(-a.clamp(max=1.0 - 1e-12).double())).to(a.dtype)
+        return torch.where(a >= 1.0, torch.ones_like(a), out)
+    a = np.clip(np.asarray(alpha, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore"):
+        out = -np.expm1(ratio * np.log1p(-np.minimum(a, 1.0 - 1e-15)))
+    return np.where(a >= 1.0, 1.0, out)
+
+
+@dataclass(frozen=True, eq=False)
+class TransferFunction:
+    """A piecewise-linear RGBA transfer function.
+
+    Build it with :meth:`from_points`, :meth:`preset` or :meth:`random`; sample it with :meth:`lut`.
+
+    Attributes:
+        positions: ``[K]`` ascending control-point intensities in [0, 1].
+        rgba: ``[K, 4]`` colours (not premultiplied) and unit-distance opacities in [0, 1].
+        name: a label recorded in data sets.
+    """
+
+    positions: np.ndarray
+    rgba: np.ndarray
+    name: str = ""
+
+    @classmethod
+    def from_points(cls, positions, rgba, name: str = "") -> TransferFunction:
+        """Build a TF from control points.
+
+        Args:
+            positions: ``K ≥ 1`` intensities, non-decreasing, in [0, 1] (two equal positions make a step).
+            rgba: ``K`` RGBA 4-tuples in [0, 1].
+
+        Raises:
+            ValueError: for NaN, values outside [0, 1], positions that decrease, or mismatched lengths.
+
+        >>> tf = TransferFunction.from_points([0.0, 1.0], [(0, 0, 0, 0), (1, 1, 1, 1)])
+        >>> tf(np.array([0.5])).round(3).tolist()
+        [[0.5, 0.5, 0.5, 0.5]]
+        """
+        pos = np.asarray(positions, dtype=np.float64).reshape(-1)
+        col = np.asarray(rgba, dtype=np.float64)
+        if pos.size == 0:
+            raise ValueError("a transfer function needs at least one control point")
+        if col.shape != (pos.size, 4):
+            raise ValueError(f"rgba must have shape ({pos.size}, 4) to match positions; got {col.shape}")
+        if not (np.isfinite(pos).all() and np.isfinite(col).all()):
+            raise ValueError("transfer function positions and colours must not contain NaN or inf")
+        if pos.min() < 0.0 or pos.max() > 1.0:
+            raise ValueError(f"positions must lie in [0, 1]; got [{pos.min():.4g}, {pos.max():.4g}]")
+        if col.min() < 0.0 or col.max() > 1.0:
+            raise ValueError(f"RGBA values must lie in [0, 1]; got [{col.min():.4g}, {col.max():.4g}]")
+        if np.any(np.diff(pos) < 0):
+            bad = int(np.argmax(np.diff(pos) < 0))
+            raise ValueError(
+                f"positions must be non-decreasing; position {bad + 1} ({pos[bad + 1]:.4g}) "
+                f"< position {bad} ({pos[bad]:.4g})"
+            )
+        return cls(pos, col, name)
+
+    def __call__(self, intensity: np.ndarray) -> np.ndarray:
+        """Exact piecewise-linear RGBA at the given intensities (clamped to the end points)."""
+        x = np.clip(np.asarray(intensity, dtype=np.float64), 0.0, 1.0)
+        if self.positions.size == 1:
+            return np.broadcast_to(self.rgba[0], (*x.shape, 4)).copy()
+        return np.stack([np.interp(x, self.positions, self.rgba[:, c]) for c in range(4)], axis=-1)
+
+    def lut(self, size: int = DEFAULT_LUT_SIZE) -> np.ndarray:
+        """``[size, 4]`` float32 table sampled at ``i / (size − 1)``; the marcher interpolates between entries."""
+        if size < 2:
+            raise ValueError(f"LUT size must be at least 2; got {size}")
+        return self(np.linspace(0.0, 1.0, size)).astype(np.float32)
+
+    def max_opacity(self) -> float:
+        return float(self.rgba[:, 3].max())
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "positions": self.positions.tolist(), "rgba": self.rgba.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TransferFunction:
+        return cls.from_points(d["positions"], d["rgba"], d.get("name", ""))
+
+    # ------------------------------------------------------------------ presets and random TFs
+    @staticmethod
+    def presets() -> list[str]:
+        """Names accepted by :meth:`preset`."""
+        return sorted(_PRESETS)
+
+    @classmethod
+    def preset(cls, name: str) -> TransferFunction:
+        """A hand-designed TF: ``head_skin``, ``head_bone``, ``head_brain``, ``head_mixed``, ``heart_vessels``,
+        ``heart_chambers``, ``grey_ramp``.
+
+        Raises:
+            ValueError: for an unknown name (the message lists the known ones).
+        """
+        if name not in _PRESETS:
+            raise ValueError(f"unknown transfer-function preset {name!r}; known: {', '.join(cls.presets())}")
+        pos, rgba = zip(*_PRESETS[name])
+        return cls.from_points(pos, rgba, name=name)
+
+    @classmethod
+    def random(
+        cls, seed: int, n_peaks: tuple[int, int] = (1, 4), max_opacity: tuple[float, float] = (0.15, 0.9)
+    ) -> TransferFunction:
+        """A plausible random TF: a few tent-shaped opacity peaks at random intensities with random colours.
+
+        Peaks sit above the background range (intensity > 0.08) so the air around a volume stays clear,
+        as in the paper's random TFs. The same ``seed`` always gives the same TF.
+        """
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x7F]))
+        k = int(rng.integers(n_peaks[0], n_peaks[1] + 1))
+        centres = np.sort(rng.uniform(0.12, 0.95, size=k))
+        points: list[tuple[float, tuple[float, float, float, float]]] = [(0.0, (0.0, 0.0, 0.0, 0.0))]
+        last = 0.0
+        for c in centres:
+            width = float(rng.uniform(0.02, 0.12))
+            lo = max(c - width, last + 1e-3, 0.08)
+            hi = min(c + width, 1.0)
+            if hi <= lo + 2e-3:
+                continue
+            mid = 0.5 * (lo + hi)
+            colour = tuple(float(v) for v in _random_colour(rng))
+            opacity = float(rng.uniform(*max_opacity))
+            points.append((lo, (*colour, 0.0)))
+            points.append((mid, (*colour, opacity)))
+            points.append((hi, (*colour, 0.0)))
+            last = hi
+        if points[-1][0] < 1.0:
+            points.append((1.0, (0.0, 0.0, 0.0, 0.0)))
+        pos, rgba = zip(*points)
+        return cls.from_points(pos, rgba, name=f"random_{int(seed)}")
+
+
+def _random_colour(rng: np.random.Generator) -> np.ndarray:
+    """A saturated-enough random colour (HSV with moderate to high saturation and value)."""
+    import colorsys
+
+    h = rng.uniform(0, 1)
+    s = rng.uniform(0.3, 0.9)
+    v = rng.uniform(0.6, 1.0)
+    return np.asarray(colorsys.hsv_to_rgb(h, s, v))
+
+
+# Control points: (intensity, (r, g, b, alpha)). The phantoms' T1-like intensities (data_gen/phantoms):
+# head: background ≈ 0, CSF ≈ 0.15, skull ≈ 0.2, grey matter ≈ 0.45, white matter ≈ 0.65, scalp/fat ≈ 0.85;
+# heart: tissue ≈ 0.2–0.35, myocardium ≈ 0.45, blood pool/vessels (contrast) ≈ 0.8–1.0.
+_PRESETS: dict[str, list[tuple[float, tuple[float, float, float, float]]]] = {
+    "head_skin": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.70, (0.9, 0.7, 0.6, 0.0)),
+        (0.82, (0.95, 0.75, 0.62, 0.35)),
+        (1.0, (1.0, 0.85, 0.75, 0.6)),
+    ],
+    "head_bone": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.70, (0.9, 0.7, 0.6, 0.0)),
+        (0.80, (0.9, 0.7, 0.6, 0.04)),
+        (0.9, (0.9, 0.7, 0.6, 0.0)),
+        (1.0, (0.95, 0.92, 0.8, 0.0)),
+    ],
+    "head_brain": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.36, (0.8, 0.5, 0.5, 0.0)),
+        (0.45, (0.85, 0.55, 0.55, 0.25)),
+        (0.55, (0.9, 0.85, 0.75, 0.05)),
+        (0.65, (0.95, 0.95, 0.9, 0.5)),
+        (0.72, (0.95, 0.95, 0.9, 0.0)),
+        (1.0, (0.0, 0.0, 0.0, 0.0)),
+    ],
+    "head_mixed": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.40, (0.6, 0.4, 0.9, 0.0)),
+        (0.46, (0.7, 0.5, 0.95, 0.12)),
+        (0.52, (0.7, 0.5, 0.95, 0.0)),
+        (0.78, (1.0, 0.8, 0.6, 0.0)),
+        (0.88, (1.0, 0.8, 0.6, 0.08)),
+        (1.0, (1.0, 0.85, 0.7, 0.1)),
+    ],
+    "heart_vessels": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.62, (0.7, 0.1, 0.1, 0.0)),
+        (0.78, (0.85, 0.25, 0.2, 0.6)),
+        (1.0, (1.0, 0.6, 0.5, 0.9)),
+    ],
+    "heart_chambers": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.38, (0.6, 0.3, 0.25, 0.0)),
+        (0.46, (0.75, 0.35, 0.3, 0.15)),
+        (0.55, (0.75, 0.35, 0.3, 0.0)),
+        (0.70, (0.9, 0.2, 0.2, 0.0)),
+        (0.85, (1.0, 0.45, 0.35, 0.7)),
+        (1.0, (1.0, 0.7, 0.6, 0.9)),
+    ],
+    "grey_ramp": [
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (1.0, (1.0, 1.0, 1.0, 1.0)),
+    ],
+}

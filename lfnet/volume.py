@@ -1,0 +1,373 @@
+"""Scalar volumes: the :class:`Volume` container, file loaders and intensity normalisation.
+
+Convention (see ``docs/conventions.md``):
+    A volume's array has axes ``(D, H, W)`` which map to world ``(z, y, x)``. Its box spans the first to the
+    last voxel centre (as VTK and ``grid_sample(align_corners=True)`` do), is centred at the origin and scaled
+    so that its longest physical side is 1. World ``+y`` is *up* (a head's vertex), ``+z`` points towards a
+    viewer looking at the face (anterior), ``+x`` is the subject's left (so the default camera, which sits on
+    ``+z`` looking down ``-z``, sees the face the right way round).
+"""
+
+from __future__ import annotations
+
+import gzip
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+__all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity"]
+
+SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha")
+
+
+@dataclass(eq=False)
+class Volume:
+    """A scalar volume with intensities in [0, 1].
+
+    Args:
+        data: ``D×H×W`` array or tensor, already normalised to [0, 1] (use :func:`normalise_intensity`).
+        spacing: voxel spacing ``(sz, sy, sx)`` in any physical unit, one per array axis.
+        name: a label used in file names and manifests.
+
+    Raises:
+        ValueError: for a non-3-D array, an axis shorter than 2 voxels, NaN/inf voxels, values outside
+            [0, 1] or a non-positive spacing.
+
+    >>> v = Volume(np.zeros((4, 5, 6), np.float32), spacing=(2.0, 1.0, 1.0))
+    >>> v.shape, v.extent
+    ((4, 5, 6), (0.6, 0.4, 0.5))
+    """
+
+    data: torch.Tensor
+    spacing: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        arr = self.data
+        if not isinstance(arr, torch.Tensor):
+            arr = torch.as_tensor(np.asarray(arr))
+        if arr.ndim != 3:
+            raise ValueError(f"Volume data must be 3-D (D, H, W); got shape {tuple(arr.shape)}")
+        if min(arr.shape) < 2:
+            raise ValueError(
+                f"Volume must have at least 2 voxels along every axis; got shape {tuple(arr.shape)}"
+            )
+        if arr.dtype.is_complex or arr.dtype == torch.bool:
+            raise ValueError(f"Volume data must be real-valued; got dtype {arr.dtype}")
+        arr = arr.to(torch.float32)
+        if not torch.isfinite(arr).all():
+            n_bad = int((~torch.isfinite(arr)).sum())
+            raise ValueError(f"Volume data contains {n_bad} NaN or infinite voxels")
+        lo, hi = float(arr.min()), float(arr.max())
+        if lo < 0.0 or hi > 1.0:
+            raise ValueError(
+                f"Volume data must lie in [0, 1] (got [{lo:.4g}, {hi:.4g}]); "
+                "normalise it first with lfnet.volume.normalise_intensity"
+            )
+        spacing = tuple(float(s) for s in self.spacing)
+        if len(spacing) != 3 or not all(np.isfinite(s) and s > 0 for s in spacing):
+            raise ValueError(f"spacing must be three positive numbers; got {self.spacing}")
+        self.data = arr.contiguous()
+        self.spacing = spacing  # type: ignore[assignment]
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return tuple(int(s) for s in self.data.shape)  # type: ignore[return-value]
+
+    @property
+    def physical_size(self) -> tuple[float, float, float]:
+        """Physical length ``(z, y, x)`` from the first to the last voxel centre."""
+        return tuple((n - 1) * s for n, s in zip(self.shape, self.spacing))  # type: ignore[return-value]
+
+    @property
+    def world_scale(self) -> float:
+        """World units per physical unit: the longest side becomes 1."""
+        return 1.0 / max(self.physical_size)
+
+    @property
+    def extent(self) -> tuple[float, float, float]:
+        """World-space side lengths ``(z, y, x)`` of the volume box (the longest is 1)."""
+        s = self.world_scale
+        return tuple(round(p * s, 12) for p in self.physical_size)  # type: ignore[return-value]
+
+    @property
+    def unit_distance(self) -> float:
+        """The transfer function's opacity unit in world units: one voxel spacing along the longest axis."""
+        longest = int(np.argmax(self.physical_size))
+        return self.spacing[longest] * self.world_scale
+
+    @property
+    def voxel_size_world(self) -> tuple[float, float, float]:
+        """World size of one voxel step along ``(z, y, x)``."""
+        s = self.world_scale
+        return tuple(sp * s for sp in self.spacing)  # type: ignore[return-value]
+
+    def to(self, device: torch.device | str) -> Volume:
+        return Volume(self.data.to(device), self.spacing, self.name, dict(self.meta))
+
+    def numpy(self) -> np.ndarray:
+        return self.data.detach().cpu().numpy()
+
+    def __repr__(self) -> str:
+        return f"Volume(name={self.name!r}, shape={self.shape}, spacing={self.spacing})"
+
+
+def normalise_intensity(
+    data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)
+) -> np.ndarray:
+    """Map raw intensities to [0, 1] by robust percentiles (values outside are clipped).
+
+    Args:
+        data: any real array.
+        percentiles: lower and upper percentile mapped to 0 and 1; ``None`` uses the minimum and maximum.
+
+    Returns:
+        float32 array of the same shape in [0, 1]; a constant array maps to zeros.
+
+    Raises:
+        ValueError: for NaN/inf values or percentiles outside [0, 100] / not ascending.
+    """
+    arr = np.asarray(data, dtype=np.float64)
+    if arr.size == 0:
+        raise ValueError("cannot normalise an empty array")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"volume contains {int((~np.isfinite(arr)).sum())} NaN or infinite voxels")
+    if percentiles is None:
+        lo, hi = float(arr.min()), float(arr.max())
+    else:
+        p_lo, p_hi = percentiles
+        if not (0.0 <= p_lo < p_hi <= 100.0):
+            raise ValueError(f"percentiles must satisfy 0 <= low < high <= 100; got {percentiles}")
+        lo, hi = (float(v) for v in np.percentile(arr, [p_lo, p_hi]))
+    if hi <= lo:
+        return np.zeros(arr.shape, np.float32)
+    return np.clip((arr - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
+
+
+def _suffix(path: Path) -> str:
+    name = path.name.lower()
+    for suf in sorted(SUPPORTED_SUFFIXES, key=len, reverse=True):
+        if name.endswith(suf):
+            return suf
+    return path.suffix.lower()
+
+
+def load_volume(
+    path: str | os.PathLike,
+    normalise: bool = True,
+    percentiles: tuple[float, float] | None = (0.5, 99.5),
+    name: str | None = None,
+) -> Volume:
+    """Read a volume file into a :class:`Volume` in the project's world orientation.
+
+    Supported: ``.npy`` (array already ``D×H×W`` = world ``z, y, x``, unit spacing), ``.nii``/``.nii.gz``
+    (NIfTI via nibabel), ``.nrrd``/``.nhdr`` (pynrrd), ``.mhd``/``.mha`` (MetaImage, with its ``.raw``).
+    Medical images are reoriented from their affine (RAS+) so that superior is world ``+y``, anterior is
+    ``+z`` and the subject's left is ``+x`` — a head stands upright facing the default camera.
+
+    Args:
+        path: the file.
+        normalise: map intensities to [0, 1] by ``percentiles`` (otherwise the data must already be in [0, 1]).
+        percentiles: see :func:`normalise_intensity`.
+        name: the volume's name (default: the file name without suffix).
+
+    Raises:
+        FileNotFoundError: when the file does not exist.
+        ValueError: for an unknown suffix, an unreadable or truncated file, or bad contents.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"volume file not found: {path}")
+    suffix = _suffix(path)
+    readers = {
+        ".npy": _read_npy,
+        ".nii": _read_nifti,
+        ".nii.gz": _read_nifti,
+        ".nrrd": _read_nrrd,
+        ".nhdr": _read_nrrd,
+        ".mhd": _read_metaimage,
+        ".mha": _read_metaimage,
+    }
+    if suffix not in readers:
+        raise ValueError(
+            f"unsupported volume format {suffix!r} for {path}; supported: {', '.join(SUPPORTED_SUFFIXES)}"
+        )
+    try:
+        data, spacing = readers[suffix](path)
+    except ValueError:
+        raise
+    except Exception as exc:  # a library's own error from deep inside: name the file and the problem
+        raise ValueError(f"cannot read volume {path}: {type(exc).__name__}: {exc}") from exc
+    data = np.asarray(data)
+    if data.ndim == 4 and data.shape[-1] == 1:
+        data = data[..., 0]
+    if data.ndim != 3:
+        raise ValueError(f"{path}: expected a 3-D scalar volume, got an array of shape {data.shape}")
+    if not np.issubdtype(data.dtype, np.number) or np.iscomplexobj(data):
+        raise ValueError(f"{path}: voxel type {data.dtype} is not a real number type")
+    if not np.isfinite(data).all():
+        raise ValueError(f"{path}: volume contains NaN or infinite voxels")
+    if normalise:
+        data = normalise_intensity(data, percentiles)
+    label = name if name is not None else path.name[: -len(suffix)] if suffix else path.stem
+    return Volume(
+        np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta={"path": str(path)}
+    )
+
+
+def _read_npy(path: Path):
+    try:
+        data = np.load(path, allow_pickle=False)
+    except Exception as exc:
+        raise ValueError(f"cannot read {path} as .npy (truncated or not an array file): {exc}") from exc
+    return data, (1.0, 1.0, 1.0)
+
+
+def _ras_to_world(data: np.ndarray, zooms: tuple[float, float, float]):
+    """Array with axes (R, A, S) (RAS+ canonical) → world (z=A, y=S, x=L) and matching spacing."""
+    # (R, A, S) -> (A, S, R); then flip R so that +x is the subject's left
+    world = np.transpose(data, (1, 2, 0))[:, :, ::-1]
+    spacing = (zooms[1], zooms[2], zooms[0])
+    return np.ascontiguousarray(world), spacing
+
+
+def _read_nifti(path: Path):
+    import nibabel as nib
+
+    img = nib.load(str(path))
+    img = nib.as_closest_canonical(img)  # axes now point R, A, S
+    data = np.asarray(img.dataobj)
+    if data.ndim == 4 and data.shape[-1] == 1:
+        data = data[..., 0]
+    if data.ndim != 3:
+        raise ValueError(f"{path}: expected a 3-D NIfTI image, got shape {data.shape}")
+    zooms = tuple(float(z) for z in img.header.get_zooms()[:3])
+    return _ras_to_world(data, zooms)
+
+
+def _orient_by_directions(data: np.ndarray, directions: np.ndarray, spacing_ijk: np.ndarray, lps: bool):
+    """Reorder/flip array axes (i, j, k) given each axis' direction so they point R, A, S (then world)."""
+    directions = np.asarray(directions, dtype=np.float64)
+    if lps:  # LPS world (DICOM/ITK) -> RAS
+        directions = directions * np.array([-1.0, -1.0, 1.0])
+    order = []
+    flips = []
+    for ras_axis in range(3):
+        # the array axis whose direction is most aligned with this RAS axis
+        scores = np.abs(directions[:, ras_axis])
+        for used in order:
+            scores[used] = -1.0
+        ax = int(np.argmax(scores))
+        order.append(ax)
+        flips.append(directions[ax, ras_axis] < 0)
+    out = np.transpose(data, order)
+    for i, flip in enumerate(flips):
+        if flip:
+            out = np.flip(out, axis=i)
+    zooms = tuple(float(spacing_ijk[a]) for a in order)
+    return _ras_to_world(out, zooms)
+
+
+def _read_nrrd(path: Path):
+    import nrrd
+
+    data, header = nrrd.read(str(path))  # array indexed (i, j, k) in file order
+    if data.ndim != 3:
+        raise ValueError(f"{path}: expected a 3-D NRRD volume, got shape {data.shape}")
+    dirs = header.get("space directions")
+    if dirs is not None:
+        dirs = np.asarray([d for d in dirs if d is not None], dtype=np.float64)
+    if dirs is not None and dirs.shape == (3, 3) and np.isfinite(dirs).all():
+        spacing = np.linalg.norm(dirs, axis=1)
+        unit = dirs / np.where(spacing > 0, spacing, 1.0)[:, None]
+        space = str(header.get("space", "left-posterior-superior")).lower()
+        lps = space.startswith("left-posterior") or space == "lps"
+        return _orient_by_directions(data, unit, spacing, lps)
+    spacings = header.get("spacings")
+    spacing = np.asarray(spacings if spacings is not None else [1.0, 1.0, 1.0], dtype=np.float64)
+    return _orient_by_directions(data, np.eye(3), spacing, lps=False)
+
+
+_MET_TYPES = {
+    "MET_UCHAR": np.uint8,
+    "MET_CHAR": np.int8,
+    "MET_USHORT": np.uint16,
+    "MET_SHORT": np.int16,
+    "MET_UINT": np.uint32,
+    "MET_INT": np.int32,
+    "MET_ULONG": np.uint64,
+    "MET_LONG": np.int64,
+    "MET_ULONG_LONG": np.uint64,
+    "MET_LONG_LONG": np.int64,
+    "MET_FLOAT": np.float32,
+    "MET_DOUBLE": np.float64,
+}
+
+
+def _read_metaimage(path: Path):
+    """A small MetaImage reader (``.mhd`` header + raw file, or ``.mha`` with the data inline)."""
+    raw_bytes = path.read_bytes()
+    header: dict[str, str] = {}
+    offset = 0
+    for line in raw_bytes.split(b"\n"):
+        offset += len(line) + 1
+        text = line.decode("latin-1").strip()
+        if not text:
+            continue
+        m = re.match(r"^(\w+)\s*=\s*(.*)$", text)
+        if not m:
+            raise ValueError(f"{path}: malformed MetaImage header line {text[:60]!r}")
+        header[m.group(1)] = m.group(2).strip()
+        if m.group(1) == "ElementDataFile":
+            break
+    for key in ("DimSize", "ElementType", "ElementDataFile"):
+        if key not in header:
+            raise ValueError(f"{path}: MetaImage header lacks {key}")
+    dims = [int(v) for v in header["DimSize"].split()]
+    if len(dims) != 3:
+        raise ValueError(f"{path}: expected a 3-D MetaImage, DimSize = {dims}")
+    etype = header["ElementType"]
+    if etype not in _MET_TYPES:
+        raise ValueError(f"{path}: unsupported ElementType {etype}")
+    dtype = np.dtype(_MET_TYPES[etype])
+    big = header.get("BinaryDataByteOrderMSB", header.get("ElementByteOrderMSB", "False")).lower() == "true"
+    dtype = dtype.newbyteorder(">" if big else "<")
+    n_channels = int(header.get("ElementNumberOfChannels", "1"))
+    if n_channels != 1:
+        raise ValueError(
+            f"{path}: only scalar MetaImages are supported (ElementNumberOfChannels={n_channels})"
+        )
+    data_file = header["ElementDataFile"]
+    if data_file == "LOCAL":
+        payload = raw_bytes[offset:]
+    else:
+        raw_path = path.parent / data_file
+        if not raw_path.is_file():
+            raise ValueError(f"{path}: data file {raw_path} not found")
+        payload = raw_path.read_bytes()
+    if header.get("CompressedData", "False").lower() == "true":
+        import zlib
+
+        try:
+            payload = zlib.decompress(payload)
+        except zlib.error:
+            payload = gzip.decompress(payload)
+    n_expected = int(np.prod(dims)) * dtype.itemsize
+    if len(payload) < n_expected:
+        raise ValueError(
+            f"{path}: truncated data: {len(payload)} bytes, expected {n_expected} for {dims} × {etype}"
+        )
+    data = np.frombuffer(payload[:n_expected], dtype=dtype).reshape(dims[::-1])  # (k, j, i)
+    data = np.transpose(data, (2, 1, 0)).astype(dtype.newbyteorder("="))  # (i, j, k)
+    spacing = np.asarray(
+        [float(v) for v in header.get("ElementSpacing", header.get("ElementSize", "1 1 1")).split()]
+    )
+    tm = header.get("TransformMatrix", header.get("Orientation", header.get("Rotation")))
+    directions = np.asarray([float(v) for v in tm.split()]).reshape(3, 3) if tm else np.eye(3)
+    # MetaImage stores direction cosines column-wise: column c is the world direction of array axis c
+    return _orient_by_directions(data, directions.T, spacing, lps=True)

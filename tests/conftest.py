@@ -1,0 +1,72 @@
+"""Shared fixtures: devices, tiny volumes and cameras. Tests make their own data; nothing is downloaded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from lfnet.camera import LightFieldCamera
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume
+
+torch.set_num_threads(2)
+
+DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
+
+
+@pytest.fixture(params=DEVICES)
+def device(request) -> torch.device:
+    return torch.device(request.param)
+
+
+def smooth_random_volume(shape=(20, 24, 22), seed=0, coarse=6) -> Volume:
+    """A smooth random volume in [0, 1] (upsampled noise), so that TF peaks make structure."""
+    g = torch.Generator().manual_seed(seed)
+    x = torch.rand(1, 1, coarse, coarse, coarse, generator=g, dtype=torch.float64)
+    x = F.interpolate(x, size=shape, mode="trilinear", align_corners=True)[0, 0]
+    x = (x - x.min()) / (x.max() - x.min())
+    return Volume(x.float(), name=f"random_{seed}")
+
+
+def blob_volume(shape=(32, 32, 32), radius=0.25) -> Volume:
+    """A soft ball in the middle of an empty box: most bricks are empty."""
+    zz, yy, xx = np.meshgrid(*[np.linspace(-0.5, 0.5, n) for n in shape], indexing="ij")
+    r = np.sqrt(xx**2 + yy**2 + zz**2)
+    data = np.clip((radius - r) / 0.1 + 0.5, 0, 1).astype(np.float32)
+    return Volume(data, name="blob")
+
+
+@pytest.fixture
+def random_volume() -> Volume:
+    return smooth_random_volume()
+
+
+@pytest.fixture
+def blob() -> Volume:
+    return blob_volume()
+
+
+@pytest.fixture
+def peaked_tf() -> TransferFunction:
+    """Control points on multiples of 1/64, so a 4097-entry LUT reproduces the TF exactly at its kinks."""
+    return TransferFunction.from_points(
+        [0.0, 0.375, 0.5, 0.625, 0.75, 1.0],
+        [(0, 0, 0, 0), (1, 0, 0, 0), (1, 0.5, 0, 0.4), (0, 1, 0, 0.05), (0, 0.3, 1, 0.7), (1, 1, 1, 0.9)],
+    )
+
+
+@pytest.fixture
+def small_camera() -> LightFieldCamera:
+    return LightFieldCamera(
+        rows=3,
+        cols=3,
+        baseline=0.03,
+        fov_deg=30.0,
+        width=10,
+        height=8,
+        near=1.2,
+        far=3.2,
+        eye=(0.1, 0.05, 2.2),
+    )
