@@ -1,0 +1,26 @@
+# lfnet-synth: synthesise one light field from one ray-cast view (the project's main job)
+defaults:
+  - volume: head
+  - camera: default
+  - render: default
+  - _self_
+
+tf:
+  preset: null        # null = the phantom's default preset; see lfnet.transfer.TransferFunction.presets()
+  random_seed: null   # an integer: a random TF instead
+
+heuristic: two_layer  # first_hit | threshold | two_layer | peak | gradient | expected
+refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's single read)
+depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
+checkpoint: null      # a trained residual network (lfnet-train checkpoint); null = warping only
+exact: false          # also ray-cast every view: ground truth, metrics.json and the speed-up
+gif: true
+quilt_aspect: null    # null = width / height of a view
+device: cpu
+out: null             # output folder; null = the Hydra run folder
+
+hydra:
+  run:
+    dir: outputs/synth/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,105 @@
+"""Build a scene (volume, transfer function, camera, render settings) from plain config mappings.
+
+The commands (``lfnet-synth``, ``lfnet-bench``, ...) share these so that one set of config keys means the same
+thing everywhere (``conf/scene/*.yaml``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+
+from lfnet.camera import LightFieldCamera
+from lfnet.render import RenderSettings, Shading
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume, load_volume
+
+__all__ = ["build_camera", "build_settings", "build_tf", "build_volume"]
+
+
+def _get(cfg: Mapping, key: str, default=None):
+    v = cfg.get(key, default) if cfg is not None else default
+    return default if v is None else v
+
+
+def build_volume(cfg: Mapping) -> Volume:
+    """``path`` (any format :func:`lfnet.volume.load_volume` reads) or a built-in ``phantom`` with ``seed``
+    and ``shape``."""
+    path = cfg.get("path")
+    if path:
+        pct = cfg.get("percentiles")
+        return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None)
+    from data_gen.phantoms import PHANTOMS
+
+    name = str(_get(cfg, "phantom", "head"))
+    if name not in PHANTOMS:
+        raise ValueError(f"unknown phantom {name!r}; known: {', '.join(sorted(PHANTOMS))}")
+    shape = tuple(int(s) for s in _get(cfg, "shape", (128, 128, 128)))
+    return PHANTOMS[name](seed=int(_get(cfg, "seed", 0)), shape=shape)
+
+
+def build_tf(cfg: Mapping, volume: Volume | None = None) -> TransferFunction:
+    """``random_seed`` (a random TF) or a ``preset`` name (default: the phantom's first preset)."""
+    if cfg.get("random_seed") is not None:
+        return TransferFunction.random(int(cfg["random_seed"]))
+    preset = cfg.get("preset")
+    if preset is None:
+        kind = (volume.name.split("_")[0] if volume is not None else "head") or "head"
+        preset = f"{kind}_skin" if kind == "head" else f"{kind}_vessels"
+        if preset not in TransferFunction.presets():
+            preset = "grey_ramp"
+    return TransferFunction.preset(str(preset))
+
+
+def build_camera(cfg: Mapping) -> LightFieldCamera:
+    """A light-field camera looking at the volume from ``distance`` along ``direction`` (or an explicit
+    ``eye``/``target``/``up``; then ``near``/``far`` are required)."""
+    common = dict(
+        rows=int(_get(cfg, "rows", 8)),
+        cols=int(_get(cfg, "cols", 8)),
+        baseline=float(_get(cfg, "baseline", 0.006)),
+        fov_deg=float(_get(cfg, "fov_deg", 30.0)),
+        width=int(_get(cfg, "width", 256)),
+        height=int(_get(cfg, "height", 256)),
+        convergence=float(cfg["convergence"]) if cfg.get("convergence") is not None else None,
+        clip_depth=float(cfg["clip_depth"]) if cfg.get("clip_depth") is not None else None,
+    )
+    for key in ("rows", "cols", "width", "height"):
+        if common[key] < 1:
+            raise ValueError(f"camera.{key} must be a positive integer; got {common[key]}")
+    if common["baseline"] < 0:
+        raise ValueError(f"camera.baseline must be >= 0; got {common['baseline']}")
+    if cfg.get("eye") is not None:
+        return LightFieldCamera(
+            eye=tuple(cfg["eye"]),
+            target=tuple(_get(cfg, "target", (0.0, 0.0, 0.0))),
+            up=tuple(_get(cfg, "up", (0.0, 1.0, 0.0))),
+            near=float(cfg["near"]),
+            far=float(cfg["far"]),
+            **common,
+        )
+    cam = LightFieldCamera.looking_at_volume(
+        distance=float(_get(cfg, "distance", 2.2)),
+        direction=tuple(_get(cfg, "direction", (0.0, 0.0, 1.0))),
+        **common,
+    )
+    if cfg.get("near") is not None or cfg.get("far") is not None:
+        cam = cam.with_(near=float(_get(cfg, "near", cam.near)), far=float(_get(cfg, "far", cam.far)))
+    return cam
+
+
+def build_settings(cfg: Mapping | None) -> RenderSettings:
+    """Render settings from ``step``, ``early_termination``, ``empty_space_skipping``, ``shading`` (bool),
+    ``background``, ``dtype``, ``brick_size``."""
+    cfg = cfg or {}
+    kw = {}
+    for key in ("step", "early_termination", "empty_space_skipping", "brick_size", "dtype", "lut_size"):
+        if key in cfg:
+            kw[key] = cfg[key]
+    if cfg.get("background") is not None:
+        kw["background"] = tuple(float(c) for c in cfg["background"])
+    if cfg.get("shading"):
+        kw["shading"] = Shading()
+    if kw.get("step") is not None:
+        kw["step"] = float(kw["step"])
+    return RenderSettings(**kw)
