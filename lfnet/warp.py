@@ -18,8 +18,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 import torch
-from kornia.geometry.transform import remap
 from kornia.geometry import create_meshgrid
+from kornia.geometry.transform import remap
 
 from lfnet.lightfield import view_offsets
 

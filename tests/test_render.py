@@ -238,8 +238,9 @@ def test_bricks_cover_their_interpolation_footprint():
     data = torch.zeros(17, 17, 17)
     data[8, 8, 8] = 1.0  # a voxel on the shared face of bricks 0 and 1 along every axis
     lo, hi = brick_ranges(data, 8)
-    assert hi.shape == (2, 2, 2)
+    assert hi.shape == lo.shape == (2, 2, 2)
     assert torch.all(hi == 1.0)  # every brick touching voxel 8 can see it
+    assert torch.all(lo == 0.0)
 
 
 # ---------------------------------------------------------------------- bad input

@@ -7,12 +7,12 @@ import pytest
 import torch
 
 from lfnet.camera import LightFieldCamera
+from lfnet.lightfield import view_offsets
 from lfnet.metrics import psnr
 from lfnet.pipeline import synthesise
 from lfnet.render import render
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
-from lfnet.lightfield import view_offsets
 from lfnet.warp import warp_light_field
 
 BACKENDS = ["kornia", "numba"]
