@@ -152,11 +152,12 @@ def choose_depth_path(
     if err <= tolerance:
         return "zbuffer"
     if warn:
-        warnings.warn(
-            f"Z-buffer disparity error {err:.3g} px exceeds {tolerance} px (near={camera.near:.4g}, "
-            f"far={camera.far:.4g}, {str(dtype).removeprefix('torch.')}); using linear eye depth instead. "
-            "Set the near plane close to the object to keep the Z-buffer path accurate.",
-            RuntimeWarning,
-            stacklevel=2,
-        )
+        where = f"near={camera.near:.4g}, far={camera.far:.4g}, {str(dtype).removeprefix('torch.')}"
+        if err == float("inf"):
+            msg = (f"the object's depth range {z_range} lies outside [near, far] ({where}): it is clipped and no "
+                   "Z-buffer can represent it; using linear eye depth — move the clipping planes")
+        else:
+            msg = (f"Z-buffer disparity error {err:.3g} px exceeds {tolerance} px ({where}); using linear eye "
+                   "depth instead. Set the near plane close to the object to keep the Z-buffer path accurate.")
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
     return "linear"
