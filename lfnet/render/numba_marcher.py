@@ -63,7 +63,7 @@ def _slab(o, d, lo, hi, t0, t1):
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, occ, brick, use_ess,
+    vol, lut, grad, empty_dist, brick, use_ess,
     step, term, fh_alpha, thr, low, high, track_depth,
     shade, ka, kd, ks, shin, headlight, light,
     out_rgba, out_depth, out_samples,
@@ -71,7 +71,12 @@ def _march_kernel(
     V = origins.shape[0]
     D, H, W = vol.shape
     L = lut.shape[0]
-    nbz, nby, nbx = occ.shape
+    nbz, nby, nbx = empty_dist.shape
+    inv_brick = 1.0 / brick
+    inv_step = 1.0 / step
+    bw = np.empty(3)  # world size of a brick along x, y, z
+    for a in range(3):
+        bw[a] = brick / vpw[a]
     n_rays = V * height * width
     for r in numba.prange(n_rays):
         v = r // (height * width)
@@ -88,6 +93,9 @@ def _march_kernel(
         dy /= nrm
         dz /= nrm
         zpt = 1.0 / nrm
+        idx = 1.0 / dx if abs(dx) > 1e-15 else 0.0
+        idy = 1.0 / dy if abs(dy) > 1e-15 else 0.0
+        idz = 1.0 / dz if abs(dz) > 1e-15 else 0.0
         ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
         t0 = z_start / zpt
         t1 = z_far / zpt
@@ -118,25 +126,27 @@ def _march_kernel(
                 uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
                 uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
                 if use_ess:
-                    bx = min(int(ux / brick), nbx - 1)
-                    by = min(int(uy / brick), nby - 1)
-                    bz = min(int(uz / brick), nbz - 1)
-                    if occ[bz, by, bx] == 0:
-                        # jump to the first lattice sample past this brick's exit
+                    bx = min(int(ux * inv_brick), nbx - 1)
+                    by = min(int(uy * inv_brick), nby - 1)
+                    bz = min(int(uz * inv_brick), nbz - 1)
+                    lk = empty_dist[bz, by, bx]  # Chebyshev distance to the nearest visible brick
+                    if lk > 0:
+                        # leap to the first lattice sample outside the cube of bricks within lk − 1 of this
+                        # one: all of it is empty (lk = 1: just this brick)
                         t_exit = math.inf
                         if dx > 1e-15:
-                            t_exit = min(t_exit, ((bx + 1) * brick / vpw[0] + box_min[0] - ox) / dx)
+                            t_exit = min(t_exit, ((bx + lk) * bw[0] + box_min[0] - ox) * idx)
                         elif dx < -1e-15:
-                            t_exit = min(t_exit, (bx * brick / vpw[0] + box_min[0] - ox) / dx)
+                            t_exit = min(t_exit, ((bx - lk + 1) * bw[0] + box_min[0] - ox) * idx)
                         if dy > 1e-15:
-                            t_exit = min(t_exit, ((by + 1) * brick / vpw[1] + box_min[1] - oy) / dy)
+                            t_exit = min(t_exit, ((by + lk) * bw[1] + box_min[1] - oy) * idy)
                         elif dy < -1e-15:
-                            t_exit = min(t_exit, (by * brick / vpw[1] + box_min[1] - oy) / dy)
+                            t_exit = min(t_exit, ((by - lk + 1) * bw[1] + box_min[1] - oy) * idy)
                         if dz > 1e-15:
-                            t_exit = min(t_exit, ((bz + 1) * brick / vpw[2] + box_min[2] - oz) / dz)
+                            t_exit = min(t_exit, ((bz + lk) * bw[2] + box_min[2] - oz) * idz)
                         elif dz < -1e-15:
-                            t_exit = min(t_exit, (bz * brick / vpw[2] + box_min[2] - oz) / dz)
-                        k_next = int(math.ceil(t_exit / step)) if t_exit < math.inf else k_end + 1
+                            t_exit = min(t_exit, ((bz - lk + 1) * bw[2] + box_min[2] - oz) * idz)
+                        k_next = int(math.ceil(t_exit * inv_step)) if t_exit < math.inf else k_end + 1
                         k = max(k + 1, k_next)
                         continue
                 n_samples += 1
@@ -255,7 +265,7 @@ def march_numba(
             float(z_start), float(camera.far),
             inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
             inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
-            inputs.volume, inputs.lut, grad, inputs.occupancy, int(inputs.brick), bool(settings.empty_space_skipping),
+            inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick), bool(settings.empty_space_skipping),
             float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
             float(settings.threshold), float(lo), float(hi), bool(track_depth),
             shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular), float(sh.shininess),

@@ -37,6 +37,9 @@ class MarchInputs:
         step: Δs in world units.
         unit: the TF's opacity unit distance in world units.
         occupancy: ``[nbz, nby, nbx]`` uint8, 1 where a brick can be non-transparent.
+        empty_distance: ``[nbz, nby, nbx]`` uint8 Chebyshev distance (in bricks) to the nearest visible brick
+            (0 for visible bricks, 255 when there are none): every brick within ``k − 1`` of a brick at
+            distance ``k`` is empty too, so a ray may leap across that whole cube at once.
         brick: brick edge in voxels.
         visible_min, visible_max: world AABB of the visible bricks (empty: min > max).
         first_hit_alpha: the corrected-opacity threshold equivalent to ``first_hit_eps`` on TF opacity.
@@ -52,6 +55,7 @@ class MarchInputs:
     step: float
     unit: float
     occupancy: np.ndarray
+    empty_distance: np.ndarray
     brick: int
     visible_min: np.ndarray
     visible_max: np.ndarray
@@ -101,6 +105,27 @@ def occupancy_grid(lo: np.ndarray, hi: np.ndarray, alpha_lut: np.ndarray) -> np.
     i0 = np.clip(np.floor(lo * (L - 1)).astype(np.int64), 0, L - 1)
     i1 = np.clip(np.floor(hi * (L - 1)).astype(np.int64) + 1, 0, L - 1)
     return (next_nz[i0] <= i1).astype(np.uint8)
+
+
+def empty_distance(occupancy: np.ndarray, cap: int = 255) -> np.ndarray:
+    """Chebyshev distance (in bricks) from every brick to the nearest visible one, by repeated 3×3×3 dilation.
+
+    >>> empty_distance(np.array([[[1, 0, 0, 0]]], np.uint8)).tolist()
+    [[[0, 1, 2, 3]]]
+    """
+    occ = torch.as_tensor(occupancy > 0)
+    dist = torch.full(occ.shape, cap, dtype=torch.uint8)
+    if not occ.any():
+        return dist.numpy()
+    reached = occ.clone()
+    dist[reached] = 0
+    k = 0
+    while not reached.all() and k < cap - 1:
+        k += 1
+        grown = F.max_pool3d(reached[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+        dist[grown & ~reached] = k
+        reached = grown
+    return dist.numpy()
 
 
 def _gradient_world(data: torch.Tensor, voxel_world: tuple[float, float, float]) -> np.ndarray:
@@ -164,6 +189,7 @@ def prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> M
         step=step,
         unit=unit,
         occupancy=occ,
+        empty_distance=empty_distance(occ),
         brick=b,
         visible_min=visible_min,
         visible_max=visible_max,
