@@ -178,54 +178,60 @@ def _random_colour(rng: np.random.Generator) -> np.ndarray:
     return np.asarray(colorsys.hsv_to_rgb(h, s, v))
 
 
-# Control points: (intensity, (r, g, b, alpha)). The phantoms' T1-like intensities (data_gen/phantoms):
-# head: background ≈ 0, CSF ≈ 0.15, skull ≈ 0.2, grey matter ≈ 0.45, white matter ≈ 0.65, scalp/fat ≈ 0.85;
-# heart: tissue ≈ 0.2–0.35, myocardium ≈ 0.45, blood pool/vessels (contrast) ≈ 0.8–1.0.
+# Control points: (intensity, (r, g, b, alpha)), tuned to the phantoms' tissue tables
+# (data_gen.phantoms.HEAD_TISSUES / HEART_TISSUES): head — air 0, cortical bone 0.05, CSF 0.18, muscle 0.35,
+# grey matter 0.42, skin 0.5, white matter 0.62, marrow 0.75, fat 0.92; heart — lung 0.05, soft tissue 0.3,
+# myocardium 0.45, veins 0.6, blood pool 0.85, pulmonary 0.92, aorta 0.95, coronaries 0.97.
 _PRESETS: dict[str, list[tuple[float, tuple[float, float, float, float]]]] = {
-    "head_skin": [
+    "head_skin": [  # an opaque skin surface
         (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.70, (0.9, 0.7, 0.6, 0.0)),
-        (0.82, (0.95, 0.75, 0.62, 0.35)),
-        (1.0, (1.0, 0.85, 0.75, 0.6)),
+        (0.28, (0.85, 0.62, 0.52, 0.0)),
+        (0.45, (0.95, 0.74, 0.62, 0.6)),
+        (1.0, (1.0, 0.88, 0.78, 0.8)),
     ],
-    "head_bone": [
+    "head_bone": [  # the skull's marrow (bright between dark cortical tables) over a faint skin
         (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.70, (0.9, 0.7, 0.6, 0.0)),
-        (0.80, (0.9, 0.7, 0.6, 0.04)),
-        (0.9, (0.9, 0.7, 0.6, 0.0)),
-        (1.0, (0.95, 0.92, 0.8, 0.0)),
-    ],
-    "head_brain": [
-        (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.36, (0.8, 0.5, 0.5, 0.0)),
-        (0.45, (0.85, 0.55, 0.55, 0.25)),
-        (0.55, (0.9, 0.85, 0.75, 0.05)),
-        (0.65, (0.95, 0.95, 0.9, 0.5)),
-        (0.72, (0.95, 0.95, 0.9, 0.0)),
+        (0.30, (0.9, 0.7, 0.6, 0.0)),
+        (0.45, (0.9, 0.7, 0.6, 0.02)),
+        (0.55, (0.9, 0.7, 0.6, 0.0)),
+        (0.68, (0.95, 0.92, 0.8, 0.0)),
+        (0.75, (0.98, 0.95, 0.85, 0.6)),
+        (0.82, (0.95, 0.92, 0.8, 0.0)),
         (1.0, (0.0, 0.0, 0.0, 0.0)),
     ],
-    "head_mixed": [
+    "head_brain": [  # grey matter faint, white matter denser (seen through a clipping plane or the skull)
         (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.40, (0.6, 0.4, 0.9, 0.0)),
-        (0.46, (0.7, 0.5, 0.95, 0.12)),
-        (0.52, (0.7, 0.5, 0.95, 0.0)),
-        (0.78, (1.0, 0.8, 0.6, 0.0)),
-        (0.88, (1.0, 0.8, 0.6, 0.08)),
-        (1.0, (1.0, 0.85, 0.7, 0.1)),
+        (0.36, (0.8, 0.5, 0.5, 0.0)),
+        (0.42, (0.85, 0.55, 0.55, 0.15)),
+        (0.48, (0.9, 0.8, 0.7, 0.0)),
+        (0.56, (0.95, 0.95, 0.9, 0.0)),
+        (0.62, (0.95, 0.95, 0.9, 0.6)),
+        (0.68, (0.95, 0.95, 0.9, 0.0)),
+        (1.0, (0.0, 0.0, 0.0, 0.0)),
     ],
-    "heart_vessels": [
+    "head_mixed": [  # semi-transparent skin and white matter in contrasting colours
         (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.62, (0.7, 0.1, 0.1, 0.0)),
-        (0.78, (0.85, 0.25, 0.2, 0.6)),
+        (0.30, (1.0, 0.8, 0.6, 0.0)),
+        (0.45, (1.0, 0.8, 0.6, 0.06)),
+        (0.52, (1.0, 0.8, 0.6, 0.0)),
+        (0.57, (0.6, 0.4, 0.9, 0.0)),
+        (0.62, (0.7, 0.5, 0.95, 0.35)),
+        (0.67, (0.7, 0.5, 0.95, 0.0)),
+        (1.0, (0.0, 0.0, 0.0, 0.0)),
+    ],
+    "heart_vessels": [  # contrast-filled blood pool and vessels
+        (0.0, (0.0, 0.0, 0.0, 0.0)),
+        (0.72, (0.7, 0.1, 0.1, 0.0)),
+        (0.85, (0.85, 0.25, 0.2, 0.7)),
         (1.0, (1.0, 0.6, 0.5, 0.9)),
     ],
-    "heart_chambers": [
+    "heart_chambers": [  # translucent myocardium around the blood pool
         (0.0, (0.0, 0.0, 0.0, 0.0)),
-        (0.38, (0.6, 0.3, 0.25, 0.0)),
-        (0.46, (0.75, 0.35, 0.3, 0.15)),
-        (0.55, (0.75, 0.35, 0.3, 0.0)),
-        (0.70, (0.9, 0.2, 0.2, 0.0)),
-        (0.85, (1.0, 0.45, 0.35, 0.7)),
+        (0.39, (0.6, 0.3, 0.25, 0.0)),
+        (0.45, (0.75, 0.4, 0.3, 0.12)),
+        (0.51, (0.75, 0.4, 0.3, 0.0)),
+        (0.75, (0.9, 0.2, 0.2, 0.0)),
+        (0.87, (1.0, 0.45, 0.35, 0.7)),
         (1.0, (1.0, 0.7, 0.6, 0.9)),
     ],
     "grey_ramp": [
