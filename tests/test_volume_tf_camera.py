@@ -127,7 +127,7 @@ def test_unreadable_and_truncated_files(tmp_path):
         load_volume(tmp_path / "x.vtk")
     np.save(tmp_path / "t.npy", np.zeros((8, 8, 8), np.float32))
     (tmp_path / "t.npy").write_bytes((tmp_path / "t.npy").read_bytes()[:300])
-    with pytest.raises(ValueError, match="t.npy"):
+    with pytest.raises(ValueError, match=r"t\.npy"):
         load_volume(tmp_path / "t.npy")
     (tmp_path / "g.nii.gz").write_bytes(gzip.compress(b"garbage" * 10))
     with pytest.raises(ValueError, match=r"cannot read volume .*g\.nii\.gz"):

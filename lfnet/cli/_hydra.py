@@ -46,8 +46,8 @@ def _or(value, default):
 def register(config_name: str) -> None:
     """Register the resolvers and the preset group of ``config_name`` (idempotent).
 
-    A preset group (``preset=NAME`` on the command line) is read from ``conf/{folder}/NAME.yaml`` and merged at
-    the top level of the config (package ``_global_``), after the command's own yaml.
+    A preset group (``preset=NAME`` on the command line) is read from ``conf/{folder}/NAME.yaml`` and merged
+    at the top level of the config (package ``_global_``), after the command's own yaml.
     """
     from hydra.core.config_store import ConfigStore
 

@@ -3,7 +3,8 @@
 All share one signature, ``forward(warped [B, V, 3, H, W], disparity [B, 1, H, W] | None = None)`` →
 residual ``[B, V, 3, H, W]`` in [−1, 1], carry their ``grid`` and reject a light field with another view
 count. The corrected light field is :func:`apply_residual` ``(warped, residual)``. Pick one in a config by
-``_target_`` (e.g. ``lfnet.models.AngularEDSR``).
+``_target_`` (e.g. ``lfnet.models.AngularEDSR``); :func:`load_network` rebuilds a trained one from an
+``lfnet-train`` checkpoint.
 """
 
 from lfnet.models.blocks import (
@@ -18,6 +19,7 @@ from lfnet.models.blocks import (
 from lfnet.models.cnn3d import C3D, Srinivasan3D
 from lfnet.models.edsr import AngularEDSR, EDSRBody, StackedEDSR
 from lfnet.models.identity import Identity
+from lfnet.models.io import load_network
 from lfnet.models.ours import GeometryAwareEDSR
 
 __all__ = [
@@ -34,5 +36,6 @@ __all__ = [
     "apply_residual",
     "conv2d",
     "conv3d",
+    "load_network",
     "make_activation",
 ]
