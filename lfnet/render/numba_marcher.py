@@ -27,7 +27,7 @@ _FIRST, _THRESH, _TWO, _PEAK, _GRAD, _EXP = range(6)
 _NAMES = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expected")
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
 def _trilinear(vol, ux, uy, uz):
     D, H, W = vol.shape
     ix = min(int(ux), W - 2)
@@ -45,7 +45,7 @@ def _trilinear(vol, ux, uy, uz):
     return c0 * (1.0 - fz) + c1 * fz
 
 
-@numba.njit(cache=True, fastmath=False, inline="always")
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
 def _slab(o, d, lo, hi, t0, t1):
     """Intersect [t0, t1] with the ray's passage through the slab lo ≤ o + t·d ≤ hi."""
     if abs(d) < 1e-15:
@@ -59,7 +59,28 @@ def _slab(o, d, lo, hi, t0, t1):
     return max(t0, a), min(t1, b)
 
 
-@numba.njit(parallel=True, cache=True, fastmath=False)
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_min):
+    """Distance along the ray to where it leaves the cube of bricks within ``lk − 1`` of brick (bx, by, bz)."""
+    t_exit = math.inf
+    if dx > 1e-15:
+        t_exit = min(t_exit, ((bx + lk) * bw[0] + box_min[0] - ox) * idx)
+    elif dx < -1e-15:
+        t_exit = min(t_exit, ((bx - lk + 1) * bw[0] + box_min[0] - ox) * idx)
+    if dy > 1e-15:
+        t_exit = min(t_exit, ((by + lk) * bw[1] + box_min[1] - oy) * idy)
+    elif dy < -1e-15:
+        t_exit = min(t_exit, ((by - lk + 1) * bw[1] + box_min[1] - oy) * idy)
+    if dz > 1e-15:
+        t_exit = min(t_exit, ((bz + lk) * bw[2] + box_min[2] - oz) * idz)
+    elif dz < -1e-15:
+        t_exit = min(t_exit, ((bz - lk + 1) * bw[2] + box_min[2] - oz) * idz)
+    return t_exit
+
+
+@numba.njit(
+    parallel=True, cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", boundscheck=False
+)
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
@@ -117,6 +138,7 @@ def _march_kernel(
         sw = 0.0
         swz = 0.0
         n_samples = 0
+        t_check = -math.inf
         if t1 >= t0:
             k = int(math.ceil(t0 / step))
             k_end = int(math.floor(t1 / step))
@@ -125,30 +147,18 @@ def _march_kernel(
                 ux = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
                 uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
                 uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
-                if use_ess:
+                if use_ess and t >= t_check:
                     bx = min(int(ux * inv_brick), nbx - 1)
                     by = min(int(uy * inv_brick), nby - 1)
                     bz = min(int(uz * inv_brick), nbz - 1)
                     lk = empty_dist[bz, by, bx]  # Chebyshev distance to the nearest visible brick
-                    if lk > 0:
-                        # leap to the first lattice sample outside the cube of bricks within lk − 1 of this
-                        # one: all of it is empty (lk = 1: just this brick)
-                        t_exit = math.inf
-                        if dx > 1e-15:
-                            t_exit = min(t_exit, ((bx + lk) * bw[0] + box_min[0] - ox) * idx)
-                        elif dx < -1e-15:
-                            t_exit = min(t_exit, ((bx - lk + 1) * bw[0] + box_min[0] - ox) * idx)
-                        if dy > 1e-15:
-                            t_exit = min(t_exit, ((by + lk) * bw[1] + box_min[1] - oy) * idy)
-                        elif dy < -1e-15:
-                            t_exit = min(t_exit, ((by - lk + 1) * bw[1] + box_min[1] - oy) * idy)
-                        if dz > 1e-15:
-                            t_exit = min(t_exit, ((bz + lk) * bw[2] + box_min[2] - oz) * idz)
-                        elif dz < -1e-15:
-                            t_exit = min(t_exit, ((bz - lk + 1) * bw[2] + box_min[2] - oz) * idz)
+                    # where the ray leaves the cube of bricks within max(lk, 1) − 1 of this one
+                    t_exit = _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, max(lk, 1), bw, box_min)
+                    if lk > 0:  # all of that cube is empty: leap to the first lattice sample beyond it
                         k_next = int(math.ceil(t_exit * inv_step)) if t_exit < math.inf else k_end + 1
                         k = max(k + 1, k_next)
                         continue
+                    t_check = t_exit  # a visible brick: no further checks until the ray leaves it
                 n_samples += 1
                 val = _trilinear(vol, ux, uy, uz)
                 xl = val * (L - 1)

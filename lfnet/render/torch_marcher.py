@@ -190,9 +190,7 @@ def march_torch(
                 out_depth[2, fin] = torch.where(torch.isinf(depth[3, done]), depth[2, done], depth[3, done])
                 out_depth[3, fin] = depth[4, done]
                 out_depth[4, fin] = depth[5, done]
-                out_depth[5, fin] = torch.where(
-                    sw[done] > 0, swz[done] / sw[done].clamp_min(1e-300), math.inf
-                )
+                out_depth[5, fin] = torch.where(sw[done] > 0, swz[done] / sw[done].clamp_min(1e-300), math.inf)
                 keep_rays = ~done
                 idx, o, d, zpt, k_cur, k_last = (x[keep_rays] for x in (idx, o, d, zpt, k_cur, k_last))
                 acc, col, a_peak, w_max, sw, swz = (x[keep_rays] for x in (acc, col, a_peak, w_max, sw, swz))
@@ -210,7 +208,5 @@ def _shade(c, gv, d, shading, light):
     hl = h.norm(dim=-1, keepdim=True)
     ndl = (nrm * lv).sum(-1, keepdim=True).abs()
     ndh = torch.where(hl > 1e-12, (nrm * h).sum(-1, keepdim=True).abs() / hl.clamp_min(1e-30), 1.0)
-    shaded = (
-        c * (shading.ambient + shading.diffuse * ndl) + shading.specular * ndh**shading.shininess
-    ).clamp(max=1.0)
+    shaded = (c * (shading.ambient + shading.diffuse * ndl) + shading.specular * ndh**shading.shininess).clamp(max=1.0)
     return torch.where(gl > 1e-6, shaded, c)
