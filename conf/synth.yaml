@@ -5,6 +5,9 @@ defaults:
   - render: default
   - _self_
 
+render:
+  shading: true       # the main job shows surfaces lit (the benchmark compares unshaded renders)
+
 tf:
   preset: null        # null = the phantom's default preset; see lfnet.transfer.TransferFunction.presets()
   random_seed: null   # an integer: a random TF instead

@@ -5,7 +5,7 @@ width: 256
 height: 256
 baseline: 0.006      # distance between neighbouring cameras
 fov_deg: 30.0        # vertical field of view
-distance: 2.2        # eye to volume centre
+distance: 1.9        # eye to volume centre
 direction: [0.0, 0.0, 1.0]   # where the eye sits, seen from the volume (+z: in front of the face)
 near: null           # default: hug the volume box (distance -/+ 0.9)
 far: null

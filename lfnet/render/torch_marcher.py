@@ -73,7 +73,6 @@ def march_torch(
     rays = camera.rays(views, device=device, dtype=cdtype)
     n = len(rays)
     step = inputs.step
-    W, H, D = inputs.shape_xyz
     vis_lo = torch.as_tensor(inputs.visible_min, dtype=cdtype, device=device)
     vis_hi = torch.as_tensor(inputs.visible_max, dtype=cdtype, device=device)
     t0, t1 = rays.t_min.clone(), rays.t_max.clone()
