@@ -15,7 +15,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-__all__ = ["compose", "conf_dir", "fail", "register", "run"]
+__all__ = ["compose", "conf_dir", "fail", "output_dir", "register", "run"]
 
 #: config name → (group name on the command line, folder of its options under conf/)
 PRESET_GROUPS: dict[str, tuple[str, str]] = {"generate": ("preset", "generate")}
@@ -36,6 +36,18 @@ def conf_dir() -> Path:
         if c.is_dir():
             return c.resolve()
     raise FileNotFoundError(f"no Hydra config folder found (tried {', '.join(map(str, candidates))})")
+
+
+def output_dir(cfg: DictConfig) -> Path:
+    """A command's output folder: ``out=DIR`` when given, else the Hydra run folder; created if needed."""
+    out = cfg.get("out")
+    if not out:
+        from hydra.core.hydra_config import HydraConfig
+
+        out = HydraConfig.get().runtime.output_dir
+    path = Path(str(out)).expanduser()
+    path.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def _or(value, default):

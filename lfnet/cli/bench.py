@@ -3,32 +3,20 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import hydra.utils
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 from lfnet.bench import benchmark_scene, environment
-from lfnet.cli._hydra import run
+from lfnet.cli._hydra import output_dir, run
 
 __all__ = ["bench", "main"]
 
 
-def _out_dir(cfg: DictConfig) -> Path:
-    out = cfg.get("out")
-    if not out:
-        from hydra.core.hydra_config import HydraConfig
-
-        out = HydraConfig.get().runtime.output_dir
-    path = Path(str(out)).expanduser()
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def bench(cfg: DictConfig) -> dict:
     """Run the benchmark described by ``cfg`` (``conf/bench.yaml``) and write ``bench.json``."""
-    out = _out_dir(cfg)
+    out = output_dir(cfg)
     device = torch.device(cfg.device)
     camera_cfg = OmegaConf.to_container(cfg.camera, resolve=True)
     render_cfg = OmegaConf.to_container(cfg.render, resolve=True)
@@ -45,8 +33,16 @@ def bench(cfg: DictConfig) -> dict:
     for name, scene in scenes.items():
         for sv in steps:
             key = name if sv is None else f"{name}@{sv:g}vox"
-            results["scenes"][key] = benchmark_scene(scene, camera_cfg, render_cfg, repeats=int(cfg.repeats),
-                                                     vtk=bool(cfg.vtk), cnn=cnn, device=device, step_voxels=sv)  # fmt: skip
+            results["scenes"][key] = benchmark_scene(
+                scene,
+                camera_cfg,
+                render_cfg,
+                repeats=int(cfg.repeats),
+                vtk=bool(cfg.vtk),
+                cnn=cnn,
+                device=device,
+                step_voxels=sv,
+            )
             (out / "bench.json").write_text(json.dumps(results, indent=2))  # nothing lost if interrupted
     first = next(iter(results["scenes"].values()))
     results.update({k: v for k, v in first.items() if k not in ("volume", "shape", "tf")})

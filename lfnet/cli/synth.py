@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from lfnet.cli._hydra import run
+from lfnet.cli._hydra import output_dir, run
 from lfnet.images import colour_map, save_gif, save_png, to_uint8
 from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
 from lfnet.metrics import lightfield_scores
@@ -23,20 +23,6 @@ from lfnet.render import render
 from lfnet.scene import build_camera, build_settings, build_tf, build_volume
 
 __all__ = ["main", "synth"]
-
-
-def output_dir(cfg: DictConfig):
-    """``out=DIR`` when given, else the Hydra run folder; created if needed."""
-    from pathlib import Path
-
-    out = cfg.get("out")
-    if not out:
-        from hydra.core.hydra_config import HydraConfig
-
-        out = HydraConfig.get().runtime.output_dir
-    path = Path(str(out)).expanduser()
-    path.mkdir(parents=True, exist_ok=True)
-    return path
 
 
 def _load_model(path: str | None, device):
@@ -105,9 +91,7 @@ def synth(cfg: DictConfig) -> dict:
         metrics = {**scores, "speedup": timings["full_render"] / timings["total"],
                    "reference_view": camera.reference_view, "grid": list(grid)}  # fmt: skip
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-        summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {
-            "speedup": metrics["speedup"]
-        }
+        summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {"speedup": metrics["speedup"]}
 
     (out / "timings.json").write_text(json.dumps(
         {**timings, "device": str(device), "depth_path": res.depth_path,
