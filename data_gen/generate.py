@@ -35,7 +35,7 @@ from lfnet.dataset import (
     shard_name,
 )
 
-__all__ = ["ShardPlan", "content_config", "generate", "plan_shards"]
+__all__ = ["ShardPlan", "content_config", "generate", "plan_shards", "render_kwargs"]
 
 #: config keys that decide the bytes of a family's data set (everything else only says how to run)
 CONTENT_KEYS = ("seed", "shard_size", "camera", "render", "volumes", "writer")
@@ -114,7 +114,7 @@ def _check_same_config(path: Path, manifest: Mapping, ccfg: Mapping) -> None:
         )
 
 
-def _render_kwargs(render_cfg: Mapping) -> dict:
+def render_kwargs(render_cfg: Mapping) -> dict:
     """``render()`` keyword arguments: :class:`RenderSettings` from the ``render`` group (shared with
     ``lfnet-synth``) plus ``settings`` overrides, the backend and the device."""
     from lfnet.scene import build_settings
@@ -247,7 +247,7 @@ def _generate_family(cfg: Mapping, family: str, out: Path, bar_factory) -> dict:
     todo = [p for p in mine if p.name not in done]
     write_json_atomic(mpath, manifest)  # from the start, the folder says what it is and that it is incomplete
     subjects = SubjectCache(cfg[family], cfg["volumes"], cfg["render"].get("device"), cfg.get("volume_cache", 32))
-    job = _Job(cfg, family, root, ccfg, pools, subjects, _render_kwargs(cfg["render"]))
+    job = _Job(cfg, family, root, ccfg, pools, subjects, render_kwargs(cfg["render"]))
     stats = job.stats
     t_start = time.perf_counter()
     total = sum(p.count for p in mine)
