@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
 import numpy as np
 import pytest
 import torch

@@ -21,6 +21,7 @@ from lfnet.models.edsr import AngularEDSR, EDSRBody, StackedEDSR
 from lfnet.models.identity import Identity
 from lfnet.models.io import load_network
 from lfnet.models.ours import GeometryAwareEDSR
+from lfnet.models.prepare import use_channels_last, zero_last_conv
 
 __all__ = [
     "C3D",
@@ -38,4 +39,6 @@ __all__ = [
     "conv3d",
     "load_network",
     "make_activation",
+    "use_channels_last",
+    "zero_last_conv",
 ]

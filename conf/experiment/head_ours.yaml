@@ -1,0 +1,28 @@
+# @package _global_
+# Our GeometryAwareEDSR (the warp's geometry as input, exact reference view) on the head family.
+# Sized for the `small` data set (lfnet-generate preset=small out=data/small: 300 training light fields of
+# 8x8x64²) on a CPU: ~2.4 steps/s on 2 cores (docs/benchmarks.md); 9 epochs of 150 steps, each followed
+# by 50 validation light fields, take ~12 min.
+#   lfnet-train experiment=head_ours
+# For paper scale on a GPU see heart_angular_edsr.yaml.
+defaults:
+  - override /model: ours
+
+data:
+  root: data/small/head
+  heuristic: two_layer
+  patch_size: 32              # 64² views: four 32² patches per light field per epoch
+  patches_per_lf: 4
+  batch_size: 2               # light fields per step (8 patches)
+
+model:
+  scheduler_interval: step
+  scheduler:
+    T_0: 450                  # a warm restart every 3 epochs (450 steps)
+    T_mult: 1
+
+trainer:
+  max_epochs: 9
+  max_time: "00:00:15:00"     # a hard stop after 15 minutes (last.ckpt is written at each epoch end)
+  limit_val_batches: 25       # 25 full light fields per validation split
+  log_every_n_steps: 10

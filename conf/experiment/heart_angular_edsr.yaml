@@ -1,0 +1,31 @@
+# @package _global_
+# The paper's network (AngularEDSR 4x8, ELU) on the heart family: few volumes, fixed TFs (the paper's good case).
+# Sized for the `small` data set (lfnet-generate preset=small out=data/small: 300 training light fields of
+# 8x8x64²) on a CPU: ~3.0 steps/s on 2 cores (docs/benchmarks.md); 12 epochs of 150 steps, each followed
+# by 50 validation light fields, take ~14 min.
+#   lfnet-train experiment=heart_angular_edsr
+# Paper scale (preset=paper_heart, 512² views, four 128² patches per light field) on a GPU:
+#   lfnet-train experiment=heart_angular_edsr trainer=gpu data.root=data/paper_heart/heart data.patch_size=128
+#     data.batch_size=8 data.num_workers=8 trainer.max_time=null trainer.max_epochs=150
+#     trainer.limit_val_batches=null model.scheduler_interval=epoch model.scheduler.T_0=10 model.scheduler.T_mult=2
+defaults:
+  - override /model: angular_edsr
+
+data:
+  root: data/small/heart
+  heuristic: two_layer
+  patch_size: 32              # 64² views: four 32² patches per light field per epoch
+  patches_per_lf: 4
+  batch_size: 2               # light fields per step (8 patches)
+
+model:
+  scheduler_interval: step
+  scheduler:
+    T_0: 450                  # a warm restart every 3 epochs (450 steps)
+    T_mult: 1
+
+trainer:
+  max_epochs: 12
+  max_time: "00:00:15:00"     # a hard stop after 15 minutes (last.ckpt is written at each epoch end)
+  limit_val_batches: 25       # 25 full light fields per validation split
+  log_every_n_steps: 10
