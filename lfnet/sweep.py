@@ -1,0 +1,395 @@
+"""The speed/accuracy trade: wall time and PSNR/SSIM of synthesis configurations against the exact light field.
+
+Every point varies what users trade — samples per ray (the step), the early-termination threshold, empty-space
+skipping, the depth heuristic, warp refinement, the CNN size, the sampling dtype, the image size — one at a time
+around a base configuration (``axes``), plus any ``extra`` combinations, plus ray-casting every view (``raycast``,
+the alternative to synthesis). Each point is timed end to end (``lfnet.pipeline.synthesise``; median of at least
+``repeats`` calls after a warm-up, more for fast points until they add up to ``min_time_s``) and scored against
+the *exact* light field of each scene: every view ray-cast with ``exact`` settings (fine step, no early
+termination) at the point's image size. Scores exclude the reference view (DESIGN §4) and are means over scenes.
+Points at another image size than the base are scored against the exact light field at *their* size, so they are
+left out of the Pareto front and the recommendation (``comparable`` false).
+
+Honesty: a CNN point without a checkpoint is an *untrained* network, so only its time is meaningful; its PSNR and
+SSIM are reported as n/a (``None``). CNN points are timed on the first scene only (a CNN's cost does not depend on
+the content).
+
+The Pareto front: points not dominated in (lower time, higher PSNR). The recommended default: among the synthesis
+points, the fastest one within ``rule_db`` dB of the best synthesis PSNR (the rule is written into the output).
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import statistics
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import torch
+
+from lfnet.metrics import lightfield_scores
+from lfnet.pipeline import TIMING_KEYS, synthesise
+from lfnet.render import RenderSettings, render
+from lfnet.scene import build_camera, build_tf, build_volume
+
+__all__ = ["expand_points", "pareto_front", "recommend", "run_sweep", "sweep_table"]
+
+AXES = (
+    "step_voxels",
+    "early_termination",
+    "empty_space_skipping",
+    "heuristic",
+    "refine_steps",
+    "cnn",
+    "dtype",
+    "size",
+    "backend",
+)
+
+
+def _label(axis: str, value) -> str:
+    """A short human label of one axis value."""
+    if axis == "step_voxels":
+        return f"step {value:g} vox"
+    if axis == "early_termination":
+        return f"ET {'off' if value is None else value}"
+    if axis == "empty_space_skipping":
+        return f"ESS {'on' if value else 'off'}"
+    if axis == "refine_steps":
+        return f"refine {value}"
+    if axis == "cnn":
+        return f"CNN {value}"
+    if axis == "size":
+        return f"{value}²"
+    if axis == "backend":
+        return f"{value} backend"
+    return str(value)
+
+
+def expand_points(cfg: Mapping) -> list[dict]:
+    """The sweep's points: the base, one-at-a-time variations (``axes``), ``extra`` deltas, ``raycast`` steps.
+
+    Every point is ``{"family": "synthesis"|"raycast", "label", "axis", **the full configuration}``; values equal
+    to the base's are skipped.
+
+    >>> pts = expand_points({"base": {"step_voxels": 0.5, "heuristic": "two_layer"}, "axes": {"step_voxels": [0.5, 1]}})
+    >>> [p["label"] for p in pts]
+    ['base', 'step 1 vox']
+    """
+    base = {
+        "step_voxels": 0.5,
+        "early_termination": 0.99,
+        "empty_space_skipping": True,
+        "heuristic": "two_layer",
+        "refine_steps": 0,
+        "cnn": "none",
+        "dtype": "float32",
+        "size": 64,
+        "backend": "auto",
+        **dict(cfg.get("base") or {}),
+    }
+    points = [{"family": "synthesis", "label": "base", "axis": "base", **base}]
+    for axis, values in dict(cfg.get("axes") or {}).items():
+        if axis not in AXES:
+            raise ValueError(f"unknown sweep axis {axis!r}; known: {', '.join(AXES)}")
+        for v in values:
+            if v != base[axis]:
+                points.append({"family": "synthesis", "label": _label(axis, v), "axis": axis, **base, axis: v})
+    for delta in cfg.get("extra") or []:
+        delta = dict(delta)
+        bad = set(delta) - set(AXES)
+        if bad:
+            raise ValueError(f"unknown keys {sorted(bad)} in sweep.extra; known: {', '.join(AXES)}")
+        label = ", ".join(_label(k, v) for k, v in delta.items())
+        points.append({"family": "synthesis", "label": label, "axis": "extra", **base, **delta})
+    for sv in (cfg.get("raycast") or {}).get("step_voxels", []):
+        points.append(
+            {
+                "family": "raycast",
+                "label": f"ray-cast all, step {sv:g} vox",
+                "axis": "raycast",
+                **base,
+                "step_voxels": sv,
+                "heuristic": None,
+                "refine_steps": None,
+                "cnn": None,
+            }
+        )
+    for p in points:  # scores at another image size are against another exact light field
+        p["comparable"] = p["size"] == base["size"]
+    return points
+
+
+def pareto_front(points: list[dict]) -> list[int]:
+    """Indices of the points not dominated in (time lower, PSNR higher); points without a PSNR, and points at
+    another image size than the base (``comparable`` false), are left out."""
+    scored = [
+        (i, p["time_ms"], p["psnr"])
+        for i, p in enumerate(points)
+        if p.get("psnr") is not None and p.get("comparable", True)
+    ]
+    front = []
+    for i, t, q in scored:
+        dominated = any(t2 <= t and q2 >= q and (t2 < t or q2 > q) for j, t2, q2 in scored if j != i)
+        if not dominated:
+            front.append(i)
+    return sorted(front, key=lambda i: points[i]["time_ms"])
+
+
+def recommend(points: list[dict], rule_db: float = 0.5) -> dict:
+    """The fastest synthesis point within ``rule_db`` dB of the best synthesis PSNR."""
+    synth = [
+        (i, p)
+        for i, p in enumerate(points)
+        if p["family"] == "synthesis" and p.get("psnr") is not None and p.get("comparable", True)
+    ]
+    rule = (
+        f"the fastest synthesis configuration within {rule_db:g} dB of the best synthesis PSNR (at the base image size)"
+    )
+    if not synth:
+        return {"rule": rule, "index": None, "reason": "no synthesis point has a PSNR"}
+    best = max(p["psnr"] for _, p in synth)
+    i, p = min(((i, p) for i, p in synth if p["psnr"] >= best - rule_db), key=lambda ip: ip[1]["time_ms"])
+    faster_better = [
+        q["label"]
+        for q in points
+        if q["family"] == "raycast"
+        and q.get("psnr") is not None
+        and q.get("comparable", True)
+        and q["time_ms"] <= p["time_ms"]
+        and q["psnr"] >= p["psnr"]
+    ]
+    return {
+        "rule": rule,
+        "index": i,
+        "label": p["label"],
+        "best_psnr": best,
+        "psnr": p["psnr"],
+        "time_ms": p["time_ms"],
+        "config": {k: p[k] for k in AXES},
+        "raycast_points_faster_and_better": faster_better,
+    }
+
+
+def _settings(p: Mapping, unit: float) -> RenderSettings:
+    return RenderSettings(
+        step=float(p["step_voxels"]) * unit,
+        early_termination=p["early_termination"],
+        empty_space_skipping=bool(p["empty_space_skipping"]),
+        dtype=str(p["dtype"]),
+    )
+
+
+def _repeats(first_ms: float, repeats: int, min_time_s: float, cap: int = 50) -> int:
+    """At least ``repeats`` calls, more for fast calls so the timed calls add up to ``min_time_s``.
+
+    >>> _repeats(10.0, 3, 0.5), _repeats(1000.0, 3, 0.5)
+    (50, 3)
+    """
+    return max(1, int(repeats), min(cap, int(1e3 * min_time_s / max(first_ms, 1e-6)) + 1))
+
+
+def _time_call(fn, repeats: int, min_time_s: float = 0.0) -> tuple[float, int, list, object]:
+    """Median wall ms of ``fn()`` after a warm-up call, the number of timed calls, the results' stage timings
+    (``res.timings`` where present) and the last result."""
+    t0 = time.perf_counter()
+    res = fn()
+    n = _repeats(1e3 * (time.perf_counter() - t0), repeats, min_time_s)
+    walls, stages = [], []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        res = fn()
+        walls.append(1e3 * (time.perf_counter() - t0))
+        stages.append(getattr(res, "timings", {}))
+    return statistics.median(walls), n, stages, res
+
+
+def _mean(xs):
+    xs = [x for x in xs if x is not None]
+    return sum(xs) / len(xs) if xs else None
+
+
+def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
+    """Run the sweep described by ``cfg`` (``conf/speed_accuracy/default.yaml``) and write ``sweep.json``, ``sweep.csv``
+    and ``figures/speed_accuracy.png`` to ``out``.
+
+    Returns:
+        The content of ``sweep.json``.
+    """
+    import hydra.utils
+
+    from lfnet.eval_outputs import run_info, write_csv
+    from lfnet.report_figures import speed_accuracy_plot
+
+    out = Path(str(out if out is not None else cfg["out"])).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    device = torch.device(str(device or cfg.get("device") or "cpu"))
+    points = expand_points(cfg)
+    repeats, cnn_repeats = int(cfg.get("repeats", 5)), int(cfg.get("cnn_repeats", 1))
+    raycast_repeats, min_time = int(cfg.get("raycast_repeats", 1)), float(cfg.get("min_time_s", 0.0))
+    cam_cfg = dict(cfg.get("camera") or {})
+    ckpts = dict(cfg.get("checkpoints") or {})
+    t_start = time.perf_counter()
+    scenes = []
+    for s in cfg["scenes"]:
+        vol = build_volume(s["volume"]).to(device)
+        scenes.append(
+            {
+                "name": s["name"],
+                "volume": vol,
+                "tf": build_tf(s.get("tf") or {}, vol),
+                "camera": {**cam_cfg, **dict(s.get("camera") or {})},
+            }
+        )
+    exact_cfg = {**points[0], **dict(cfg.get("exact") or {})}
+    exact: dict = {}
+
+    def truth(k: int, size: int) -> torch.Tensor:
+        if (k, size) not in exact:
+            sc = scenes[k]
+            cam = build_camera({**sc["camera"], "width": size, "height": size})
+            log(f"  exact light field: {sc['name']} at {size}² ...")
+            st = _settings(exact_cfg, sc["volume"].unit_distance)
+            exact[(k, size)] = render(
+                sc["volume"], sc["tf"], cam, views="all", heuristics=(), settings=st, device=device
+            ).rgb.cpu()
+        return exact[(k, size)]
+
+    models: dict = {}
+    for n, p in enumerate(points):
+        log(f"[{n + 1}/{len(points)}] {p['label']}")
+        cnn = p.get("cnn") or "none"
+        model, trained = None, False
+        if cnn != "none":
+            if cnn not in models:
+                grid = (int(cam_cfg.get("rows", 8)), int(cam_cfg.get("cols", 8)))
+                if cnn in ckpts:
+                    from lfnet.models import load_network
+
+                    models[cnn] = (load_network(str(ckpts[cnn]), map_location=device).eval(), True)
+                else:
+                    node = (cfg.get("cnns") or {}).get(cnn)
+                    if node is None:
+                        raise ValueError(f"unknown CNN size {cnn!r}; define it under sweep.cnns or sweep.checkpoints")
+                    models[cnn] = (hydra.utils.instantiate({**dict(node), "grid": list(grid)}).to(device).eval(), False)
+            model, trained = models[cnn]
+        per_scene = []
+        for k, sc in enumerate(scenes):
+            if cnn != "none" and not trained and k > 0:
+                break  # an untrained CNN: time only, on the first scene
+            size = int(p["size"])
+            cam = build_camera({**sc["camera"], "width": size, "height": size})
+            st = _settings(p, sc["volume"].unit_distance)
+            if p["family"] == "raycast":
+                fn = functools.partial(
+                    render, sc["volume"], sc["tf"], cam, views="all", heuristics=(), settings=st, device=device
+                )
+                wall, n_timed, _, res = _time_call(fn, raycast_repeats)
+                lf, stages = res.rgb.cpu(), {"full_render": wall}
+            else:
+                fn = functools.partial(
+                    synthesise,
+                    sc["volume"],
+                    sc["tf"],
+                    cam,
+                    p["heuristic"],
+                    model,
+                    settings=st,
+                    refine_steps=int(p["refine_steps"]),
+                    device=device,
+                    render_backend=str(p.get("backend") or "auto"),
+                )
+                with torch.no_grad():
+                    wall, n_timed, st_list, res = _time_call(
+                        fn, cnn_repeats if model is not None else repeats, 0.0 if model is not None else min_time
+                    )
+                stages = {k: statistics.median(t[k] for t in st_list) for k in TIMING_KEYS}
+                lf = res.lightfield.cpu()
+            row = {
+                "scene": sc["name"],
+                "time_ms": wall,
+                "timed_calls": n_timed,
+                "stages_ms": stages,
+                "psnr": None,
+                "ssim": None,
+            }
+            if model is None or trained:
+                s = lightfield_scores(lf, truth(k, size), cam.reference_view)
+                row.update(psnr=s["psnr"]["mean"], ssim=s["ssim"]["mean"])
+            per_scene.append(row)
+        p["scenes"] = per_scene
+        p["time_ms"] = _mean([r["time_ms"] for r in per_scene])
+        p["psnr"], p["ssim"] = _mean([r["psnr"] for r in per_scene]), _mean([r["ssim"] for r in per_scene])
+        p["note"] = (
+            "untrained CNN: time only, PSNR n/a"
+            if model is not None and not trained
+            else ("" if p["comparable"] else f"scored against the exact light field at {p['size']}²: not comparable")
+        )
+        psnr = "n/a" if p["psnr"] is None else f"{p['psnr']:.2f} dB"
+        log(f"    {p['time_ms']:.1f} ms, PSNR {psnr}")
+    front = pareto_front(points)
+    for i, p in enumerate(points):
+        p["pareto"] = i in front
+    rec = recommend(points, float(cfg.get("rule_db", 0.5)))
+    for i, p in enumerate(points):
+        p["recommended"] = i == rec.get("index")
+    result = {
+        "command": "lfnet-eval sweep",
+        **{"environment": run_info(device)},
+        "points": points,
+        "pareto_front": front,
+        "recommendation": rec,
+        "wall_s": time.perf_counter() - t_start,
+        "scenes": [
+            {
+                "name": s["name"],
+                "volume": s["volume"].name,
+                "shape": list(s["volume"].shape),
+                "tf": s["tf"].name,
+                "camera": s["camera"],
+            }
+            for s in scenes
+        ],
+        "exact": {k: exact_cfg[k] for k in ("step_voxels", "early_termination", "empty_space_skipping", "dtype")},
+        "repeats": repeats,
+        "cnn_repeats": cnn_repeats,
+        "raycast_repeats": raycast_repeats,
+        "min_time_s": min_time,
+        "config": _plain(cfg),
+    }
+    (out / "sweep.json").write_text(json.dumps(result, indent=2, default=str))
+    cols = ["label", "family", "axis", *AXES, "time_ms", "psnr", "ssim", "comparable", "pareto", "recommended", "note"]
+    write_csv(out / "sweep.csv", points, cols)
+    speed_accuracy_plot(result, out / "figures" / "speed_accuracy.png")
+    log(sweep_table(result))
+    log(f"recommended default ({rec['rule']}): {rec.get('label')}")
+    log(f"sweep took {result['wall_s']:.0f} s; wrote {out}")
+    return result
+
+
+def _plain(cfg):
+    try:
+        from omegaconf import OmegaConf
+
+        return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    except ImportError:  # pragma: no cover
+        return dict(cfg)
+
+
+def sweep_table(result: Mapping) -> str:
+    """A markdown table of the sweep's points (time, PSNR, SSIM, Pareto, recommended)."""
+    lines = [
+        "| configuration | family | time (ms) | PSNR (dB) | SSIM | Pareto | note |",
+        "|---|---|---:|---:|---:|:-:|---|",
+    ]
+    for p in sorted(result["points"], key=lambda p: p["time_ms"]):
+        psnr = "n/a" if p["psnr"] is None else f"{p['psnr']:.2f}"
+        ssim = "n/a" if p["ssim"] is None else f"{p['ssim']:.4f}"
+        star = " **(recommended)**" if p.get("recommended") else ""
+        lines.append(
+            f"| {p['label']}{star} | {p['family']} | {p['time_ms']:.1f} | {psnr} | {ssim} | "
+            f"{'●' if p.get('pareto') else ''} | {p.get('note', '')} |"
+        )
+    return "\n".join(lines)
