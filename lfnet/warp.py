@@ -73,66 +73,115 @@ def _tall(coords: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return c[..., 0], c[..., 1]
 
 
-@numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
-def _bilinear_weights(sx, sy, W, H):  # pragma: no cover - compiled
-    x0 = min(np.int32(sx), W - 2)
-    y0 = min(np.int32(sy), H - 2)
-    fx = sx - np.float32(x0)
-    fy = sy - np.float32(y0)
-    return x0, y0, fx, fy
+_FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}  # no nnan/ninf: inputs are finite by contract
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
-def _warp_kernel(ref_hwc, disp, shifts, refine_steps, out):  # pragma: no cover - compiled
-    """ref_hwc [B, H, W, C] float32, disp [B, H, W], shifts [V, 2] → out [B, V, C, H, W]; H, W ≥ 2."""
-    B, H, W, C = ref_hwc.shape
+@numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def _gather_rows(ref_b, out_bv, y, idx, fxs, fys, W):  # pragma: no cover - compiled
+    """Pass 2: bilinear gathers of every channel of one output row from precomputed indices/fractions."""
+    for c in range(ref_b.shape[0]):
+        r = ref_b[c]
+        o = out_bv[c, y]
+        for x in range(W):
+            i = idx[x]
+            top = r[i] + (r[i + 1] - r[i]) * fxs[x]
+            bot = r[i + W] + (r[i + W + 1] - r[i + W]) * fxs[x]
+            o[x] = top + (bot - top) * fys[x]
+
+
+@numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
+def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - compiled
+    """ref [B, C, H·W] float32, disp [B, H, W], shifts [V, 2] → out [B, V, C, H, W]; H, W ≥ 2.
+
+    One job per output row: pass 1 turns every pixel's shifted position into a flat index and two
+    fractions (per-thread scratch rows ``buf_i``, ``buf_f``), pass 2 gathers each channel from them. Splitting
+    the passes keeps both inner loops short and branch-free: ~1.5× faster than one fused loop here.
+    """
+    B = ref.shape[0]
+    H, W = disp.shape[1], disp.shape[2]
     V = shifts.shape[0]
-    one = np.float32(1.0)
     zero = np.float32(0.0)
     wmax = np.float32(W - 1)
     hmax = np.float32(H - 1)
     for job in numba.prange(B * V * H):
+        tid = numba.get_thread_id()
+        idx, fxs, fys = buf_i[tid], buf_f[tid, 0], buf_f[tid, 1]
         b = job // (V * H)
-        rem = job - b * V * H
-        v = rem // H
-        y = rem - v * H
-        dc = shifts[v, 0]
-        dr = shifts[v, 1]
+        v = (job - b * V * H) // H
+        y = job - b * V * H - v * H
+        dc, dr = shifts[v, 0], shifts[v, 1]
         yf = np.float32(y)
+        drow = disp[b, y]
+        for x in range(W):
+            dd = drow[x]
+            sx = min(max(np.float32(x) + dd * dc, zero), wmax)
+            sy = min(max(yf + dd * dr, zero), hmax)
+            x0 = min(np.int32(sx), W - 2)
+            y0 = min(np.int32(sy), H - 2)
+            fxs[x] = sx - np.float32(x0)
+            fys[x] = sy - np.float32(y0)
+            idx[x] = y0 * W + x0
+        _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
+
+
+@numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
+def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  # pragma: no cover - compiled
+    """As :func:`_warp_kernel`, with ``refine_steps`` fixed-point iterations ``x_ref = x + d(x_ref)·Δ``."""
+    B = ref.shape[0]
+    H, W = disp.shape[1], disp.shape[2]
+    V = shifts.shape[0]
+    zero = np.float32(0.0)
+    wmax = np.float32(W - 1)
+    hmax = np.float32(H - 1)
+    for job in numba.prange(B * V * H):
+        tid = numba.get_thread_id()
+        idx, fxs, fys = buf_i[tid], buf_f[tid, 0], buf_f[tid, 1]
+        b = job // (V * H)
+        v = (job - b * V * H) // H
+        y = job - b * V * H - v * H
+        dc, dr = shifts[v, 0], shifts[v, 1]
+        yf = np.float32(y)
+        dmap = disp[b]
         for x in range(W):
             xf = np.float32(x)
-            dd = disp[b, y, x]
+            dd = dmap[y, x]
             sx = min(max(xf + dd * dc, zero), wmax)
             sy = min(max(yf + dd * dr, zero), hmax)
             for _ in range(refine_steps):  # read the disparity where the estimate lands, again
-                x0, y0, fx, fy = _bilinear_weights(sx, sy, W, H)
-                dd = (disp[b, y0, x0] * (one - fx) + disp[b, y0, x0 + 1] * fx) * (one - fy) + (
-                    disp[b, y0 + 1, x0] * (one - fx) + disp[b, y0 + 1, x0 + 1] * fx
-                ) * fy
+                x0 = min(np.int32(sx), W - 2)
+                y0 = min(np.int32(sy), H - 2)
+                fx = sx - np.float32(x0)
+                fy = sy - np.float32(y0)
+                top = dmap[y0, x0] + (dmap[y0, x0 + 1] - dmap[y0, x0]) * fx
+                bot = dmap[y0 + 1, x0] + (dmap[y0 + 1, x0 + 1] - dmap[y0 + 1, x0]) * fx
+                dd = top + (bot - top) * fy
                 sx = min(max(xf + dd * dc, zero), wmax)
                 sy = min(max(yf + dd * dr, zero), hmax)
-            x0, y0, fx, fy = _bilinear_weights(sx, sy, W, H)
-            w00 = (one - fx) * (one - fy)
-            w01 = fx * (one - fy)
-            w10 = (one - fx) * fy
-            w11 = fx * fy
-            for c in range(C):
-                out[b, v, c, y, x] = (
-                    ref_hwc[b, y0, x0, c] * w00
-                    + ref_hwc[b, y0, x0 + 1, c] * w01
-                    + ref_hwc[b, y0 + 1, x0, c] * w10
-                    + ref_hwc[b, y0 + 1, x0 + 1, c] * w11
-                )
+            x0 = min(np.int32(sx), W - 2)
+            y0 = min(np.int32(sy), H - 2)
+            fxs[x] = sx - np.float32(x0)
+            fys[x] = sy - np.float32(y0)
+            idx[x] = y0 * W + x0
+        _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
 
 
 def _warp_numba(ref, disparity, shifts, refine_steps, out=None):
     B, C, H, W = ref.shape
     V = shifts.shape[0]
-    ref_hwc = np.ascontiguousarray(ref.detach().permute(0, 2, 3, 1).numpy(), dtype=np.float32)
+    planar = np.ascontiguousarray(ref.detach().reshape(B, C, H * W).numpy(), dtype=np.float32)
     disp = np.ascontiguousarray(disparity.detach()[:, 0].numpy(), dtype=np.float32)
     if out is None:
         out = torch.empty(B, V, C, H, W, dtype=torch.float32)
-    _warp_kernel(ref_hwc, disp, shifts.numpy().astype(np.float32), int(refine_steps), out.numpy())
+    elif out.shape != (B, V, C, H, W) or out.dtype != torch.float32 or not out.is_contiguous():
+        raise ValueError(f"out must be a contiguous float32 tensor of shape {(B, V, C, H, W)}; got {tuple(out.shape)}")
+    n = numba.get_num_threads()
+    buf_i = np.empty((n, W), np.int32)
+    buf_f = np.empty((n, 2, W), np.float32)
+    table = shifts.numpy().astype(np.float32)
+    if refine_steps:
+        _warp_kernel_refined(planar, disp, table, int(refine_steps), out.numpy(), buf_i, buf_f)
+    else:
+        _warp_kernel(planar, disp, table, out.numpy(), buf_i, buf_f)
     return out if ref.dtype == torch.float32 else out.to(ref.dtype)
 
 

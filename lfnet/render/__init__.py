@@ -127,7 +127,7 @@ def render(
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgba_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, track_depth=bool(hs))
+        rgba_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, heuristics=hs)
         rgba = torch.from_numpy(rgba_np).to(torch.float64)
         eye = torch.from_numpy(depth_np)
         samples = float(samples_np.mean())

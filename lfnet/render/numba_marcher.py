@@ -85,7 +85,7 @@ def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
     vol, lut, grad, empty_dist, brick, use_ess,
-    step, term, fh_alpha, thr, low, high, track_depth,
+    step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light,
     out_rgba, out_depth, out_samples,
 ):  # fmt: skip
@@ -195,23 +195,25 @@ def _march_kernel(
                     cg += w * sg
                     cb += w * sb
                     acc += w
-                    if track_depth:  # the heuristics: a few comparisons per sample
-                        if z_first == math.inf and a > fh_alpha:
+                    if want:  # the requested heuristics: a few comparisons per sample
+                        if want & 1 and z_first == math.inf and a > fh_alpha:
                             z_first = z
-                        if z_thr == math.inf and acc >= thr:
+                        if want & 2 and z_thr == math.inf and acc >= thr:
                             z_thr = z
-                        if z_low == math.inf and acc >= low:
-                            z_low = z
-                        if z_high == math.inf and acc >= high:
-                            z_high = z
-                        if a > a_peak:
+                        if want & 4:
+                            if z_low == math.inf and acc >= low:
+                                z_low = z
+                            if z_high == math.inf and acc >= high:
+                                z_high = z
+                        if want & 8 and a > a_peak:
                             a_peak = a
                             z_peak = z
-                        if w > w_max:
+                        if want & 16 and w > w_max:
                             w_max = w
                             z_grad = z
-                        sw += w
-                        swz += w * z
+                        if want & 32:
+                            sw += w
+                            swz += w * z
                     if acc >= term:
                         break
                 k += 1
@@ -241,9 +243,9 @@ def march_numba(
     camera: LightFieldCamera,
     views: list[int],
     settings: RenderSettings,
-    track_depth: bool = True,
+    heuristics=_NAMES,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """March every pixel of ``views`` (``track_depth=False`` skips the heuristics: colour only).
+    """March every pixel of ``views``, tracking only the requested ``heuristics`` (others stay +inf).
 
     Returns:
         ``(rgba [N, 4], eye_depth [6, N], samples [N])`` with ``N = len(views)·H·W`` rays in view-major order;
@@ -277,7 +279,7 @@ def march_numba(
             inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
             inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick), bool(settings.empty_space_skipping),
             float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
-            float(settings.threshold), float(lo), float(hi), bool(track_depth),
+            float(settings.threshold), float(lo), float(hi), sum(1 << _NAMES.index(h) for h in set(heuristics)),
             shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular), float(sh.shininess),
             headlight, light,
             out_rgba, out_depth, out_samples,
