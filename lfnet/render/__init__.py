@@ -127,29 +127,23 @@ def render(
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgba_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, heuristics=hs)
-        rgba = torch.from_numpy(rgba_np).to(torch.float64)
-        eye = torch.from_numpy(depth_np)
+        rgb_np, alpha_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, heuristics=hs)
+        rgb, alpha, eye = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np), torch.from_numpy(depth_np)
         samples = float(samples_np.mean())
     else:
         from .torch_marcher import march_torch
 
-        rgba, eye = march_torch(inputs, camera, idx, settings, device=device)
+        rgb, alpha, eye = march_torch(inputs, camera, idx, settings, device=device)
     _sync(device)
     t_march = time.perf_counter()
 
     V, H, W = len(idx), camera.height, camera.width
-    bg = torch.as_tensor(settings.background, dtype=rgba.dtype, device=rgba.device)
-    acc = rgba[:, 3:4]
-    rgb = (rgba[:, :3] + (1.0 - acc) * bg).clamp(0.0, 1.0)
-    rgb = rgb.to(torch.float32).reshape(V, H, W, 3).permute(0, 3, 1, 2).contiguous()
-    alpha = acc.to(torch.float32).reshape(V, 1, H, W)
-    # the expected depth needs enough opacity to mean anything
-    eye[5] = torch.where(acc[:, 0] >= settings.expected_min_alpha, eye[5], torch.full_like(eye[5], np.inf))
     depth: dict[str, torch.Tensor] = {}
     eye_out: dict[str, torch.Tensor] = {}
     for h in hs:
         z = eye[HEURISTICS.index(h)].to(torch.float64)
+        if h == "expected":  # the expected depth needs enough opacity to mean anything
+            z = torch.where(alpha.reshape(-1).to(z.device) >= settings.expected_min_alpha, z, np.inf)
         unmet = torch.isinf(z)
         zb = camera.eye_to_zbuffer(torch.where(unmet, torch.full_like(z, camera.far), z))
         zb = torch.where(unmet, torch.ones_like(zb), zb)

@@ -86,8 +86,8 @@ def _march_kernel(
     vis_min, vis_max, box_min, vpw,
     vol, lut, grad, empty_dist, brick, use_ess,
     step, term, fh_alpha, thr, low, high, want,
-    shade, ka, kd, ks, shin, headlight, light,
-    out_rgba, out_depth, out_samples,
+    shade, ka, kd, ks, shin, headlight, light, bg,
+    out_rgb, out_alpha, out_depth, out_samples,
 ):  # fmt: skip
     V = origins.shape[0]
     D, H, W = vol.shape
@@ -217,10 +217,12 @@ def _march_kernel(
                     if acc >= term:
                         break
                 k += 1
-        out_rgba[r, 0] = cr
-        out_rgba[r, 1] = cg
-        out_rgba[r, 2] = cb
-        out_rgba[r, 3] = acc
+        # composite over the background, written straight into the [V, 3, H·W] image layout
+        rest = 1.0 - acc
+        out_rgb[v, 0, p] = min(max(cr + rest * bg[0], 0.0), 1.0)
+        out_rgb[v, 1, p] = min(max(cg + rest * bg[1], 0.0), 1.0)
+        out_rgb[v, 2, p] = min(max(cb + rest * bg[2], 0.0), 1.0)
+        out_alpha[v, p] = acc
         out_depth[_FIRST, r] = z_first
         out_depth[_THRESH, r] = z_thr
         out_depth[_TWO, r] = z_high if z_high < math.inf else z_low
@@ -244,12 +246,12 @@ def march_numba(
     views: list[int],
     settings: RenderSettings,
     heuristics=_NAMES,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """March every pixel of ``views``, tracking only the requested ``heuristics`` (others stay +inf).
 
     Returns:
-        ``(rgba [N, 4], eye_depth [6, N], samples [N])`` with ``N = len(views)·H·W`` rays in view-major order;
-        colour is *not* yet composited over the background; eye depth is +inf where a heuristic is unmet.
+        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N] float64,
+        samples [N])`` with ``N = V·H·W`` rays in view-major order; eye depth is +inf where a heuristic is unmet.
     """
     H, W = camera.height, camera.width
     n = len(views) * H * W
@@ -264,7 +266,8 @@ def march_numba(
         light = np.asarray(shading.light, dtype=np.float64)
         light = light / np.linalg.norm(light)
         headlight = False
-    out_rgba = np.empty((n, 4), np.float32)
+    out_rgb = np.empty((len(views), 3, H * W), np.float32)
+    out_alpha = np.empty((len(views), H * W), np.float32)
     out_depth = np.empty((6, n), np.float64)
     out_samples = np.empty(n, np.int32)
     lo, hi = settings.two_layer
@@ -277,13 +280,15 @@ def march_numba(
             float(z_start), float(camera.far),
             inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
             inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
-            inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick), bool(settings.empty_space_skipping),
+            inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
+            bool(settings.empty_space_skipping),
             float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
             float(settings.threshold), float(lo), float(hi), sum(1 << _NAMES.index(h) for h in set(heuristics)),
             shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular), float(sh.shininess),
-            headlight, light,
-            out_rgba, out_depth, out_samples,
+            headlight, light, np.asarray(settings.background, dtype=np.float64),
+            out_rgb, out_alpha, out_depth, out_samples,
         )  # fmt: skip
     finally:
         numba.set_parallel_chunksize(old)
-    return out_rgba, out_depth, out_samples
+    V = len(views)
+    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), out_depth, out_samples

@@ -143,8 +143,31 @@ def _cached(volume: Volume, key, make):
     return cache[key]
 
 
+_PREPARED_KEEP = 8  # (TF, settings) combinations kept per volume
+
+
 def prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> MarchInputs:
-    """Build the shared marching inputs for one volume, TF and settings."""
+    """The shared marching inputs for one volume, TF and settings, cached on the volume.
+
+    Interactive use re-renders the same scene from new cameras: the TF table, occupancy grid and its distance
+    field are built once per (TF, settings) instead of per frame. TFs are immutable, so identity is a safe key
+    (the cache holds the TF, so its id cannot be reused while cached).
+    """
+    fields = ("step", "lut_size", "empty_space_skipping", "brick_size", "first_hit_eps", "shading")
+    key = ("prepared", id(tf), *(getattr(settings, f) for f in fields))
+    cache = volume.__dict__.setdefault("_render_cache", {})
+    if key in cache:
+        cache[key] = cache.pop(key)  # most recently used last
+        return cache[key][1]
+    inputs = _prepare(volume, tf, settings)
+    cache[key] = (tf, inputs)
+    prepared = [k for k in cache if isinstance(k, tuple) and k[0] == "prepared"]
+    for old in prepared[:-_PREPARED_KEEP]:
+        del cache[old]
+    return inputs
+
+
+def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> MarchInputs:
     data = volume.data.detach().to("cpu", torch.float32).contiguous()
     D, H, W = data.shape
     ez, ey, ex = volume.extent

@@ -60,12 +60,12 @@ def march_torch(
     views: list[int],
     settings: RenderSettings,
     device: torch.device | str = "cpu",
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """March every pixel of ``views``.
 
     Returns:
-        ``(rgba [N, 4], eye_depth [6, N])`` on ``device`` (float32, or float64 when ``settings.dtype`` is
-        float64); colour not yet composited over the background; eye depth +inf where a heuristic is unmet.
+        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N])`` on ``device``
+        (eye depth float32, or float64 when ``settings.dtype`` is float64; +inf where a heuristic is unmet).
     """
     device = torch.device(device)
     sdtype = _DTYPES[settings.dtype]
@@ -194,7 +194,12 @@ def march_torch(
                 idx, o, d, zpt, k_cur, k_last = (x[keep_rays] for x in (idx, o, d, zpt, k_cur, k_last))
                 acc, col, a_peak, w_max, sw, swz = (x[keep_rays] for x in (acc, col, a_peak, w_max, sw, swz))
                 depth = depth[:, keep_rays]
-    return out_rgba, out_depth
+    V, H, W = len(views), camera.height, camera.width
+    bg = torch.as_tensor(settings.background, dtype=cdtype, device=device)
+    acc = out_rgba[:, 3:4]
+    rgb = (out_rgba[:, :3] + (1.0 - acc) * bg).clamp(0.0, 1.0)
+    rgb = rgb.to(torch.float32).reshape(V, H, W, 3).permute(0, 3, 1, 2).contiguous()
+    return rgb, acc.to(torch.float32).reshape(V, 1, H, W), out_depth
 
 
 def _shade(c, gv, d, shading, light):
