@@ -28,7 +28,7 @@ from lfnet.render import HEURISTICS, RenderSettings, render
 from lfnet.scene import build_camera, build_settings, build_tf, build_volume
 from lfnet.warp import warp_light_field
 
-__all__ = ["benchmark_scene", "median_ms", "nominal_samples_per_ray", "plain_grid_sample_warp"]
+__all__ = ["benchmark_scene", "median_ms", "nominal_samples_per_ray", "paired_difference_ms", "plain_grid_sample_warp"]
 
 
 def median_ms(fn: Callable[[], object], repeats: int, device: torch.device | None = None) -> float:
@@ -47,6 +47,18 @@ def median_ms(fn: Callable[[], object], repeats: int, device: torch.device | Non
         sync()
         times.append(1e3 * (time.perf_counter() - t0))
     return statistics.median(times)
+
+
+def paired_difference_ms(
+    base: Callable[[], object], other: Callable[[], object], repeats: int, device: torch.device | None = None
+) -> float:
+    """Median over interleaved pairs of ``time(other) − time(base)`` in ms (after one warm-up of each)."""
+    base()
+    other()
+    diffs = []
+    for _ in range(max(3, repeats)):
+        diffs.append(median_ms(other, 1, device) - median_ms(base, 1, device))
+    return statistics.median(diffs)
 
 
 def nominal_samples_per_ray(volume, camera: LightFieldCamera, step: float, view: int | None = None) -> float:
@@ -144,8 +156,11 @@ def benchmark_scene(
         return render(volume, tf, camera, views="reference", heuristics=heuristics, settings=settings, device=device)
 
     log(f"[{volume.name}] reference view ...")
-    ms_ref_plain = median_ms(lambda: ref_render(()), repeats, device)  # colour only
-    heur_ms = {h: median_ms(lambda h=h: ref_render((h,)), repeats, device) for h in HEURISTICS}
+    # each heuristic's cost is inside the marching loop: time the colour-only render and the render with the
+    # heuristic in interleaved pairs and take the median of the differences (robust to a drifting machine)
+    ms_ref_plain = median_ms(lambda: ref_render(()), repeats, device)
+    heur_ms = {h: paired_difference_ms(lambda: ref_render(()), lambda h=h: ref_render((h,)), repeats, device)
+               for h in HEURISTICS}  # fmt: skip
     res = ref_render(("two_layer",))
     zb = res.depth["two_layer"]
     disp_ms = median_ms(lambda: zbuffer_to_disparity(zb, camera), repeats, device)
@@ -168,10 +183,9 @@ def benchmark_scene(
         max(1, repeats // 2), device,
     )  # fmt: skip
     full = render(volume, tf, camera, views="all", heuristics=(), settings=settings, device=device)
-    ms_ref = heur_ms["two_layer"]
     stages = {
         "render_reference": ms_ref_plain,
-        "depth_heuristic": max(0.0, ms_ref - ms_ref_plain),
+        "depth_heuristic": max(0.0, heur_ms["two_layer"]),
         "disparity": disp_ms,
         "warp": warp_ms,
         "cnn": cnn_ms,
@@ -184,7 +198,7 @@ def benchmark_scene(
     nominal = nominal_samples_per_ray(volume, camera, step)
     out.update(
         stages_ms=stages,
-        heuristics_ms={h: heur_ms[h] - ms_ref_plain for h in HEURISTICS},
+        heuristics_ms=heur_ms,
         pipeline_ms={k: statistics.median(t[k] for t in pipe) for k in pipe[0]},
         synthesis_ms=synth_ms,
         speedup_no_cnn=full_ms / synth_ms,

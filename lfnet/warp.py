@@ -89,6 +89,16 @@ def _gather_rows(ref_b, out_bv, y, idx, fxs, fys, W):  # pragma: no cover - comp
             o[x] = top + (bot - top) * fys[x]
 
 
+@numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def _store_sample(x, sx, sy, W, H, idx, fxs, fys):  # pragma: no cover - compiled
+    """Pass 1's output for pixel ``x``: the flat index of the top-left tap and the two bilinear fractions."""
+    x0 = min(np.int32(sx), W - 2)
+    y0 = min(np.int32(sy), H - 2)
+    fxs[x] = sx - np.float32(x0)
+    fys[x] = sy - np.float32(y0)
+    idx[x] = y0 * W + x0
+
+
 @numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
 def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - compiled
     """ref [B, C, H·W] float32, disp [B, H, W], shifts [V, 2] → out [B, V, C, H, W]; H, W ≥ 2.
@@ -116,11 +126,7 @@ def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - co
             dd = drow[x]
             sx = min(max(np.float32(x) + dd * dc, zero), wmax)
             sy = min(max(yf + dd * dr, zero), hmax)
-            x0 = min(np.int32(sx), W - 2)
-            y0 = min(np.int32(sy), H - 2)
-            fxs[x] = sx - np.float32(x0)
-            fys[x] = sy - np.float32(y0)
-            idx[x] = y0 * W + x0
+            _store_sample(x, sx, sy, W, H, idx, fxs, fys)
         _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
 
 
@@ -157,11 +163,7 @@ def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  #
                 dd = top + (bot - top) * fy
                 sx = min(max(xf + dd * dc, zero), wmax)
                 sy = min(max(yf + dd * dr, zero), hmax)
-            x0 = min(np.int32(sx), W - 2)
-            y0 = min(np.int32(sy), H - 2)
-            fxs[x] = sx - np.float32(x0)
-            fys[x] = sy - np.float32(y0)
-            idx[x] = y0 * W + x0
+            _store_sample(x, sx, sy, W, H, idx, fxs, fys)
         _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
 
 
