@@ -253,3 +253,12 @@ def test_unknown_heuristic_and_backend(random_volume, peaked_tf, small_camera):
         RenderSettings(step=-1.0)
     with pytest.raises(ValueError, match="view indices"):
         render(random_volume, peaked_tf, small_camera, views=[99])
+
+
+def test_numba_view_groups_within_a_memory_budget_leave_images_unchanged(random_volume, peaked_tf, small_camera):
+    kw = dict(heuristics=HEURISTICS, backend="numba")
+    whole = render(random_volume, peaked_tf, small_camera, **kw)
+    grouped = render(random_volume, peaked_tf, small_camera, memory_budget_mb=0.002, **kw)  # one view per group
+    torch.testing.assert_close(whole.rgb, grouped.rgb, atol=0, rtol=0)
+    for h in HEURISTICS:
+        torch.testing.assert_close(whole.depth[h], grouped.depth[h], atol=0, rtol=0)

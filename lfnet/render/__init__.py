@@ -128,7 +128,8 @@ def render(
         from .numba_marcher import march_numba
 
         rgb_np, alpha_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, heuristics=hs)
-        rgb, alpha, eye = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np), torch.from_numpy(depth_np)
+        rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
+        eye = torch.from_numpy(depth_np) if depth_np is not None else None
         samples = float(samples_np.mean())
     else:
         from .torch_marcher import march_torch

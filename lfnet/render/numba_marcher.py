@@ -223,12 +223,13 @@ def _march_kernel(
         out_rgb[v, 1, p] = min(max(cg + rest * bg[1], 0.0), 1.0)
         out_rgb[v, 2, p] = min(max(cb + rest * bg[2], 0.0), 1.0)
         out_alpha[v, p] = acc
-        out_depth[_FIRST, r] = z_first
-        out_depth[_THRESH, r] = z_thr
-        out_depth[_TWO, r] = z_high if z_high < math.inf else z_low
-        out_depth[_PEAK, r] = z_peak
-        out_depth[_GRAD, r] = z_grad
-        out_depth[_EXP, r] = swz / sw if sw > 0.0 else math.inf
+        if want:
+            out_depth[r, _FIRST] = z_first
+            out_depth[r, _THRESH] = z_thr
+            out_depth[r, _TWO] = z_high if z_high < math.inf else z_low
+            out_depth[r, _PEAK] = z_peak
+            out_depth[r, _GRAD] = z_grad
+            out_depth[r, _EXP] = swz / sw if sw > 0.0 else math.inf
         out_samples[r] = n_samples
 
 
@@ -250,8 +251,10 @@ def march_numba(
     """March every pixel of ``views``, tracking only the requested ``heuristics`` (others stay +inf).
 
     Returns:
-        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N] float64,
-        samples [N])`` with ``N = V·H·W`` rays in view-major order; eye depth is +inf where a heuristic is unmet.
+        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth, samples [N])`` with
+        ``N = V·H·W`` rays in view-major order. ``eye_depth`` is ``[6, N]`` float64 (a transposed view; +inf where
+        a heuristic is unmet or not requested), ``None`` when no heuristic is requested. Views are marched in
+        groups within ``settings.memory_budget_mb``.
     """
     H, W = camera.height, camera.width
     n = len(views) * H * W
@@ -266,29 +269,38 @@ def march_numba(
         light = np.asarray(shading.light, dtype=np.float64)
         light = light / np.linalg.norm(light)
         headlight = False
-    out_rgb = np.empty((len(views), 3, H * W), np.float32)
-    out_alpha = np.empty((len(views), H * W), np.float32)
-    out_depth = np.empty((6, n), np.float64)
+    V = len(views)
+    want = sum(1 << _NAMES.index(h) for h in set(heuristics))
+    out_rgb = np.empty((V, 3, H * W), np.float32)
+    out_alpha = np.empty((V, H * W), np.float32)
+    out_depth = np.full((n if want else 1, 6), np.inf)  # [ray, heuristic]; only written when asked for
     out_samples = np.empty(n, np.int32)
+    # views in groups whose per-ray outputs and scratch stay within the memory budget
+    per_view = H * W * (4 * 4 + 4 + (6 * 8 if want else 0))
+    group = max(1, int(settings.memory_budget_mb * 2**20 // per_view))
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
+    shifts = view_shifts(camera, views)
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:
-        _march_kernel(
-            origins, view_shifts(camera, views), basis, camera.tan_half_fov_x, camera.tan_half_fov_y, W, H,
-            float(z_start), float(camera.far),
-            inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
-            inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
-            inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-            bool(settings.empty_space_skipping),
-            float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
-            float(settings.threshold), float(lo), float(hi), sum(1 << _NAMES.index(h) for h in set(heuristics)),
-            shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular), float(sh.shininess),
-            headlight, light, np.asarray(settings.background, dtype=np.float64),
-            out_rgb, out_alpha, out_depth, out_samples,
-        )  # fmt: skip
+        for g0 in range(0, V, group):
+            g1 = min(V, g0 + group)
+            r0, r1 = g0 * H * W, g1 * H * W
+            _march_kernel(
+                origins[g0:g1], shifts[g0:g1], basis, camera.tan_half_fov_x, camera.tan_half_fov_y, W, H,
+                float(z_start), float(camera.far),
+                inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
+                inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
+                inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
+                bool(settings.empty_space_skipping),
+                float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
+                float(settings.threshold), float(lo), float(hi), want,
+                shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
+                float(sh.shininess), headlight, light, np.asarray(settings.background, dtype=np.float64),
+                out_rgb[g0:g1], out_alpha[g0:g1], out_depth[r0:r1] if want else out_depth, out_samples[r0:r1],
+            )  # fmt: skip
     finally:
         numba.set_parallel_chunksize(old)
-    V = len(views)
-    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), out_depth, out_samples
+    depth = out_depth.T if want else None
+    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), depth, out_samples
