@@ -357,10 +357,11 @@ def generate(cfg: DictConfig | Mapping) -> Path:
             return tqdm(unit="LF", disable=not cfg.get("progress", True), dynamic_ncols=True, **kw)
 
         report = {f: _generate_family(cfg, f, out, bar) for f in cfg["families"]}
-        write_json_atomic(
-            out / ("generation_stats.json" if n == 1 else f"generation_stats.part-{k:05d}-of-{n:05d}.json"),
-            report,
-        )
+        stats_path = out / ("generation_stats.json" if n == 1 else f"generation_stats.part-{k:05d}-of-{n:05d}.json")
+        # a re-run that finds every shard already written keeps the statistics of the run that wrote them
+        previous = json.loads(stats_path.read_text()) if stats_path.is_file() else {}
+        kept = {f: previous[f] if r["shards_written"] == 0 and f in previous else r for f, r in report.items()}
+        write_json_atomic(stats_path, kept)
         for f, r in report.items():
             state = "complete" if n == 1 else f"part {k + 1} of {n} (run merge=true when all are done)"
             print(
