@@ -207,9 +207,7 @@ class LightFieldCamera:
         return replace(self, **changes)
 
     # ------------------------------------------------------------------ rays
-    def rays(
-        self, views="all", device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
-    ) -> RayBundle:
+    def rays(self, views="all", device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32) -> RayBundle:
         """Rays for every pixel of the requested views in one batch (view-major, then row, then column).
 
         The marching range ``[t_min, t_max]`` covers eye depths ``[max(near, clip_depth), far]``.
@@ -369,9 +367,7 @@ def random_camera(
     ang = math.radians(rng.uniform(-up_jitter_deg, up_jitter_deg))
     up = math.cos(ang) * u0 + math.sin(ang) * r0
     dist = float(np.linalg.norm(target - eye))
-    half = (
-        0.8660254037844386  # half-diagonal of the unit box: it always lies within [dist − half, dist + half]
-    )
+    half = 0.8660254037844386  # half-diagonal of the unit box: it always lies within [dist − half, dist + half]
     near = max(dist - half - 0.02, 1e-3)
     far = dist + half + 0.02
     clip_depth = None

@@ -154,10 +154,14 @@ def choose_depth_path(
     if warn:
         where = f"near={camera.near:.4g}, far={camera.far:.4g}, {str(dtype).removeprefix('torch.')}"
         if err == float("inf"):
-            msg = (f"the object's depth range {z_range} lies outside [near, far] ({where}): it is clipped and no "
-                   "Z-buffer can represent it; using linear eye depth — move the clipping planes")
+            msg = (
+                f"the object's depth range {z_range} lies outside [near, far] ({where}): it is clipped and no "
+                "Z-buffer can represent it; using linear eye depth — move the clipping planes"
+            )
         else:
-            msg = (f"Z-buffer disparity error {err:.3g} px exceeds {tolerance} px ({where}); using linear eye "
-                   "depth instead. Set the near plane close to the object to keep the Z-buffer path accurate.")
+            msg = (
+                f"Z-buffer disparity error {err:.3g} px exceeds {tolerance} px ({where}); using linear eye "
+                "depth instead. Set the near plane close to the object to keep the Z-buffer path accurate."
+            )
         warnings.warn(msg, RuntimeWarning, stacklevel=2)
     return "linear"

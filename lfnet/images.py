@@ -52,7 +52,5 @@ def save_gif(lf: torch.Tensor, grid: tuple[int, int], path: str | Path, ms_per_f
     order = order + order[-2:0:-1]
     frames = [Image.fromarray(to_uint8(lf[i])) for i in order]
     path = Path(path)
-    frames[0].save(
-        path, save_all=True, append_images=frames[1:], duration=ms_per_frame, loop=0, optimize=True
-    )
+    frames[0].save(path, save_all=True, append_images=frames[1:], duration=ms_per_frame, loop=0, optimize=True)
     return path

@@ -119,9 +119,7 @@ def angular_unmap(img: torch.Tensor, grid: tuple[int, int]) -> torch.Tensor:
     return img.reshape(b, c, h, rows, w, cols).permute(0, 3, 5, 1, 2, 4).reshape(b, rows * cols, c, h, w)
 
 
-def views_to_grid_image(
-    lf: torch.Tensor, grid: tuple[int, int], pad: int = 0, pad_value: float = 0.0
-) -> torch.Tensor:
+def views_to_grid_image(lf: torch.Tensor, grid: tuple[int, int], pad: int = 0, pad_value: float = 0.0) -> torch.Tensor:
     """Tile the views as a mosaic laid out like the camera grid (row 0 at the top, col 0 at the left).
 
     Args:

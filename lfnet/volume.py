@@ -54,9 +54,7 @@ class Volume:
         if arr.ndim != 3:
             raise ValueError(f"Volume data must be 3-D (D, H, W); got shape {tuple(arr.shape)}")
         if min(arr.shape) < 2:
-            raise ValueError(
-                f"Volume must have at least 2 voxels along every axis; got shape {tuple(arr.shape)}"
-            )
+            raise ValueError(f"Volume must have at least 2 voxels along every axis; got shape {tuple(arr.shape)}")
         if arr.dtype.is_complex or arr.dtype == torch.bool:
             raise ValueError(f"Volume data must be real-valued; got dtype {arr.dtype}")
         arr = arr.to(torch.float32)
@@ -117,9 +115,7 @@ class Volume:
         return f"Volume(name={self.name!r}, shape={self.shape}, spacing={self.spacing})"
 
 
-def normalise_intensity(
-    data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)
-) -> np.ndarray:
+def normalise_intensity(data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)) -> np.ndarray:
     """Map raw intensities to [0, 1] by robust percentiles (values outside are clipped).
 
     Args:
@@ -194,9 +190,7 @@ def load_volume(
         ".mha": _read_metaimage,
     }
     if suffix not in readers:
-        raise ValueError(
-            f"unsupported volume format {suffix!r} for {path}; supported: {', '.join(SUPPORTED_SUFFIXES)}"
-        )
+        raise ValueError(f"unsupported volume format {suffix!r} for {path}; supported: {', '.join(SUPPORTED_SUFFIXES)}")
     try:
         data, spacing = readers[suffix](path)
     except ValueError:
@@ -215,9 +209,7 @@ def load_volume(
     if normalise:
         data = normalise_intensity(data, percentiles)
     label = name if name is not None else path.name[: -len(suffix)] if suffix else path.stem
-    return Volume(
-        np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta={"path": str(path)}
-    )
+    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta={"path": str(path)})
 
 
 def _read_npy(path: Path):
@@ -339,9 +331,7 @@ def _read_metaimage(path: Path):
     dtype = dtype.newbyteorder(">" if big else "<")
     n_channels = int(header.get("ElementNumberOfChannels", "1"))
     if n_channels != 1:
-        raise ValueError(
-            f"{path}: only scalar MetaImages are supported (ElementNumberOfChannels={n_channels})"
-        )
+        raise ValueError(f"{path}: only scalar MetaImages are supported (ElementNumberOfChannels={n_channels})")
     data_file = header["ElementDataFile"]
     if data_file == "LOCAL":
         payload = raw_bytes[offset:]
@@ -359,14 +349,10 @@ def _read_metaimage(path: Path):
             payload = gzip.decompress(payload)
     n_expected = int(np.prod(dims)) * dtype.itemsize
     if len(payload) < n_expected:
-        raise ValueError(
-            f"{path}: truncated data: {len(payload)} bytes, expected {n_expected} for {dims} × {etype}"
-        )
+        raise ValueError(f"{path}: truncated data: {len(payload)} bytes, expected {n_expected} for {dims} × {etype}")
     data = np.frombuffer(payload[:n_expected], dtype=dtype).reshape(dims[::-1])  # (k, j, i)
     data = np.transpose(data, (2, 1, 0)).astype(dtype.newbyteorder("="))  # (i, j, k)
-    spacing = np.asarray(
-        [float(v) for v in header.get("ElementSpacing", header.get("ElementSize", "1 1 1")).split()]
-    )
+    spacing = np.asarray([float(v) for v in header.get("ElementSpacing", header.get("ElementSize", "1 1 1")).split()])
     tm = header.get("TransformMatrix", header.get("Orientation", header.get("Rotation")))
     directions = np.asarray([float(v) for v in tm.split()]).reshape(3, 3) if tm else np.eye(3)
     # MetaImage stores direction cosines column-wise: column c is the world direction of array axis c

@@ -1,6 +1,6 @@
 """Print the Z-buffer → disparity round-trip error table of docs/conventions.md (markdown).
 
-    python scripts/precision_table.py
+python scripts/precision_table.py
 """
 
 from __future__ import annotations
@@ -20,8 +20,10 @@ def main() -> None:
     base = dict(rows=8, cols=8, baseline=0.01, fov_deg=30.0, width=256, height=256, eye=(0, 0, 2.2))
     for dtype in (torch.float32, torch.float16):
         name = str(dtype).removeprefix("torch.")
-        print(f"\n**{name} storage** — max disparity error (px per grid step) of the Z-buffer path; "
-              f"`L` = the code switches to linear eye depth (its error in brackets)\n")
+        print(
+            f"\n**{name} storage** — max disparity error (px per grid step) of the Z-buffer path; "
+            f"`L` = the code switches to linear eye depth (its error in brackets)\n"
+        )
         print("| near / object distance | " + " | ".join(f"far/near {r:g}" for r in FAR_RATIOS) + " |")
         print("|---|" + "---|" * len(FAR_RATIOS))
         for nf in NEAR_FACTORS:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
+import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
 from lfnet.camera import LightFieldCamera
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume

@@ -28,9 +28,7 @@ def trilinear(vol: np.ndarray, u: np.ndarray) -> float:
     return out
 
 
-def reference_render(
-    volume, tf, camera, view: int, step: float, termination: float = 2.0, thresholds=(0.35, 0.8)
-):
+def reference_render(volume, tf, camera, view: int, step: float, termination: float = 2.0, thresholds=(0.35, 0.8)):
     """Returns ``rgb [H, W, 3]`` (no background), ``alpha [H, W]``, ``two_layer eye depth [H, W]`` (inf: none)."""
     vol = volume.numpy().astype(np.float64)
     D, H, W = vol.shape

@@ -21,9 +21,7 @@ from lfnet.disparity import (
 
 
 def camera(**kw) -> LightFieldCamera:
-    base = dict(
-        rows=8, cols=8, baseline=0.01, fov_deg=30.0, width=256, height=256, near=1.2, far=3.2, eye=(0, 0, 2.2)
-    )
+    base = dict(rows=8, cols=8, baseline=0.01, fov_deg=30.0, width=256, height=256, near=1.2, far=3.2, eye=(0, 0, 2.2))
     return LightFieldCamera(**{**base, **kw})
 
 
@@ -50,17 +48,11 @@ def test_disparity_formula_by_hand():
     # d_p = B·f/Z_e · W_p / (2·f·tan(θx/2)); f cancels
     z = 2.0
     expected = 0.02 / z * 200 / (2 * math.tan(math.radians(cam.fov_x_deg) / 2))
-    assert float(eye_to_disparity(torch.tensor(z, dtype=torch.float64), cam)) == pytest.approx(
-        expected, rel=1e-12
-    )
-    assert float(eye_to_disparity(torch.tensor(z), cam, focal_length=0.035)) == pytest.approx(
-        expected, rel=1e-6
-    )
+    assert float(eye_to_disparity(torch.tensor(z, dtype=torch.float64), cam)) == pytest.approx(expected, rel=1e-12)
+    assert float(eye_to_disparity(torch.tensor(z), cam, focal_length=0.035)) == pytest.approx(expected, rel=1e-6)
     # with an explicit sensor width the real-unit formula is used as is
     wr = sensor_width(0.035, cam.fov_x_deg)
-    assert float(eye_to_disparity(z, cam, focal_length=0.035, sensor_width_real=wr)) == pytest.approx(
-        expected
-    )
+    assert float(eye_to_disparity(z, cam, focal_length=0.035, sensor_width_real=wr)) == pytest.approx(expected)
     assert cam.focal_px * 0.02 / z == pytest.approx(expected)
 
 
@@ -117,11 +109,7 @@ def test_zbuffer_precision_sweep(dtype, near_factor, far_ratio):
     if is_sane(near_factor, far_ratio, dtype):
         assert err_z < DISPARITY_TOLERANCE_PX
     # whatever the configuration, the code's choice keeps the error within the tolerance
-    with (
-        pytest.warns(RuntimeWarning, match="linear eye depth")
-        if err_z > DISPARITY_TOLERANCE_PX
-        else _no_warning()
-    ):
+    with pytest.warns(RuntimeWarning, match="linear eye depth") if err_z > DISPARITY_TOLERANCE_PX else _no_warning():
         path = choose_depth_path(cam, dtype, OBJECT_RANGE)
     assert path == ("zbuffer" if err_z <= DISPARITY_TOLERANCE_PX else "linear")
     chosen = err_z if path == "zbuffer" else err_lin

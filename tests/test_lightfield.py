@@ -105,9 +105,7 @@ def test_views_to_grid_image(device):
         views_to_grid_image(lf, (2, 2))
 
 
-@pytest.mark.parametrize(
-    ("grid", "ref"), [((1, 1), (0, 0)), ((2, 2), (1, 1)), ((3, 5), (1, 2)), ((8, 8), (4, 4))]
-)
+@pytest.mark.parametrize(("grid", "ref"), [((1, 1), (0, 0)), ((2, 2), (1, 1)), ((3, 5), (1, 2)), ((8, 8), (4, 4))])
 def test_reference_index(grid, ref):
     assert reference_index(grid) == ref
 

@@ -57,9 +57,7 @@ def test_lightfield_scores_exclude_the_reference_view():
     assert len(s["psnr"]["per_view"]) == 9 and math.isinf(s["psnr"]["per_view"][4])
     others = [v for i, v in enumerate(s["ssim"]["per_view"]) if i != 4]
     assert s["ssim"]["n"] == 8
-    assert s["ssim"]["mean"] == pytest.approx(np.mean(others)) and s["ssim"]["std"] == pytest.approx(
-        np.std(others)
-    )
+    assert s["ssim"]["mean"] == pytest.approx(np.mean(others)) and s["ssim"]["std"] == pytest.approx(np.std(others))
     assert math.isfinite(s["psnr"]["mean"])
 
 

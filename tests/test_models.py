@@ -123,9 +123,7 @@ def test_bad_inputs_raise(name):
         net(warped[0], disparity)
     with pytest.raises(ValueError, match=r"3 \(RGB\) channels"):
         net(warped[:, :, :2], disparity)
-    with pytest.raises(
-        ValueError, match=r"disparity must be \[B, 1, H, W\] = \[1, 1, 4, 4\]; got \(1, 1, 4, 3\)"
-    ):
+    with pytest.raises(ValueError, match=r"disparity must be \[B, 1, H, W\] = \[1, 1, 4, 4\]; got \(1, 1, 4, 3\)"):
         net(warped, disparity[..., :3])
     if net.uses_disparity:
         with pytest.raises(ValueError, match="needs a disparity map"):

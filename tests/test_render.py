@@ -49,9 +49,7 @@ def test_homogeneous_slab_transmittance(backend, dtype, step_vox, alpha):
     vol = Volume(np.full((17, 9, 9), 0.5, np.float32), spacing=(1.0, 1.0, 1.0))  # z-extent 1, x/y 0.5
     cam = axis_camera(distance=2.0)
     step = step_vox * vol.unit_distance
-    res = render(
-        vol, constant_tf(alpha), cam, step=step, backend=backend, dtype=dtype, early_termination=None
-    )
+    res = render(vol, constant_tf(alpha), cam, step=step, backend=backend, dtype=dtype, early_termination=None)
     # the lattice samples t_k = k·Δs inside the box z ∈ [−0.5, 0.5], i.e. t ∈ [1.5, 2.5]
     n = math.floor(2.5 / step + 1e-9) - math.ceil(1.5 / step - 1e-9) + 1
     expected = 1.0 - (1.0 - alpha) ** (n * step / vol.unit_distance)
@@ -124,9 +122,7 @@ def test_numba_kernel_equals_torch_path(random_volume, peaked_tf, small_camera, 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_empty_space_skipping_leaves_image_unchanged(backend, peaked_tf):
     vol = blob_volume()
-    cam = LightFieldCamera(
-        rows=2, cols=2, width=16, height=16, baseline=0.05, eye=(0.2, 0.1, 2.0), near=1.0, far=3.0
-    )
+    cam = LightFieldCamera(rows=2, cols=2, width=16, height=16, baseline=0.05, eye=(0.2, 0.1, 2.0), near=1.0, far=3.0)
     kw = dict(heuristics=HEURISTICS, early_termination=None, backend=backend)
     on = render(vol, peaked_tf, cam, empty_space_skipping=True, brick_size=4, **kw)
     off = render(vol, peaked_tf, cam, empty_space_skipping=False, **kw)
@@ -168,9 +164,7 @@ def test_early_termination_bounded_by_the_light_it_drops(backend, threshold):
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_empty_volume_gives_background_and_far_depth(backend, random_volume, small_camera):
     tf = TransferFunction.from_points([0, 1], [(1, 1, 1, 0), (1, 1, 1, 0)])
-    res = render(
-        random_volume, tf, small_camera, heuristics=HEURISTICS, backend=backend, background=(0.1, 0.2, 0.3)
-    )
+    res = render(random_volume, tf, small_camera, heuristics=HEURISTICS, backend=backend, background=(0.1, 0.2, 0.3))
     assert torch.all(res.alpha == 0)
     torch.testing.assert_close(res.rgb, torch.tensor([0.1, 0.2, 0.3]).view(1, 3, 1, 1).expand_as(res.rgb))
     for h in HEURISTICS:
@@ -187,9 +181,7 @@ def test_fully_opaque_volume(backend, random_volume):
     z_front = 2.0 - random_volume.extent[0] / 2  # eye depth of the box's front face
     rays = cam.rays("all", dtype=torch.float64)
     # every heuristic finds the first lattice sample behind the front face
-    expected = (
-        torch.ceil(z_front / rays.z_per_t / res_step(random_volume)) * res_step(random_volume) * rays.z_per_t
-    )
+    expected = torch.ceil(z_front / rays.z_per_t / res_step(random_volume)) * res_step(random_volume) * rays.z_per_t
     for h in HEURISTICS:
         ze = zbuffer_to_eye(res.depth[h].double(), cam.near, cam.far).reshape(-1)
         torch.testing.assert_close(ze, expected, atol=1e-6, rtol=0, msg=h)

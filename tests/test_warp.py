@@ -21,9 +21,7 @@ BACKENDS = ["kornia", "numba"]
 def smooth_image(h=24, w=20, seed=0) -> torch.Tensor:
     g = torch.Generator().manual_seed(seed)
     coarse = torch.rand(1, 3, 4, 4, generator=g)
-    return torch.nn.functional.interpolate(coarse, size=(h, w), mode="bicubic", align_corners=True).clamp(
-        0, 1
-    )
+    return torch.nn.functional.interpolate(coarse, size=(h, w), mode="bicubic", align_corners=True).clamp(0, 1)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -109,11 +107,7 @@ def textured_plane_volume(n=64) -> tuple[Volume, TransferFunction]:
     """A thin box whose front face is an opaque textured plane: the texture is extruded along z, so the
     first sample inside the box reads the texture at the hit point whatever the view."""
     yy, xx = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n), indexing="ij")
-    tex = (
-        0.55
-        + 0.2 * np.sin(2 * np.pi * 2.5 * xx) * np.cos(2 * np.pi * 1.5 * yy)
-        + 0.1 * np.sin(7 * xx + 3 * yy)
-    )
+    tex = 0.55 + 0.2 * np.sin(2 * np.pi * 2.5 * xx) * np.cos(2 * np.pi * 1.5 * yy) + 0.1 * np.sin(7 * xx + 3 * yy)
     data = np.repeat(tex[None].astype(np.float32), 4, axis=0)  # D=4 planes
     tf = TransferFunction.from_points([0.0, 0.2, 1.0], [(0, 0, 0, 1), (0.1, 0.2, 0.9, 1), (1.0, 0.8, 0.1, 1)])
     return Volume(data), tf

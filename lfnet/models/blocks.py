@@ -135,9 +135,7 @@ def apply_residual(warped: torch.Tensor, residual: torch.Tensor) -> torch.Tensor
         residual: same shape, in [−1, 1] (a network's output).
     """
     if warped.shape != residual.shape:
-        raise ValueError(
-            f"residual shape {tuple(residual.shape)} does not match warped shape {tuple(warped.shape)}"
-        )
+        raise ValueError(f"residual shape {tuple(residual.shape)} does not match warped shape {tuple(warped.shape)}")
     return (warped + residual).clamp(0.0, 1.0)
 
 
