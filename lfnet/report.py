@@ -160,13 +160,6 @@ def build_report(
             [s, r["index"], r["volume_id"], r["tf_id"], _f(float(r["psnr"])), _f(float(r["ssim"]), ".4f")]
             for r in mine[:3]
         ]
-    blocks += [
-        ("h3", f"Lowest-scoring light fields ({rank_by}; all rows in per_lightfield.csv)"),
-        ("table", ["split", "index", "volume", "TF", "PSNR", "SSIM"], worst),
-    ]
-
-    # ------------------------------------------------------------------ per-view heat maps
-    blocks.append(("h2", "Per-view quality"))
     diff_to = {}
     for m in methods:
         k = kinds[m]
@@ -186,6 +179,14 @@ def build_report(
         )
         if base:
             diff_to[m] = base
+    blocks += _verdict_blocks(splits, metrics, per_lf, diff_to)
+    blocks += [
+        ("h3", f"Lowest-scoring light fields ({rank_by}; all rows in per_lightfield.csv)"),
+        ("table", ["split", "index", "volume", "TF", "PSNR", "SSIM"], worst),
+    ]
+
+    # ------------------------------------------------------------------ per-view heat maps
+    blocks.append(("h2", "Per-view quality"))
     for s in splits:
         p = rf.view_heatmaps(metrics[s], grid, figs / f"heatmap_{s}.png", title=f"{s}: mean SSIM and PSNR per view")
         blocks.append(("img", f"figures/{p.name}", f"{s}: SSIM and PSNR per angular position (reference framed)"))
@@ -333,6 +334,37 @@ def build_report(
         "figures": sorted(figs.glob("*.png")),
         "sections": [b[1] for b in blocks if b[0] == "h2"],
     }
+
+
+def _verdict_blocks(splits, metrics, per_lf, diff_to) -> list[tuple]:
+    """Does each network beat the warp it corrects? Mean differences and the share of light fields improved."""
+    if not diff_to:
+        return []
+    by_key = {(r["split"], r["method"], r["index"]): r for r in per_lf}
+    rows = []
+    for net, base in diff_to.items():
+        for s in splits:
+            pairs = [
+                (float(r["psnr"]), float(by_key[(s, base, r["index"])]["psnr"]))
+                for (sp, m, _), r in by_key.items()
+                if sp == s and m == net and (s, base, r["index"]) in by_key
+            ]
+            d_psnr = metrics[s][net]["psnr"]["mean"] - metrics[s][base]["psnr"]["mean"]
+            d_ssim = metrics[s][net]["ssim"]["mean"] - metrics[s][base]["ssim"]["mean"]
+            better = sum(a > b for a, b in pairs) / len(pairs) if pairs else float("nan")
+            verdict = "**yes**" if d_psnr > 0 and d_ssim > 0 and better > 0.5 else "no"
+            rows.append([net, s, f"{d_psnr:+.3f}", f"{d_ssim:+.4f}", f"{100 * better:.0f} %", verdict])
+    return [
+        ("h2", "Does the CNN beat warping alone?"),
+        (
+            "p",
+            "Each network against the warp it corrects (same heuristic and refinement), on the same light fields: "
+            "the change of the mean PSNR (dB) and SSIM, and the share of light fields whose PSNR improves. A "
+            "network counts as beating warping alone when both means rise and more than half the light fields "
+            "improve.",
+        ),
+        ("table", ["network", "split", "Δ PSNR", "Δ SSIM", "light fields improved", "beats the warp"], rows),
+    ]
 
 
 def _slug(name: str) -> str:
