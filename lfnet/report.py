@@ -25,6 +25,7 @@ SECTIONS = (
     "Provenance",
     "Data set",
     "Methods × splits",
+    "Does the CNN beat warping alone?",
     "Per-view quality",
     "Examples",
     "CNN residual",
@@ -179,11 +180,11 @@ def build_report(
         )
         if base:
             diff_to[m] = base
-    blocks += _verdict_blocks(splits, metrics, per_lf, diff_to)
     blocks += [
         ("h3", f"Lowest-scoring light fields ({rank_by}; all rows in per_lightfield.csv)"),
         ("table", ["split", "index", "volume", "TF", "PSNR", "SSIM"], worst),
     ]
+    blocks += _verdict_blocks(splits, metrics, per_lf, diff_to)
 
     # ------------------------------------------------------------------ per-view heat maps
     blocks.append(("h2", "Per-view quality"))
@@ -338,8 +339,9 @@ def build_report(
 
 def _verdict_blocks(splits, metrics, per_lf, diff_to) -> list[tuple]:
     """Does each network beat the warp it corrects? Mean differences and the share of light fields improved."""
+    title = ("h2", "Does the CNN beat warping alone?")
     if not diff_to:
-        return []
+        return [title, ("p", "No network method with a matching warp-only method was evaluated.")]
     by_key = {(r["split"], r["method"], r["index"]): r for r in per_lf}
     rows = []
     for net, base in diff_to.items():
@@ -355,7 +357,7 @@ def _verdict_blocks(splits, metrics, per_lf, diff_to) -> list[tuple]:
             verdict = "**yes**" if d_psnr > 0 and d_ssim > 0 and better > 0.5 else "no"
             rows.append([net, s, f"{d_psnr:+.3f}", f"{d_ssim:+.4f}", f"{100 * better:.0f} %", verdict])
     return [
-        ("h2", "Does the CNN beat warping alone?"),
+        title,
         (
             "p",
             "Each network against the warp it corrects (same heuristic and refinement), on the same light fields: "
