@@ -47,13 +47,19 @@ def synth(cfg: DictConfig) -> dict:
         raise ValueError(f"the checkpoint's network is for a {model.grid} grid, the camera has {camera.grid}")
 
     # the first call compiles the CPU kernels; time a second, warm call as an interactive viewer would see
+    # (which also reuses its output buffer for the warp)
     print("synthesising ...", flush=True)
+    buf = None
+    if device.type == "cpu":
+        buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width)
     t0 = time.perf_counter()
     res = synthesise(volume, tf, camera, heuristic=cfg.heuristic, model=model, settings=settings,
-                     refine_steps=int(cfg.refine_steps), depth_path=cfg.depth_path, device=device)  # fmt: skip
+                     refine_steps=int(cfg.refine_steps), depth_path=cfg.depth_path, device=device,
+                     warp_out=buf)  # fmt: skip
     first_ms = 1e3 * (time.perf_counter() - t0)
     res = synthesise(volume, tf, camera, heuristic=cfg.heuristic, model=model, settings=settings,
-                     refine_steps=int(cfg.refine_steps), depth_path=cfg.depth_path, device=device)  # fmt: skip
+                     refine_steps=int(cfg.refine_steps), depth_path=cfg.depth_path, device=device,
+                     warp_out=buf)  # fmt: skip
     lf = res.lightfield.cpu()
     grid = camera.grid
 
