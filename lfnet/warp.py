@@ -91,9 +91,14 @@ def _gather_rows(ref_b, out_bv, y, idx, fxs, fys, W):  # pragma: no cover - comp
 
 @numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
 def _store_sample(x, sx, sy, W, H, idx, fxs, fys):  # pragma: no cover - compiled
-    """Pass 1's output for pixel ``x``: the flat index of the top-left tap and the two bilinear fractions."""
-    x0 = min(np.int32(sx), W - 2)
-    y0 = min(np.int32(sy), H - 2)
+    """Pass 1's output for pixel ``x``: the flat index of the top-left tap and the two bilinear fractions.
+
+    ``x0 = floor(sx)`` is not clamped to ``W − 2``: on the last column or row the fraction is exactly 0, so the
+    sample is exactly the pixel (a zero shift is an exact copy on any CPU, whatever FMA contraction does to
+    ``a + (b − a)·1``); the extra tap reads the next row or the zero padding behind the image, weighted by 0.
+    """
+    x0 = np.int32(sx)
+    y0 = np.int32(sy)
     fxs[x] = sx - np.float32(x0)
     fys[x] = sy - np.float32(y0)
     idx[x] = y0 * W + x0
@@ -101,7 +106,7 @@ def _store_sample(x, sx, sy, W, H, idx, fxs, fys):  # pragma: no cover - compile
 
 @numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
 def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - compiled
-    """ref [B, C, H·W] float32, disp [B, H, W], shifts [V, 2] → out [B, V, C, H, W]; H, W ≥ 2.
+    """ref [B, C, H·W + W + 1] float32 (zero padded), disp [B, H, W], shifts [V, 2] → out [B, V, C, H, W]; H, W ≥ 2.
 
     One job per output row: pass 1 turns every pixel's shifted position into a flat index and two
     fractions (per-thread scratch rows ``buf_i``, ``buf_f``), pass 2 gathers each channel from them. Splitting
@@ -170,7 +175,9 @@ def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  #
 def _warp_numba(ref, disparity, shifts, refine_steps, out=None):
     B, C, H, W = ref.shape
     V = shifts.shape[0]
-    planar = np.ascontiguousarray(ref.detach().reshape(B, C, H * W).numpy(), dtype=np.float32)
+    # one padding row (+1) behind each channel for the zero-weight taps of the last row and column
+    planar = np.zeros((B, C, H * W + W + 1), np.float32)
+    planar[:, :, : H * W] = ref.detach().reshape(B, C, H * W).numpy()
     disp = np.ascontiguousarray(disparity.detach()[:, 0].numpy(), dtype=np.float32)
     if out is None:
         out = torch.empty(B, V, C, H, W, dtype=torch.float32)

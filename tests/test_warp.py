@@ -58,6 +58,20 @@ def test_reference_view_is_unchanged_and_1x1_grid_returns_reference(backend):
     torch.testing.assert_close(one[:, 0], ref, atol=1e-6, rtol=0)
 
 
+@pytest.mark.parametrize("refine_steps", [0, 2])
+def test_numba_zero_shift_and_border_clamp_are_exact_copies(refine_steps):
+    # bit-exact, not approximately: data sets compare the warped reference view with the stored one, and a
+    # lerp ``a + (b − a)·1`` on the last column is one ulp off under FMA contraction on some CPUs
+    g = torch.Generator().manual_seed(3)
+    ref = torch.randint(0, 256, (2, 3, 13, 17), generator=g) / 255.0  # 8-bit values, as data sets store
+    d = torch.randn(2, 1, 13, 17, generator=g) * 3
+    out = warp_light_field(ref, d, grid=(3, 3), backend="numba", refine_steps=refine_steps)
+    assert torch.equal(out[:, 4], ref)
+    far = warp_light_field(ref, torch.full((2, 1, 13, 17), 100.0), grid=(3, 3), backend="numba")
+    assert torch.equal(far[:, 5], ref[:, :, :, -1:].expand_as(ref))  # view right of the ref: clamped to x = W − 1
+    assert torch.equal(far[:, 8], ref[:, :, -1:, -1:].expand_as(ref))  # bottom-right corner
+
+
 @pytest.mark.parametrize("refine_steps", [0, 1, 3])
 def test_backends_agree(refine_steps):
     ref = smooth_image(32, 40)
