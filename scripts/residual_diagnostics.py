@@ -1,0 +1,65 @@
+"""Why a trained residual network does or does not beat the warp: the statistics of ``lfnet.residuals``.
+
+For every checkpoint and split: the residual the network adds vs the one a perfect network would add — its
+amplitude, its direction (correlation), the share of the warp's squared error it removes, and what the same
+residual would remove at its best scale. Writes a JSON file and prints a markdown table (docs/results/).
+
+python scripts/residual_diagnostics.py DATA_ROOT CKPT [CKPT ...] [--max-samples N] [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from lfnet.dataset import open_dataset
+from lfnet.evaluation import build_model, parse_methods, pick_indices, predict
+from lfnet.residuals import residual_statistics, summarise_residuals
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("data_root")
+    ap.add_argument("checkpoints", nargs="+")
+    ap.add_argument("--splits", nargs="*", default=["unseen_volume", "unseen_tf"])
+    ap.add_argument("--max-samples", type=int, default=None, help="evenly spaced light fields per split")
+    ap.add_argument("--out", default=None, help="JSON output (default: print only)")
+    args = ap.parse_args()
+
+    splits = open_dataset(args.data_root)
+    methods = parse_methods([f"ckpt:{c}" for c in args.checkpoints])
+    grid = next(iter(splits.values())).grid
+    models = {m.name: build_model(m, grid) for m in methods}
+    result: dict = {"data_root": args.data_root, "checkpoints": args.checkpoints, "splits": {}}
+    with torch.no_grad():
+        for split in args.splits:
+            ds = splits[split]
+            rows: dict[str, list] = {m.name: [] for m in methods}
+            for i in tqdm(pick_indices(len(ds), args.max_samples), desc=split, unit="LF"):
+                item = ds[i]
+                target = item["lightfield"].float() / 255.0
+                ref_view = item["camera"].reference_view
+                for name, p in predict(item, methods, models, torch.device("cpu")).items():
+                    rows[name].append(residual_statistics(p["out"], p["warped"], target, ref_view))
+            result["splits"][split] = {name: summarise_residuals(r) for name, r in rows.items()}
+    print(
+        "| network | split | needed |r| | added |r| | amplitude | correlation | MSE removed | best scale | "
+        "MSE removed at best scale | n |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
+    )
+    for split, per in result["splits"].items():
+        for name, s in per.items():
+            print(
+                f"| {name} | {split} | {s['needed_abs']:.4f} | {s['added_abs']:.4f} | {s['amplitude']:.2f} | "
+                f"{s['correlation']:+.3f} | {100 * s['mse_gain']:+.2f} % | {s['best_scale']:.1f} | "
+                f"{100 * s['scaled_gain']:+.2f} % | {s['n']} |"
+            )
+    if args.out:
+        Path(args.out).write_text(json.dumps(result, indent=1))
+
+
+if __name__ == "__main__":
+    main()
