@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from lfnet import report_figures as rf
+from lfnet.report_tables import residual_blocks, verdict_blocks
 
 __all__ = ["build_report", "render_html", "render_markdown"]
 
@@ -184,7 +185,7 @@ def build_report(
         ("h3", f"Lowest-scoring light fields ({rank_by}; all rows in per_lightfield.csv)"),
         ("table", ["split", "index", "volume", "TF", "PSNR", "SSIM"], worst),
     ]
-    blocks += _verdict_blocks(splits, metrics, per_lf, diff_to)
+    blocks += verdict_blocks(splits, metrics, per_lf, diff_to)
 
     # ------------------------------------------------------------------ per-view heat maps
     blocks.append(("h2", "Per-view quality"))
@@ -222,6 +223,7 @@ def build_report(
         blocks.append(("img", f"figures/{p.name}", f"the residual {m} adds, one light field per split (cf. Fig. 4d)"))
     if not nets:
         blocks.append(("p", "No network method was evaluated: there is no residual to show."))
+    blocks += residual_blocks(_load_json(eval_dir / "residuals.json", read))
 
     # ------------------------------------------------------------------ timing
     blocks.append(("h2", "Timing"))
@@ -335,38 +337,6 @@ def build_report(
         "figures": sorted(figs.glob("*.png")),
         "sections": [b[1] for b in blocks if b[0] == "h2"],
     }
-
-
-def _verdict_blocks(splits, metrics, per_lf, diff_to) -> list[tuple]:
-    """Does each network beat the warp it corrects? Mean differences and the share of light fields improved."""
-    title = ("h2", "Does the CNN beat warping alone?")
-    if not diff_to:
-        return [title, ("p", "No network method with a matching warp-only method was evaluated.")]
-    by_key = {(r["split"], r["method"], r["index"]): r for r in per_lf}
-    rows = []
-    for net, base in diff_to.items():
-        for s in splits:
-            pairs = [
-                (float(r["psnr"]), float(by_key[(s, base, r["index"])]["psnr"]))
-                for (sp, m, _), r in by_key.items()
-                if sp == s and m == net and (s, base, r["index"]) in by_key
-            ]
-            d_psnr = metrics[s][net]["psnr"]["mean"] - metrics[s][base]["psnr"]["mean"]
-            d_ssim = metrics[s][net]["ssim"]["mean"] - metrics[s][base]["ssim"]["mean"]
-            better = sum(a > b for a, b in pairs) / len(pairs) if pairs else float("nan")
-            verdict = "**yes**" if d_psnr > 0 and d_ssim > 0 and better > 0.5 else "no"
-            rows.append([net, s, f"{d_psnr:+.3f}", f"{d_ssim:+.4f}", f"{100 * better:.0f} %", verdict])
-    return [
-        title,
-        (
-            "p",
-            "Each network against the warp it corrects (same heuristic and refinement), on the same light fields: "
-            "the change of the mean PSNR (dB) and SSIM, and the share of light fields whose PSNR improves. A "
-            "network counts as beating warping alone when both means rise and more than half the light fields "
-            "improve.",
-        ),
-        ("table", ["network", "split", "Δ PSNR", "Δ SSIM", "light fields improved", "beats the warp"], rows),
-    ]
 
 
 def _slug(name: str) -> str:

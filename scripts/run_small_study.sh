@@ -1,12 +1,14 @@
 #!/usr/bin/env bash
 # The whole chain on the `small` presets, on the CPU: generate -> train AngularEDSR, Srinivasan3D and ours
-# per family -> evaluate every method per split -> report. Resumable: generation skips complete shards and a
+# per family -> evaluate every method per split -> residual diagnostics -> report, whose report.md and figures
+# are copied to docs/results/{family}/ (report.html stays in RUNS). Resumable: generation skips complete shards and a
 # finished training run (its train_summary.json) is not repeated.
-#   scripts/run_small_study.sh [RUNS_DIR]          (default: runs/small)
+#   [BENCH=bench.json] scripts/run_small_study.sh [RUNS_DIR]          (default: runs/small)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 RUNS=${1:-runs/small}
 BIN=.venv/bin
+BENCH=${BENCH:-runs/bench_cpu3/bench.json}   # an lfnet-bench output for the report's timing section
 mkdir -p "$RUNS"
 $BIN/lfnet-generate preset=small out=data/small progress=false
 for fam in head heart; do
@@ -18,13 +20,17 @@ for fam in head heart; do
   done
   # evaluate the final weights (last.ckpt): the best-per-split checkpoints were chosen on these very splits;
   # copied to a name that becomes the method's name in the tables (ckpt:<file stem>)
-  mkdir -p "$RUNS/models"
+  M=$RUNS/models_$fam
+  mkdir -p "$M"
   for net in angular_edsr srinivasan3d ours; do
-    cp "$RUNS/train/${fam}_$net/checkpoints/last.ckpt" "$RUNS/models/$net.ckpt"
+    cp "$RUNS/train/${fam}_$net/checkpoints/last.ckpt" "$M/$net.ckpt"
   done
-  M=$RUNS/models
   $BIN/lfnet-eval data.root=data/small/$fam out=$RUNS/eval/$fam sweep=$([ $fam = head ] && echo true || echo false) \
     "methods=[warp:two_layer,warp:threshold,warp:first_hit,warp:peak,warp:gradient,warp:expected,warp:two_layer+refine2,ckpt:$M/angular_edsr.ckpt,ckpt:$M/srinivasan3d.ckpt,ckpt:$M/ours.ckpt]"
-  $BIN/lfnet-report eval.dir=$RUNS/eval/$fam bench=runs/bench_cpu3/bench.json out=$RUNS/report/$fam \
-    "title=lfnet on the small $fam data set"
+  $BIN/python scripts/residual_diagnostics.py data/small/$fam $M/{angular_edsr,srinivasan3d,ours}.ckpt \
+    --out "$RUNS/eval/$fam/residuals.json" > "$RUNS/eval/$fam/residuals.md"
+  $BIN/lfnet-report eval.dir=$RUNS/eval/$fam bench=$BENCH out=$RUNS/report/$fam "title=lfnet on the small $fam data set"
+  mkdir -p docs/results/$fam
+  cp "$RUNS/report/$fam/report.md" "$RUNS/eval/$fam/residuals.md" docs/results/$fam/
+  rm -rf docs/results/$fam/figures && cp -r "$RUNS/report/$fam/figures" docs/results/$fam/
 done

@@ -223,6 +223,11 @@ def eval_run(tiny_data, trained_ckpt, tmp_path_factory) -> Path:
     sweep.scenes[0].volume.shape = [24, 24, 24]
     sweep.base.size, sweep.axes, sweep.raycast.step_voxels = 16, {"heuristic": ["peak"], "cnn": ["4x8"]}, [2.0]
     run_sweep(sweep, out / "sweep", log=lambda *a: None)
+    script = Path(__file__).parents[1] / "scripts" / "residual_diagnostics.py"
+    cmd = [sys.executable, str(script), str(tiny_data), str(trained_ckpt), "--max-samples", "2"]
+    done = subprocess.run([*cmd, "--out", str(out / "residuals.json")], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    (out / "residuals.md").write_text(done.stdout)
     return out
 
 

@@ -76,6 +76,11 @@ def test_report_numbers_come_from_the_run(report, eval_run):  # noqa: F811
     assert "time only, PSNR n/a" in report["md"]
     if run["lpips"]["available"] is False:
         assert "LPIPS n/a: " in report["md"]
+    diag = json.loads((eval_run / "residuals.json").read_text())["splits"]
+    (name, s), = diag["unseen_tf"].items()  # fmt: skip
+    assert s["n"] == 2 and 0 <= s["added_abs"] and s["needed_abs"] > 0
+    assert f"| {name} | unseen_tf | {s['needed_abs']:.4f} | {s['added_abs']:.4f} |" in report["md"]
+    assert f"{s['needed_abs']:.4f}" in (eval_run / "residuals.md").read_text()  # the script's own table
 
 
 def test_report_says_what_is_missing(report, eval_run, tmp_path):  # noqa: F811
