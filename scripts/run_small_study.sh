@@ -31,6 +31,26 @@ for fam in head heart; do
     --out "$RUNS/eval/$fam/residuals.json" > "$RUNS/eval/$fam/residuals.md"
   $BIN/lfnet-report eval.dir=$RUNS/eval/$fam bench=$BENCH out=$RUNS/report/$fam "title=lfnet on the small $fam data set"
   mkdir -p docs/results/$fam
-  cp "$RUNS/report/$fam/report.md" "$RUNS/eval/$fam/residuals.md" docs/results/$fam/
+  cp "$RUNS/report/$fam/report.md" docs/results/$fam/
   rm -rf docs/results/$fam/figures && cp -r "$RUNS/report/$fam/figures" docs/results/$fam/
+done
+# Ablation: the optimiser. The SGD runs above (the paper's recipe) leave the residual collapsed; the same networks
+# trained with Adam (optim=adam, lr 1e-3) under the same epoch and time limits, against warping and the SGD runs.
+# (ours on both families; the paper's AngularEDSR on head, to tell the optimiser's share from the network's.)
+for fam in head heart; do
+  nets="ours"; [ $fam = head ] && nets="ours angular_edsr"
+  M=$RUNS/models_$fam
+  specs="warp:two_layer"
+  for net in $nets; do
+    exp=head_$net; [ "$net" = angular_edsr ] && exp=${fam}_$net
+    dir=$RUNS/train/${fam}_${net}_adam
+    [ -f "$dir/train_summary.json" ] || $BIN/lfnet-train experiment=$exp optim=adam data.root=data/small/$fam out=$dir
+    cp "$dir/checkpoints/last.ckpt" "$M/${net}_adam.ckpt"
+    specs="$specs,ckpt:$M/$net.ckpt,ckpt:$M/${net}_adam.ckpt"
+  done
+  $BIN/lfnet-eval data.root=data/small/$fam out=$RUNS/eval/${fam}_adam sweep=false timing.repeats=1 "methods=[$specs]"
+  ckpts=$(echo "$specs" | tr ',' '\n' | sed -n 's/^ckpt://p')
+  $BIN/python scripts/residual_diagnostics.py data/small/$fam $ckpts \
+    --out "$RUNS/eval/${fam}_adam/residuals.json" > "$RUNS/eval/${fam}_adam/residuals.md"
+  $BIN/lfnet-report eval.dir=$RUNS/eval/${fam}_adam out=$RUNS/report/${fam}_adam "title=SGD vs Adam on the small $fam data set"
 done
