@@ -58,8 +58,8 @@ def residual_blocks(diag: Mapping | None) -> list[tuple]:
             "perfect network would add (needed), the mean |residual| the network adds (added), their ratio "
             "(amplitude), the cosine similarity of the two (correlation), the share of the warp's squared error "
             "the network removes, and the share the same residual would remove at its best single scale "
-            "(per light field, correlation²). A collapsed but right residual has a small amplitude and a best scale ≫ 1; a "
-            "residual that is mostly noise has a correlation near 0.",
+            "(per light field, correlation²). A collapsed but right residual has a small amplitude and a best "
+            "scale ≫ 1; a residual that is mostly noise has a correlation near 0.",
         ),
         (
             "table",
