@@ -24,7 +24,7 @@ from lfnet.disparity import zbuffer_to_disparity
 from lfnet.evaluation import Method, parse_method, parse_methods, pick_indices, predict
 from lfnet.metrics import lightfield_scores
 from lfnet.pipeline import TIMING_KEYS
-from lfnet.sweep import expand_points, pareto_front, recommend
+from lfnet.sweep import AXES, expand_points, pareto_front, recommend
 from lfnet.warp import warp_light_field
 
 SPLITS = ("train", "unseen_volume", "unseen_tf")
@@ -87,20 +87,7 @@ def _pt(label, t, q, family="synthesis", comparable=True):
         "time_ms": t,
         "psnr": q,
         "comparable": comparable,
-        **{
-            k: None
-            for k in (
-                "step_voxels",
-                "early_termination",
-                "empty_space_skipping",
-                "heuristic",
-                "refine_steps",
-                "cnn",
-                "dtype",
-                "size",
-                "backend",
-            )
-        },
+        **dict.fromkeys(AXES),
     }
 
 
