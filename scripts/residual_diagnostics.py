@@ -18,6 +18,8 @@ from tqdm import tqdm
 
 from lfnet.dataset import open_dataset
 from lfnet.evaluation import build_model, parse_methods, pick_indices, predict
+from lfnet.report import render_markdown
+from lfnet.report_tables import residual_blocks
 from lfnet.residuals import residual_statistics, summarise_residuals
 
 
@@ -46,17 +48,7 @@ def main() -> None:
                 for name, p in predict(item, methods, models, torch.device("cpu")).items():
                     rows[name].append(residual_statistics(p["out"], p["warped"], target, ref_view))
             result["splits"][split] = {name: summarise_residuals(r) for name, r in rows.items()}
-    print(
-        "| network | split | needed |r| | added |r| | amplitude | correlation | MSE removed | best scale | "
-        "MSE removed at best scale | n |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"
-    )
-    for split, per in result["splits"].items():
-        for name, s in per.items():
-            print(
-                f"| {name} | {split} | {s['needed_abs']:.4f} | {s['added_abs']:.4f} | {s['amplitude']:.2f} | "
-                f"{s['correlation']:+.3f} | {100 * s['mse_gain']:+.2f} % | {s['best_scale']:.1f} | "
-                f"{100 * s['scaled_gain']:+.2f} % | {s['n']} |"
-            )
+    print(render_markdown(residual_blocks(result)))
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=1))
 
