@@ -137,7 +137,11 @@ def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - co
 
 @numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
 def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  # pragma: no cover - compiled
-    """As :func:`_warp_kernel`, with ``refine_steps`` fixed-point iterations ``x_ref = x + d(x_ref)·Δ``."""
+    """As :func:`_warp_kernel`, with ``refine_steps`` fixed-point iterations ``x_ref = x + d(x_ref)·Δ``.
+
+    Kept apart from the plain kernel on purpose: the refinement loop keeps pass 1 from vectorising, and this
+    kernel with ``refine_steps=0`` is ~1.4× slower than the plain one (18.9 vs 25.9 ms, 256², 8×8, 2 cores).
+    """
     B = ref.shape[0]
     H, W = disp.shape[1], disp.shape[2]
     V = shifts.shape[0]
