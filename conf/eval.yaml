@@ -6,7 +6,7 @@ defaults:
   - speed_accuracy: default   # the sweep's settings (conf/speed_accuracy/*.yaml)
   - _self_
 
-sweep: false                  # true: also run the speed/accuracy sweep (lfnet.sweep.run_sweep)
+sweep: false                  # true: also run the speed/accuracy sweep (lfnet.evaluation.sweep.run_sweep)
 
 data:
   root: null                  # one data set's folder (holding manifest.json); null with sweep=true: only the sweep
@@ -21,7 +21,7 @@ methods:                      # strings (see below) or mappings {name, heuristic
   - warp:expected
   - warp:two_layer+refine2    # with two fixed-point refinement steps
   # - ckpt:PATH               # a trained network after the two_layer warp (ckpt:PATH+threshold, +refine2 ...)
-  # - model:lfnet.models.Identity   # a network class built untrained (Identity: the zero residual)
+  # - model:lfnet.learn.models.Identity   # a network class built untrained (Identity: the zero residual)
 lpips: true                   # needs the cached AlexNet weights; otherwise reported unavailable with the reason
 examples:
   method: null                # ranks light fields for the low/middling/high examples; null: the first network
@@ -34,6 +34,9 @@ timing:                       # the paper's Table 1 per method, next to ray-cast
   repeats: 3                  # median of this many calls after a warm-up
   cnn_repeats: null           # null: repeats
   size: null                  # [H, W] to time at instead of the data set's image size
+  scenes:                     # rebuilds a sample's scene from its ids (lfnet never imports data_gen itself)
+    _target_: data_gen.scenes.dataset_scene
+    _partial_: true
 preview_samples: 4
 device: cpu
 out: null                     # output folder; null = the Hydra run folder

@@ -91,5 +91,5 @@ hydra:
   run:
     dir: ${lfnet_or:${out},outputs/generate/${now:%Y-%m-%d}/${now:%H-%M-%S}}
   job:
-    name: generate            # the log file's name (Hydra would name it after lfnet/cli/_hydra.py)
+    name: generate            # the log file's name (Hydra would name it after lfnet/config/hydra.py)
     chdir: false

@@ -3,14 +3,11 @@ defaults:
   - volume: head
   - camera: default
   - render: default
+  - tf: default
   - _self_
 
 render:
   shading: true       # the main job shows surfaces lit (the benchmark compares unshaded renders)
-
-tf:
-  preset: null        # null = the phantom's default preset; see lfnet.transfer.TransferFunction.presets()
-  random_seed: null   # an integer: a random TF instead
 
 heuristic: two_layer  # first_hit | threshold | two_layer | peak | gradient | expected
 refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's single read)

@@ -1,7 +1,7 @@
 # lfnet-train: train a residual network on warped light fields (docs/training.md)
 #   lfnet-train experiment=head_angular_edsr data.root=data/small/head
 #   lfnet-train experiment=head_ours debug=fdr data.root=DIR          # one fast_dev_run on the CPU
-# Groups mirror the code: data -> lfnet.data.LightFieldDataModule, model -> lfnet.module.LightFieldModule
+# Groups mirror the code: data -> lfnet.learn.datamodule.LightFieldDataModule, model -> lfnet.learn.module.LightFieldModule
 # (its network under model.net), optim -> model.optimizer/scheduler, trainer -> lightning.pytorch.Trainer.
 defaults:
   - data: default

@@ -24,8 +24,8 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from data_gen.sampling import Pools, SubjectCache, build_pools, make_tf, sample_spec, volume_files
-from data_gen.writer import ShardWriter, to_uint8, write_json_atomic
-from lfnet.dataset import (
+from data_gen.writer import ShardWriter, write_json_atomic
+from lfnet.dataset.reader import (
     FORMAT_VERSION,
     MANIFEST,
     SPLITS,
@@ -34,6 +34,8 @@ from lfnet.dataset import (
     config_hash,
     shard_name,
 )
+from lfnet.images import quantise
+from lfnet.lightfield import reference_index
 
 __all__ = ["ShardPlan", "content_config", "generate", "plan_shards", "render_kwargs"]
 
@@ -117,7 +119,7 @@ def _check_same_config(path: Path, manifest: Mapping, ccfg: Mapping) -> None:
 def render_kwargs(render_cfg: Mapping) -> dict:
     """``render()`` keyword arguments: :class:`RenderSettings` from the ``render`` group (shared with
     ``lfnet-synth``) plus ``settings`` overrides, the backend and the device."""
-    from lfnet.scene import build_settings
+    from lfnet.config.scene import build_settings
 
     extra = {k: tuple(v) if isinstance(v, list) else v for k, v in (render_cfg.get("settings") or {}).items()}
     settings = build_settings(render_cfg)
@@ -166,7 +168,7 @@ class _Job:
                 res = render(vol, tf, s.camera, views="all", heuristics=hs, **self.render_kw)
                 t1 = time.perf_counter()
                 depth = {h: res.depth[h][s.camera.reference_view].cpu().numpy() for h in hs}
-                writer.write(j, to_uint8(res.rgb), depth, s.camera, s.volume_id, s.tf_id, s.index)
+                writer.write(j, quantise(res.rgb), depth, s.camera, s.volume_id, s.tf_id, s.index)
                 self.stats["render_s"] += t1 - t0
                 self.stats["write_s"] += time.perf_counter() - t1
                 self.stats["samples"] += 1
@@ -192,7 +194,7 @@ def _skeleton(cfg: Mapping, family: str, ccfg: Mapping, pools, plans) -> dict:
         "config": ccfg,
         "config_hash": config_hash(ccfg),
         "grid": [int(cam["rows"]), int(cam["cols"])],
-        "reference_index": [int(cam["rows"]) // 2, int(cam["cols"]) // 2],
+        "reference_index": list(reference_index((int(cam["rows"]), int(cam["cols"])))),
         "image_size": [int(cam["height"]), int(cam["width"])],
         "heuristics": list(cfg["render"]["heuristics"]),
         "splits": splits,
@@ -292,7 +294,7 @@ def merge(cfg: Mapping, out: Path) -> list[Path]:
         FileNotFoundError: when a family has no manifest part.
         ValueError: for parts with different configs, conflicting or missing shards, or a corrupt shard.
     """
-    from lfnet.dataset import read_manifest, verify_shard
+    from lfnet.dataset.reader import read_manifest, verify_shard
 
     roots = []
     for family in cfg["families"]:
@@ -370,7 +372,7 @@ def generate(cfg: DictConfig | Mapping) -> Path:
                 f"{r['write_ms_per_lf']:.0f} ms per LF) -> {r['root']}"
             )
     if cfg.get("info"):
-        from data_gen.info import info
+        from lfnet.dataset.info import info
 
         info(Path(root).expanduser() if root else out, out, int((cfg.get("preview") or {}).get("samples", 4)))
     print(f"wrote {out}")

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera, random_camera
-from lfnet.dataset import SPLITS, check_pools
+from lfnet.dataset.reader import SPLITS, check_pools
 from lfnet.transfer import TransferFunction
 from lfnet.volume import SUPPORTED_SUFFIXES, Volume, load_volume
 

@@ -23,12 +23,12 @@ from pathlib import Path
 
 import h5py
 import numpy as np
-import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.dataset import CAMERA_SCALARS, CAMERA_VECTORS, FORMAT_VERSION, sha256_file
+from lfnet.dataset.reader import CAMERA_SCALARS, CAMERA_VECTORS, FORMAT_VERSION, sha256_file
+from lfnet.lightfield import reference_index
 
-__all__ = ["ShardInfo", "ShardWriter", "sha256_file", "to_uint8", "write_json_atomic"]
+__all__ = ["ShardInfo", "ShardWriter", "sha256_file", "write_json_atomic"]
 
 
 def _fsync_dir(directory: Path) -> None:
@@ -55,12 +55,6 @@ def write_json_atomic(path: str | os.PathLike, obj) -> None:
         os.fsync(f.fileno())
     os.replace(tmp, path)
     _fsync_dir(path.parent)
-
-
-def to_uint8(rgb: torch.Tensor | np.ndarray) -> np.ndarray:
-    """Float RGB in [0, 1] → uint8 (``round(255·x)``, clamped)."""
-    x = torch.as_tensor(rgb, dtype=torch.float32).clamp(0.0, 1.0)
-    return (x * 255.0).round().to(torch.uint8).cpu().numpy()
 
 
 @dataclass(frozen=True)
@@ -124,7 +118,7 @@ class ShardWriter:
             f.attrs[k] = v
         f.attrs["format_version"] = FORMAT_VERSION
         f.attrs["grid"] = np.asarray(self.grid, np.int64)
-        f.attrs["reference_index"] = np.asarray((rows // 2, cols // 2), np.int64)
+        f.attrs["reference_index"] = np.asarray(reference_index(self.grid), np.int64)
         f.attrs["image_size"] = np.asarray(self.size, np.int64)
         f.attrs["heuristics"] = json.dumps(list(self.heuristics))
         f.attrs["count"] = self.count

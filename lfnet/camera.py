@@ -20,6 +20,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
+from lfnet.lightfield import reference_index, reference_view
+
 __all__ = ["LightFieldCamera", "RayBundle", "random_camera"]
 
 
@@ -145,12 +147,11 @@ class LightFieldCamera:
 
     @property
     def reference_index(self) -> tuple[int, int]:
-        return (self.rows // 2, self.cols // 2)
+        return reference_index(self.grid)
 
     @property
     def reference_view(self) -> int:
-        r, c = self.reference_index
-        return r * self.cols + c
+        return reference_view(self.grid)
 
     @property
     def aspect(self) -> float:

@@ -19,6 +19,7 @@ __all__ = [
     "quilt",
     "quilt_filename",
     "reference_index",
+    "reference_view",
     "view_offsets",
     "views_to_grid_image",
 ]
@@ -152,6 +153,16 @@ def reference_index(grid: tuple[int, int]) -> tuple[int, int]:
     """
     rows, cols = check_grid(grid)
     return rows // 2, cols // 2
+
+
+def reference_view(grid: tuple[int, int]) -> int:
+    """The reference view's index ``row · cols + col`` (DESIGN §3) — 36 for 8×8.
+
+    >>> reference_view((8, 8)), reference_view((3, 5))
+    (36, 7)
+    """
+    r, c = reference_index(grid)
+    return r * grid[1] + c
 
 
 def view_offsets(

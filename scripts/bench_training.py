@@ -22,8 +22,8 @@ from pathlib import Path
 
 import torch
 
-from lfnet.cli._hydra import compose
-from lfnet.models import apply_residual
+from lfnet.config.hydra import compose
+from lfnet.learn.models import apply_residual
 
 MODELS = ["angular_edsr", "stacked_edsr", "srinivasan3d", "c3d", "ours", "identity"]
 
@@ -77,7 +77,7 @@ def _bench_size(net, nchw, s: int, budget_s: float, train: bool) -> dict:
 def bench_network(name: str, sizes: list[int], budget_s: float) -> dict:
     from hydra.utils import instantiate
 
-    from lfnet.models import use_channels_last
+    from lfnet.learn.models import use_channels_last
 
     cfg = compose("train", [f"model={name}", "data.root=unused"])
     net = instantiate(cfg.model.net)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.disparity import DISPARITY_TOLERANCE_PX, choose_depth_path, roundtrip_disparity_error
+from lfnet.synthesis.disparity import DISPARITY_TOLERANCE_PX, choose_depth_path, roundtrip_disparity_error
 
 OBJECT_DISTANCE = 2.0
 OBJECT_RANGE = (1.5, 2.5)

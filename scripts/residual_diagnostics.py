@@ -1,4 +1,4 @@
-"""Why a trained residual network does or does not beat the warp: the statistics of ``lfnet.residuals``.
+"""Why a trained residual network does or does not beat the warp: the statistics of ``lfnet.evaluation.residuals``.
 
 For every checkpoint and split: the residual the network adds vs the one a perfect network would add — its
 amplitude, its direction (correlation), the share of the warp's squared error it removes, and what the same
@@ -16,11 +16,12 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from lfnet.dataset import open_dataset
-from lfnet.evaluation import build_model, parse_methods, pick_indices, predict
-from lfnet.report import render_markdown
-from lfnet.report_tables import residual_blocks
-from lfnet.residuals import residual_statistics, summarise_residuals
+from lfnet.dataset.reader import open_dataset
+from lfnet.evaluation.methods import build_model, parse_methods, predict
+from lfnet.evaluation.residuals import residual_statistics, summarise_residuals
+from lfnet.evaluation.scoring import pick_indices
+from lfnet.report.build import render_markdown
+from lfnet.report.tables import residual_blocks
 
 
 def main() -> None:

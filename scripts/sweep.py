@@ -7,8 +7,8 @@ python scripts/sweep.py speed_accuracy.checkpoints.4x8=runs/a/last.ckpt   # scor
 
 import sys
 
-from lfnet.cli._hydra import run
 from lfnet.cli.evaluate import evaluate_cmd
+from lfnet.config.hydra import run
 
 if __name__ == "__main__":
     run(evaluate_cmd, "eval", ["data.root=null", "sweep=true", *sys.argv[1:]])

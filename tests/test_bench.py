@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-from lfnet.bench import nominal_samples_per_ray, plain_grid_sample_warp
 from lfnet.camera import LightFieldCamera
-from lfnet.cli._hydra import compose
 from lfnet.cli.bench import bench
+from lfnet.config.hydra import compose
+from lfnet.evaluation.bench import nominal_samples_per_ray, plain_grid_sample_warp
+from lfnet.synthesis.warp import warp_light_field
 from lfnet.volume import Volume
-from lfnet.warp import warp_light_field
 
 HAS_VTK = importlib.util.find_spec("vtk") is not None
 

@@ -11,11 +11,11 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from lfnet.cli._hydra import compose, conf_dir
-from lfnet.data import LightFieldDataModule
-from lfnet.models import LightFieldNet
-from lfnet.module import LightFieldModule
-from lfnet.training import check_targets, instantiate_list
+from lfnet.config.hydra import compose, conf_dir
+from lfnet.learn.datamodule import LightFieldDataModule
+from lfnet.learn.models import LightFieldNet
+from lfnet.learn.module import LightFieldModule
+from lfnet.learn.train import check_targets, instantiate_list
 
 
 def options(group: str) -> list[str]:
@@ -36,7 +36,7 @@ def test_defaults_are_the_papers_procedure():
     assert cfg.model.scheduler._target_ == "torch.optim.lr_scheduler.CosineAnnealingWarmRestarts"
     assert cfg.trainer.gradient_clip_val == 0.4 and cfg.trainer.gradient_clip_algorithm == "norm"
     assert cfg.data.patch_size == 128 and cfg.data.patches_per_lf == 4 and list(cfg.data.gamma) == [0.4, 1.0]
-    assert cfg.model.net._target_ == "lfnet.models.AngularEDSR" and cfg.model.net.n_feats == 8
+    assert cfg.model.net._target_ == "lfnet.learn.models.AngularEDSR" and cfg.model.net.n_feats == 8
     assert list(cfg.model.val_splits) == ["unseen_volume", "unseen_tf"] and cfg.trainer.accelerator == "cpu"
 
 
@@ -134,7 +134,7 @@ def test_every_experiment_composes_for_the_small_data_set(experiment):
     cfg = compose("train", [f"experiment={experiment}"])
     check_targets(cfg)
     net, family = EXPECTED_NETS[experiment]
-    assert cfg.model.net._target_ == f"lfnet.models.{net}"
+    assert cfg.model.net._target_ == f"lfnet.learn.models.{net}"
     assert cfg.data.root == f"data/small/{family}"
     assert cfg.data.patch_size <= 64 and cfg.trainer.max_time == "00:00:15:00"  # small: 64² views, CPU budget
     assert isinstance(instantiate(cfg.model), LightFieldModule)

@@ -22,8 +22,8 @@ import torch
 
 from data_gen.generate import generate
 from data_gen.sampling import build_pools, sample_rng, sample_spec
-from lfnet.cli._hydra import compose
-from lfnet.dataset import (
+from lfnet.config.hydra import compose
+from lfnet.dataset.reader import (
     MANIFEST,
     DatasetError,
     LightFieldDataset,

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.disparity import (
+from lfnet.synthesis.disparity import (
     DISPARITY_TOLERANCE_PX,
     choose_depth_path,
     eye_to_disparity,

@@ -17,15 +17,16 @@ from pathlib import Path
 import pytest
 import torch
 
-import lfnet.models
-from lfnet.cli._hydra import compose
-from lfnet.dataset import LightFieldDataset
-from lfnet.disparity import zbuffer_to_disparity
-from lfnet.evaluation import Method, parse_method, parse_methods, pick_indices, predict
+import lfnet.learn.models
+from lfnet.config.hydra import compose
+from lfnet.dataset.reader import LightFieldDataset
+from lfnet.evaluation.methods import Method, parse_method, parse_methods, predict
+from lfnet.evaluation.scoring import pick_indices
+from lfnet.evaluation.sweep import AXES, expand_points, pareto_front, recommend
 from lfnet.metrics import lightfield_scores
-from lfnet.pipeline import TIMING_KEYS
-from lfnet.sweep import AXES, expand_points, pareto_front, recommend
-from lfnet.warp import warp_light_field
+from lfnet.synthesis.disparity import zbuffer_to_disparity
+from lfnet.synthesis.pipeline import TIMING_KEYS
+from lfnet.synthesis.warp import warp_light_field
 
 SPLITS = ("train", "unseen_volume", "unseen_tf")
 NET_KW = {"n_resblocks": 1, "n_feats": 4, "act": "elu"}
@@ -39,7 +40,7 @@ NET_KW = {"n_resblocks": 1, "n_feats": 4, "act": "elu"}
         ("warp:peak+refine3", Method("warp:peak+refine3", "peak", 3)),
         ("ckpt:runs/a/last.ckpt", Method("ckpt:last", checkpoint="runs/a/last.ckpt")),
         ("ckpt:x.ckpt+threshold+refine1", Method("ckpt:x+threshold+refine1", "threshold", 1, checkpoint="x.ckpt")),
-        ("model:lfnet.models.Identity", Method("model:Identity", model="lfnet.models.Identity")),
+        ("model:lfnet.learn.models.Identity", Method("model:Identity", model="lfnet.learn.models.Identity")),
         ({"name": "mine", "heuristic": "expected", "refine_steps": 2}, Method("mine", "expected", 2)),
     ],
 )
@@ -130,19 +131,19 @@ def test_expand_points_one_at_a_time():
 
 # ---------------------------------------------------------------- end to end (shared with test_report.py)
 def _one_step_checkpoint(root: Path, path: Path) -> Path:
-    """An AngularEDSR after one SGD step on one training light field, saved as ``lfnet.models.load_network`` reads
+    """An AngularEDSR after one SGD step on one training light field, saved as ``lfnet.learn.models.load_network`` reads
     an ``lfnet-train`` checkpoint (the network's config in ``hyper_parameters.net``, weights under ``net.``)."""
     ds = LightFieldDataset(root, "train")
     item = ds[0]
     torch.manual_seed(0)
-    net = lfnet.models.AngularEDSR(grid=ds.grid, **NET_KW)
+    net = lfnet.learn.models.AngularEDSR(grid=ds.grid, **NET_KW)
     warped = predict(item, [Method("w")], {}, torch.device("cpu"))["w"]["warped"][None]
     target = item["lightfield"][None].float() / 255
     opt = torch.optim.SGD(net.parameters(), lr=0.1)
-    loss = torch.nn.functional.mse_loss(lfnet.models.apply_residual(warped, net(warped)), target)
+    loss = torch.nn.functional.mse_loss(lfnet.learn.models.apply_residual(warped, net(warped)), target)
     loss.backward()
     opt.step()
-    net_cfg = {"_target_": "lfnet.models.AngularEDSR", "grid": list(ds.grid), **NET_KW}
+    net_cfg = {"_target_": "lfnet.learn.models.AngularEDSR", "grid": list(ds.grid), **NET_KW}
     state = {f"net.{k}": v for k, v in net.state_dict().items()}
     torch.save({"hyper_parameters": {"net": net_cfg}, "state_dict": state}, path)
     ds.close()
@@ -192,7 +193,7 @@ def trained_ckpt(tiny_data, tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def eval_run(tiny_data, trained_ckpt, tmp_path_factory) -> Path:
     from lfnet.cli.evaluate import evaluate_cmd
-    from lfnet.sweep import run_sweep
+    from lfnet.evaluation.sweep import run_sweep
 
     out = tmp_path_factory.mktemp("eval")
     cfg = compose(
@@ -202,7 +203,7 @@ def eval_run(tiny_data, trained_ckpt, tmp_path_factory) -> Path:
             f"out={out}",
             "max_samples=2",
             "timing.repeats=1",
-            f"methods=[warp:two_layer,warp:threshold+refine2,model:lfnet.models.Identity,ckpt:{trained_ckpt}]",
+            f"methods=[warp:two_layer,warp:threshold+refine2,model:lfnet.learn.models.Identity,ckpt:{trained_ckpt}]",
         ],
     )
     evaluate_cmd(cfg)
@@ -221,10 +222,10 @@ def eval_run(tiny_data, trained_ckpt, tmp_path_factory) -> Path:
 def test_hand_made_one_step_checkpoint_loads(tiny_data, tmp_path):
     """The fallback checkpoint is in load_network's format, and its one step moved the weights."""
     path = _one_step_checkpoint(tiny_data, tmp_path / "one_step.ckpt")
-    net = lfnet.models.load_network(path)
-    assert isinstance(net, lfnet.models.AngularEDSR) and net.grid == (8, 8) and not net.training
+    net = lfnet.learn.models.load_network(path)
+    assert isinstance(net, lfnet.learn.models.AngularEDSR) and net.grid == (8, 8) and not net.training
     torch.manual_seed(0)
-    init = lfnet.models.AngularEDSR(grid=(8, 8), **NET_KW).state_dict()
+    init = lfnet.learn.models.AngularEDSR(grid=(8, 8), **NET_KW).state_dict()
     trained = {k: v.contiguous() for k, v in net.state_dict().items()}
     assert init.keys() == trained.keys()
     assert any(not torch.equal(init[k], trained[k]) for k in init)
@@ -362,7 +363,7 @@ def _upsampled_item(root: Path, size: int = 32) -> dict:
 
 @pytest.mark.filterwarnings("ignore::UserWarning:torchvision")
 def test_lpips_is_filled_in_or_reported_unavailable(tiny_data):
-    from lfnet.evaluation import evaluate_split
+    from lfnet.evaluation.scoring import evaluate_split
     from lfnet.metrics import LpipsMetric
 
     lp = LpipsMetric.create(random_backbone=True)  # random weights: the plumbing, not LPIPS values

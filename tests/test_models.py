@@ -1,12 +1,11 @@
-"""Tests of the residual networks in lfnet.models (shapes, gradients, bounds, input checks, sizes)."""
+"""Tests of the residual networks in lfnet.learn.models (shapes, gradients, bounds, input checks, sizes)."""
 
 from __future__ import annotations
 
 import pytest
 import torch
 
-from lfnet.lightfield import reference_index
-from lfnet.models import (
+from lfnet.learn.models import (
     C3D,
     AngularEDSR,
     EDSRBody,
@@ -19,7 +18,8 @@ from lfnet.models import (
     conv2d,
     make_activation,
 )
-from lfnet.models.ours import GEOMETRY_CHANNELS, disparity_gradient
+from lfnet.learn.models.ours import GEOMETRY_CHANNELS, disparity_gradient
+from lfnet.lightfield import reference_index
 
 # name -> factory(grid); small widths where the defaults are wide, so every test stays fast
 FACTORIES = {

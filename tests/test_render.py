@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.disparity import zbuffer_to_eye
 from lfnet.render import HEURISTICS, RenderSettings, Shading, render
 from lfnet.render.prepare import brick_ranges
+from lfnet.synthesis.disparity import zbuffer_to_eye
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from lfnet.report import SECTIONS, _find_sweep, build_report
+from lfnet.report.build import SECTIONS, _find_sweep, build_report
 from tests.test_evaluation import eval_run, tiny_data, trained_ckpt  # noqa: F401  (session fixtures)
 
 
@@ -18,8 +18,8 @@ from tests.test_evaluation import eval_run, tiny_data, trained_ckpt  # noqa: F40
 def report(eval_run, tmp_path_factory) -> dict:  # noqa: F811
     """The report of the evaluation fixture, through the command's config and entry function (the console
     script itself is run by ``test_report_cli_rejects_a_missing_folder``)."""
-    from lfnet.cli._hydra import compose
     from lfnet.cli.report import report_cmd
+    from lfnet.config.hydra import compose
 
     out = tmp_path_factory.mktemp("report")
     report_cmd(compose("report", [f"eval.dir={eval_run}", f"out={out}", f"bench={out / 'no_bench.json'}"]))

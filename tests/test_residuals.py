@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from lfnet.residuals import residual_statistics, summarise_residuals
+from lfnet.evaluation.residuals import residual_statistics, summarise_residuals
 
 
 def case(seed=0):

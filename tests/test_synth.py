@@ -11,10 +11,10 @@ import pytest
 import torch
 from PIL import Image
 
-from lfnet.cli._hydra import compose
 from lfnet.cli.synth import synth
-from lfnet.models import AngularEDSR
-from lfnet.pipeline import TIMING_KEYS, synthesise
+from lfnet.config.hydra import compose
+from lfnet.learn.models import AngularEDSR
+from lfnet.synthesis.pipeline import TIMING_KEYS, synthesise
 
 from .conftest import smooth_random_volume
 

@@ -16,15 +16,15 @@ from pathlib import Path
 import pytest
 import torch
 
-from lfnet.cli._hydra import compose, conf_dir, run
-from lfnet.data import LightFieldDataModule, WarpedLightFields, collate_patches, crop_box
-from lfnet.dataset import LightFieldDataset
-from lfnet.disparity import zbuffer_to_disparity
-from lfnet.models import AngularEDSR, Identity, Srinivasan3D, StackedEDSR, load_network, use_channels_last
-from lfnet.models.ours import GeometryAwareEDSR
-from lfnet.module import LightFieldModule, per_lightfield_mean
-from lfnet.training import train
-from lfnet.warp import warp_light_field
+from lfnet.config.hydra import compose, conf_dir, run
+from lfnet.dataset.reader import LightFieldDataset
+from lfnet.learn.datamodule import LightFieldDataModule, WarpedLightFields, collate_patches, crop_box
+from lfnet.learn.models import AngularEDSR, Identity, Srinivasan3D, StackedEDSR, load_network, use_channels_last
+from lfnet.learn.models.ours import GeometryAwareEDSR
+from lfnet.learn.module import LightFieldModule, per_lightfield_mean
+from lfnet.learn.train import train
+from lfnet.synthesis.disparity import zbuffer_to_disparity
+from lfnet.synthesis.warp import warp_light_field
 from tests.tiny_data import tiny_dataset
 
 REPO = Path(__file__).resolve().parents[1]

@@ -9,11 +9,11 @@ import torch
 from lfnet.camera import LightFieldCamera
 from lfnet.lightfield import view_offsets
 from lfnet.metrics import psnr
-from lfnet.pipeline import synthesise
 from lfnet.render import render
+from lfnet.synthesis.pipeline import synthesise
+from lfnet.synthesis.warp import warp_light_field
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
-from lfnet.warp import warp_light_field
 
 BACKENDS = ["kornia", "numba"]
 

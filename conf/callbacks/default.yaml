@@ -1,6 +1,6 @@
 # the best checkpoint per validation split (val/{split}/psnr, mode max) and last.ckpt, in ${out}/checkpoints
 best_per_split:
-  _target_: lfnet.training.best_checkpoints
+  _target_: lfnet.learn.train.best_checkpoints
   splits: ${data.val_splits}
   dirpath: ${out}/checkpoints
   metric: psnr

@@ -1,5 +1,5 @@
-# lfnet.data.LightFieldDataModule: warps on the fly from the stored Z-buffer of `heuristic`
-_target_: lfnet.data.LightFieldDataModule
+# lfnet.learn.datamodule.LightFieldDataModule: warps on the fly from the stored Z-buffer of `heuristic`
+_target_: lfnet.learn.datamodule.LightFieldDataModule
 root: null                    # a data set folder written by lfnet-generate (one family, e.g. data/small/head)
 heuristic: two_layer          # first_hit | threshold | two_layer | peak | gradient | expected
 batch_size: 2                 # light fields per training batch (each gives patches_per_lf patches)

@@ -1,8 +1,8 @@
 # the paper's network (§3.4): EDSR without upsampling, tanh output, on the angular-remapped light field;
 # the authors' size 4 blocks x 8 features, ELU (5 699 parameters)
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.AngularEDSR
+  _target_: lfnet.learn.models.AngularEDSR
   grid: [8, 8]                # must equal the data set's grid (checked before training)
   n_resblocks: 4
   n_feats: 8

@@ -1,7 +1,7 @@
 # a plain 3-D CNN on RGB (BatchNorm3d + ELU)
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.C3D
+  _target_: lfnet.learn.models.C3D
   grid: [8, 8]
   n_layers: 4
   n_feats: 32

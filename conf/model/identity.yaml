@@ -1,7 +1,7 @@
 # warping alone (a zero residual): the baseline every network must beat; nothing is learned
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.Identity
+  _target_: lfnet.learn.models.Identity
   grid: [8, 8]
 val_splits: ${data.val_splits}
 loss_on_reference: true

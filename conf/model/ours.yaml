@@ -1,7 +1,7 @@
 # our variant: AngularEDSR with the warp's geometry as extra inputs, zero residual on the reference view
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.GeometryAwareEDSR
+  _target_: lfnet.learn.models.GeometryAwareEDSR
   grid: [8, 8]
   n_resblocks: 4
   n_feats: 8

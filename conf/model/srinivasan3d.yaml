@@ -1,7 +1,7 @@
 # Srinivasan et al.'s 3-D occlusion network: 3x3x3 convs over (views, y, x), RGB + disparity in
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.Srinivasan3D
+  _target_: lfnet.learn.models.Srinivasan3D
   grid: [8, 8]
   n_layers: 5
   n_feats: 8

@@ -1,7 +1,7 @@
 # the EDSR body on the views stacked as channels (V*3 in and out)
-_target_: lfnet.module.LightFieldModule
+_target_: lfnet.learn.module.LightFieldModule
 net:
-  _target_: lfnet.models.StackedEDSR
+  _target_: lfnet.learn.models.StackedEDSR
   grid: [8, 8]
   n_resblocks: 4
   n_feats: 64

@@ -1,14 +1,14 @@
-# The speed/accuracy sweep (lfnet.sweep.run_sweep), run by `lfnet-eval sweep=true`: one-at-a-time variations
+# The speed/accuracy sweep (lfnet.evaluation.sweep.run_sweep), run by `lfnet-eval sweep=true`: one-at-a-time variations
 # around `base`, timed end to end and scored against the exact ray-cast light field of each scene.
 # A few minutes on 2 CPU cores. `speed_accuracy=fast` picks conf/speed_accuracy/fast.yaml instead.
 out: null                     # null: {eval out}/sweep
 scenes:
   - name: head_skin_front
-    volume: {phantom: head, seed: 0, shape: [96, 96, 96]}
+    volume: {phantom: {_target_: data_gen.phantoms.head}, seed: 0, shape: [96, 96, 96]}
     tf: {preset: head_skin}
     camera: {direction: [0.0, 0.0, 1.0], distance: 2.2}
   - name: head_brain_oblique
-    volume: {phantom: head, seed: 1, shape: [96, 96, 96]}
+    volume: {phantom: {_target_: data_gen.phantoms.head}, seed: 1, shape: [96, 96, 96]}
     tf: {preset: head_brain}
     camera: {direction: [0.6, 0.3, 0.74], distance: 2.0}
 camera: {rows: 8, cols: 8, baseline: 0.006, fov_deg: 30.0}   # width/height come from each point's size
@@ -39,8 +39,8 @@ raycast:                      # ray-casting every view: the alternative to synth
   step_voxels: [0.5, 1.0, 2.0]
 raycast_repeats: 2
 cnns:                         # CNN sizes (untrained unless a checkpoint is given: time only)
-  4x8: {_target_: lfnet.models.AngularEDSR, n_resblocks: 4, n_feats: 8, act: elu}
-  16x64: {_target_: lfnet.models.AngularEDSR, n_resblocks: 16, n_feats: 64, act: relu}
+  4x8: {_target_: lfnet.learn.models.AngularEDSR, n_resblocks: 4, n_feats: 8, act: elu}
+  16x64: {_target_: lfnet.learn.models.AngularEDSR, n_resblocks: 16, n_feats: 64, act: relu}
 checkpoints: {}               # CNN size -> a trained checkpoint: then its PSNR is measured on every scene
 repeats: 5                    # median of at least this many calls after a warm-up ...
 min_time_s: 0.5               # ... and of more for fast points, until the timed calls add up to this

@@ -4,7 +4,7 @@ defaults:
   - _self_
 scenes:
   - name: head_skin_front
-    volume: {phantom: head, seed: 0, shape: [48, 48, 48]}
+    volume: {phantom: {_target_: data_gen.phantoms.head}, seed: 0, shape: [48, 48, 48]}
     tf: {preset: head_skin}
     camera: {direction: [0.0, 0.0, 1.0], distance: 2.2}
 base: {size: 32}

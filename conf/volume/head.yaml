@@ -1,5 +1,6 @@
-# Built-in head phantom (data_gen.phantoms.head); set path=FILE to read a real volume instead
-phantom: head
+# Built-in head phantom; set path=FILE to read a real volume instead
+phantom:
+  _target_: data_gen.phantoms.head   # built through Hydra: lfnet itself never imports data_gen
 seed: 0
 shape: [128, 128, 128]
 path: null

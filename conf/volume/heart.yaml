@@ -1,5 +1,6 @@
-# Built-in heart phantom (data_gen.phantoms.heart)
-phantom: heart
+# Built-in heart phantom; set path=FILE to read a real volume instead
+phantom:
+  _target_: data_gen.phantoms.heart  # built through Hydra: lfnet itself never imports data_gen
 seed: 0
 shape: [96, 128, 128]
 path: null

@@ -1,7 +1,7 @@
 """``lfnet-eval``: score synthesis methods per split of a data set; optionally the speed/accuracy sweep.
 
-A thin Hydra entry point over :func:`lfnet.evaluation.evaluate` and :func:`lfnet.sweep.run_sweep`
-(``conf/eval.yaml``, ``docs/evaluation.md``)::
+A thin Hydra entry point over :func:`lfnet.evaluation.run.run_evaluation` (``conf/eval.yaml``,
+``docs/evaluation.md``)::
 
     lfnet-eval data.root=data/small/head max_samples=50 methods=[warp:two_layer,ckpt:runs/a/last.ckpt]
     lfnet-eval data.root=data/small/head sweep=true
@@ -9,35 +9,10 @@ A thin Hydra entry point over :func:`lfnet.evaluation.evaluate` and :func:`lfnet
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from omegaconf import DictConfig, OmegaConf
-
-from lfnet.cli._hydra import run
+from lfnet.config.hydra import run
+from lfnet.evaluation.run import run_evaluation as evaluate_cmd
 
 __all__ = ["evaluate_cmd", "main"]
-
-
-def evaluate_cmd(cfg: DictConfig) -> dict:
-    """Run the evaluation and/or the sweep that ``cfg`` asks for; returns what they returned."""
-    from lfnet.cli._hydra import output_dir
-    from lfnet.evaluation import evaluate
-
-    out = output_dir(cfg)
-    plain = OmegaConf.to_container(cfg, resolve=True)
-    plain.pop("hydra", None)
-    result: dict = {}
-    sweep = plain.get("speed_accuracy") or {}
-    if not plain["data"].get("root") and not plain.get("sweep"):
-        raise ValueError("nothing to do: set data.root=DIR (a data set's folder) and/or sweep=true")
-    if plain["data"].get("root"):
-        result["evaluation"] = evaluate(plain, out)
-        print(f"wrote {out} (metrics.json, metrics.csv, per_lightfield.csv, timings.json, run.json, examples/)")
-    if plain.get("sweep"):
-        from lfnet.sweep import run_sweep
-
-        result["sweep"] = run_sweep(sweep, Path(sweep.get("out") or out / "sweep"), device=plain.get("device"))
-    return result
 
 
 def main() -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from omegaconf import DictConfig, open_dict
 
-from lfnet.cli._hydra import run
+from lfnet.config.hydra import run
 
 __all__ = ["main"]
 

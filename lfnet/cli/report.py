@@ -1,6 +1,6 @@
 """``lfnet-report``: ``report.md``, ``report.html`` and ``figures/*.png`` from an ``lfnet-eval`` folder.
 
-A thin Hydra entry point over :func:`lfnet.report.build_report` (``conf/report.yaml``)::
+A thin Hydra entry point over :func:`lfnet.report.build.build_report` (``conf/report.yaml``)::
 
     lfnet-report eval.dir=outputs/eval/2024-01-01/12-00-00 out=reports/head
 """
@@ -9,15 +9,15 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from lfnet.cli._hydra import run
+from lfnet.config.hydra import run
 
 __all__ = ["main", "report_cmd"]
 
 
 def report_cmd(cfg: DictConfig) -> dict:
-    """Build the report ``cfg`` describes; returns :func:`lfnet.report.build_report`'s summary."""
-    from lfnet.cli._hydra import output_dir
-    from lfnet.report import build_report
+    """Build the report ``cfg`` describes; returns :func:`lfnet.report.build.build_report`'s summary."""
+    from lfnet.config.hydra import output_dir
+    from lfnet.report.build import build_report
 
     if not cfg.eval.get("dir"):
         raise ValueError("eval.dir is required: the folder an lfnet-eval run wrote")

@@ -1,5 +1,5 @@
 """``lfnet-train``: train a residual network on warped light fields (a thin Hydra app over
-:func:`lfnet.training.train`; see ``docs/training.md``)::
+:func:`lfnet.learn.train.train`; see ``docs/training.md``)::
 
     lfnet-train experiment=head_angular_edsr data.root=data/small/head
     lfnet-train experiment=head_ours debug=fdr data.root=data/tiny/head
@@ -8,8 +8,8 @@
 
 from __future__ import annotations
 
-from lfnet.cli._hydra import run
-from lfnet.training import train
+from lfnet.config.hydra import run
+from lfnet.learn.train import train
 
 __all__ = ["main"]
 

@@ -1,44 +1,5 @@
-"""Residual networks for warped light fields.
+"""Forwarding package: the networks now live in :mod:`lfnet.learn.models`. Kept so that the ``_target_``
+strings stored in existing checkpoints (``lfnet.models.AngularEDSR`` …) still load."""
 
-All share one signature, ``forward(warped [B, V, 3, H, W], disparity [B, 1, H, W] | None = None)`` →
-residual ``[B, V, 3, H, W]`` in [−1, 1], carry their ``grid`` and reject a light field with another view
-count. The corrected light field is :func:`apply_residual` ``(warped, residual)``. Pick one in a config by
-``_target_`` (e.g. ``lfnet.models.AngularEDSR``); :func:`load_network` rebuilds a trained one from an
-``lfnet-train`` checkpoint.
-"""
-
-from lfnet.models.blocks import (
-    LightFieldNet,
-    MeanShift,
-    ResBlock,
-    apply_residual,
-    conv2d,
-    conv3d,
-    make_activation,
-)
-from lfnet.models.cnn3d import C3D, Srinivasan3D
-from lfnet.models.edsr import AngularEDSR, EDSRBody, StackedEDSR
-from lfnet.models.identity import Identity
-from lfnet.models.io import load_network
-from lfnet.models.ours import GeometryAwareEDSR
-from lfnet.models.prepare import use_channels_last, zero_last_conv
-
-__all__ = [
-    "C3D",
-    "AngularEDSR",
-    "EDSRBody",
-    "GeometryAwareEDSR",
-    "Identity",
-    "LightFieldNet",
-    "MeanShift",
-    "ResBlock",
-    "Srinivasan3D",
-    "StackedEDSR",
-    "apply_residual",
-    "conv2d",
-    "conv3d",
-    "load_network",
-    "make_activation",
-    "use_channels_last",
-    "zero_last_conv",
-]
+from lfnet.learn.models import *  # noqa: F403
+from lfnet.learn.models import __all__  # noqa: F401

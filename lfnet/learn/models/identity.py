@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from lfnet.models.blocks import LightFieldNet
+from lfnet.learn.models.blocks import LightFieldNet
 
 __all__ = ["Identity"]
 

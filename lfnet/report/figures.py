@@ -1,6 +1,6 @@
-"""Figures of the evaluation report, each drawn only from files an ``lfnet-eval`` run wrote.
+"""Figures of the evaluation report, each drawn only from files an ``lfnet-eval`` run wrote (the sweep's own
+figure is :func:`lfnet.evaluation.sweep_figure.speed_accuracy_plot`).
 
-- :func:`speed_accuracy_plot`: time (log axis) vs PSNR of the sweep, Pareto front and recommendation marked;
 - :func:`view_heatmaps`: a metric per angular position for every method (the paper's Fig. 3), and the change a
   network makes over its warp;
 - :func:`examples_figure`: low / middling / high light fields of a split with difference images (Figs. 5–6);
@@ -15,105 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["examples_figure", "residual_figure", "speed_accuracy_plot", "timing_figure", "view_heatmaps"]
+from lfnet.images import pyplot as _plt
+from lfnet.images import save_figure as _save
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100, facecolor="white")
-    _plt().close(fig)
-    return path
-
-
-def speed_accuracy_plot(result: Mapping, path: Path) -> Path:
-    """Time (ms, log axis) against PSNR for every sweep point; the Pareto front as a line, the recommended
-    default as a star, time-only points (untrained CNNs) as ticks along the bottom."""
-    plt = _plt()
-    pts = result["points"]
-    fig, ax = plt.subplots(figsize=(10, 5.5), layout="constrained")
-    axes = sorted({p["axis"] for p in pts})
-    colours = {a: plt.cm.tab20(i % 20) for i, a in enumerate(axes)}
-    colours["base"] = "black"
-    scored = [p for p in pts if p.get("psnr") is not None]
-    for a in axes:
-        mine = [p for p in scored if p["axis"] == a]
-        if mine:
-            marker = "s" if a == "raycast" else "^" if a == "size" else "o"
-            label = a if a != "size" else "size (vs its own exact LF; not in the front)"
-            ax.scatter(
-                [p["time_ms"] for p in mine],
-                [p["psnr"] for p in mine],
-                color=colours[a],
-                marker=marker,
-                label=label,
-                zorder=3,
-                s=28,
-            )
-    for p in scored:
-        ax.annotate(p["label"], (p["time_ms"], p["psnr"]), fontsize=6.5, xytext=(3, 3), textcoords="offset points")
-    front = [pts[i] for i in result.get("pareto_front", [])]
-    if front:
-        ax.step(
-            [p["time_ms"] for p in front],
-            [p["psnr"] for p in front],
-            where="post",
-            color="k",
-            lw=1,
-            ls="--",
-            zorder=2,
-            label="Pareto front",
-        )
-        ax.scatter(
-            [p["time_ms"] for p in front], [p["psnr"] for p in front], facecolors="none", edgecolors="k", s=90, zorder=4
-        )
-    rec = result.get("recommendation") or {}
-    if rec.get("index") is not None:
-        p = pts[rec["index"]]
-        ax.scatter(
-            [p["time_ms"]],
-            [p["psnr"]],
-            marker="*",
-            s=260,
-            color="gold",
-            edgecolors="k",
-            zorder=5,
-            label=f"recommended: {p['label']}",
-        )
-    time_only = [p for p in pts if p.get("psnr") is None]
-    if scored and time_only:
-        lo = min(p["psnr"] for p in scored)
-        for p in time_only:
-            ax.axvline(p["time_ms"], color="grey", lw=0.8, ls=":")
-            ax.annotate(
-                f"{p['label']} (time only)",
-                (p["time_ms"], lo),
-                fontsize=6.5,
-                rotation=90,
-                xytext=(2, 0),
-                textcoords="offset points",
-                color="grey",
-            )
-    ax.set_xscale("log")
-    ax.set_xlabel("wall time per light field (ms, log scale)")
-    ax.set_ylabel("PSNR vs the exact ray-cast light field (dB)")
-    rule = rec.get("rule", "")
-    ax.set_title(f"speed/accuracy trade\nrecommended = {rule}", fontsize=8.5)
-    ax.grid(True, which="both", alpha=0.3)
-    from matplotlib.ticker import ScalarFormatter
-
-    ax.xaxis.set_major_formatter(ScalarFormatter())
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+__all__ = ["examples_figure", "residual_figure", "timing_figure", "view_heatmaps"]
 
 
 def _grid_image(values: Sequence, grid: Sequence[int]) -> np.ndarray:
@@ -255,7 +160,7 @@ def residual_figure(examples: Mapping[str, Mapping], path: Path, method: str, vi
 
 def timing_figure(timings: Mapping, path: Path) -> Path:
     """Stacked stage times per method and the full ray-cast light field, log axis."""
-    from lfnet.pipeline import TIMING_KEYS
+    from lfnet.synthesis.timing import TIMING_KEYS
 
     plt = _plt()
     methods = list(timings["methods"])

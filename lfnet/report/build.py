@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lfnet import report_figures as rf
-from lfnet.report_tables import residual_blocks, verdict_blocks
+from lfnet.report import figures as rf
+from lfnet.report.tables import residual_blocks, verdict_blocks
 
 __all__ = ["build_report", "render_html", "render_markdown"]
 
@@ -284,10 +284,11 @@ def build_report(
             )
         )
     else:
-        from lfnet.sweep import sweep_table
+        from lfnet.evaluation.sweep import sweep_table
+        from lfnet.evaluation.sweep_figure import speed_accuracy_plot
 
         sw = json.loads(_mark(sweep_json, read).read_text())
-        p = rf.speed_accuracy_plot(sw, figs / "speed_accuracy.png")
+        p = speed_accuracy_plot(sw, figs / "speed_accuracy.png")
         rec, e = sw["recommendation"], sw["environment"]
         scenes = ", ".join(
             f"{s['name']} ({s['volume']} {'×'.join(map(str, s['shape']))}, TF {s['tf']})" for s in sw["scenes"]

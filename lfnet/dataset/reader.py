@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
+from lfnet.lightfield import reference_index
 
 # fmt: off
 __all__ = [
@@ -313,7 +314,7 @@ class LightFieldDataset(torch.utils.data.Dataset):
         self.grid = tuple(int(v) for v in self.manifest["grid"])
         self.image_size = tuple(int(v) for v in self.manifest["image_size"])
         self.heuristics = tuple(self.manifest["heuristics"])
-        self.reference_index = (self.grid[0] // 2, self.grid[1] // 2)
+        self.reference_index = reference_index(self.grid)
         self._verified: set[str] = set()
         self._files: dict[str, object] = {}
         self._cameras: dict[str, dict[str, np.ndarray]] = {}

@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
-from lfnet.models.prepare import use_channels_last
+from lfnet.learn.models.prepare import use_channels_last
 
 __all__ = ["NET_PREFIX", "load_network"]
 
@@ -22,7 +22,7 @@ def load_network(
     """Rebuild a trained network from a Lightning checkpoint written by ``lfnet-train``, in eval mode.
 
     The network's Hydra config (``_target_`` and arguments) is read from the checkpoint's hyper-parameters
-    (key ``net``, saved by :class:`lfnet.module.LightFieldModule`), instantiated, and given the ``net.*``
+    (key ``net``, saved by :class:`lfnet.learn.module.LightFieldModule`), instantiated, and given the ``net.*``
     weights of the checkpoint's ``state_dict``. Only plain data is unpickled (``weights_only=True``).
 
     Args:

@@ -1,5 +1,5 @@
-"""``lfnet-generate info=true``: a printed summary of a data set and a preview PNG of reference views
-(a few samples per split, like the paper's Fig. 2)."""
+"""Summaries of a data set on disk (``lfnet-generate info=true``, ``lfnet-eval``'s ``run.json``): a printed
+summary and a preview PNG of reference views (a few samples per split, like the paper's Fig. 2)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lfnet.dataset import MANIFEST, open_dataset, read_manifest, split_names
+from lfnet.dataset.reader import MANIFEST, open_dataset, read_manifest, split_names
+from lfnet.lightfield import reference_view
 
 __all__ = ["dataset_roots", "info", "preview", "summary"]
 
@@ -77,7 +78,7 @@ def preview(root: Path, path: Path, samples: int = 4) -> Path:
     )
     for r, (split, ds) in enumerate(splits.items()):
         picks = np.unique(np.linspace(0, len(ds) - 1, min(n_cols, len(ds))).round().astype(int))
-        ref = ds.reference_index[0] * ds.grid[1] + ds.reference_index[1]
+        ref = reference_view(ds.grid)
         for c in range(n_cols):
             ax = axes[r, c]
             ax.set_xticks([])

@@ -1,11 +1,16 @@
 """Build a scene (volume, transfer function, camera, render settings) from plain config mappings.
 
-The commands (``lfnet-synth``, ``lfnet-bench``, ...) share these so that one set of config keys means the same
-thing everywhere (``conf/scene/*.yaml``).
+The commands (``lfnet-synth``, ``lfnet-bench``, the sweep, ``lfnet-generate``) share these so that one set of
+config keys means the same thing everywhere: the groups ``conf/volume/``, ``conf/tf/``, ``conf/camera/`` and
+``conf/render/``. A built-in phantom is a Hydra ``_target_`` (``volume.phantom._target_``), so ``lfnet`` never
+imports ``data_gen``. Camera, TF and render settings are read key by key rather than instantiated whole,
+because the benchmark and the sweep merge partial mappings per scene and per point; their defaults are those of
+``conf/camera/default.yaml`` and :class:`lfnet.render.RenderSettings`, each written once.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -14,7 +19,7 @@ from lfnet.render import RenderSettings, Shading
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume, load_volume
 
-__all__ = ["build_camera", "build_settings", "build_tf", "build_volume"]
+__all__ = ["build_camera", "build_settings", "build_tf", "build_volume", "describe_volume"]
 
 
 def _get(cfg: Mapping, key: str, default=None):
@@ -23,19 +28,43 @@ def _get(cfg: Mapping, key: str, default=None):
 
 
 def build_volume(cfg: Mapping) -> Volume:
-    """``path`` (any format :func:`lfnet.volume.load_volume` reads) or a built-in ``phantom`` with ``seed``
-    and ``shape``."""
+    """``path`` (any format :func:`lfnet.volume.load_volume` reads) or a built-in ``phantom`` (a Hydra node with
+    a ``_target_``, e.g. ``data_gen.phantoms.head``) called with ``seed`` and ``shape``."""
     path = cfg.get("path")
     if path:
         pct = cfg.get("percentiles")
         return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None)
-    from data_gen.phantoms import PHANTOMS
+    node = cfg.get("phantom")
+    if not isinstance(node, Mapping) or "_target_" not in node:
+        raise ValueError(
+            f"volume: set path=FILE or a phantom with a _target_ (e.g. volume=head or volume=heart); got {node!r}"
+        )
+    import hydra.utils
+    from hydra.errors import InstantiationException
 
-    name = str(_get(cfg, "phantom", "head"))
-    if name not in PHANTOMS:
-        raise ValueError(f"unknown phantom {name!r}; known: {', '.join(sorted(PHANTOMS))}")
     shape = tuple(int(s) for s in _get(cfg, "shape", (128, 128, 128)))
-    return PHANTOMS[name](seed=int(_get(cfg, "seed", 0)), shape=shape)
+    try:
+        return hydra.utils.instantiate(dict(node), seed=int(_get(cfg, "seed", 0)), shape=shape)
+    except InstantiationException as exc:
+        raise ValueError(f"volume.phantom: cannot build {node['_target_']!r}: {exc}") from exc
+
+
+def describe_volume(cfg: Mapping) -> str:
+    """What ``cfg`` will load, for progress messages: the file or the phantom's target."""
+    if cfg.get("path"):
+        return str(cfg["path"])
+    node = cfg.get("phantom")
+    return str(node.get("_target_") if isinstance(node, Mapping) else node)
+
+
+@functools.cache
+def _camera_defaults() -> dict:
+    """``conf/camera/default.yaml``: the one place the camera's defaults are written."""
+    from omegaconf import OmegaConf
+
+    from lfnet.config.hydra import conf_dir
+
+    return dict(OmegaConf.to_container(OmegaConf.load(conf_dir() / "camera" / "default.yaml"), resolve=True))
 
 
 def build_tf(cfg: Mapping, volume: Volume | None = None) -> TransferFunction:
@@ -53,14 +82,16 @@ def build_tf(cfg: Mapping, volume: Volume | None = None) -> TransferFunction:
 
 def build_camera(cfg: Mapping) -> LightFieldCamera:
     """A light-field camera looking at the volume from ``distance`` along ``direction`` (or an explicit
-    ``eye``/``target``/``up``; then ``near``/``far`` are required)."""
+    ``eye``/``target``/``up``; then ``near``/``far`` are required). Missing keys take the values of
+    ``conf/camera/default.yaml``."""
+    cfg = {**_camera_defaults(), **{k: v for k, v in dict(cfg or {}).items() if v is not None}}
     common = dict(
-        rows=int(_get(cfg, "rows", 8)),
-        cols=int(_get(cfg, "cols", 8)),
-        baseline=float(_get(cfg, "baseline", 0.006)),
-        fov_deg=float(_get(cfg, "fov_deg", 30.0)),
-        width=int(_get(cfg, "width", 256)),
-        height=int(_get(cfg, "height", 256)),
+        rows=int(cfg["rows"]),
+        cols=int(cfg["cols"]),
+        baseline=float(cfg["baseline"]),
+        fov_deg=float(cfg["fov_deg"]),
+        width=int(cfg["width"]),
+        height=int(cfg["height"]),
         convergence=float(cfg["convergence"]) if cfg.get("convergence") is not None else None,
         clip_depth=float(cfg["clip_depth"]) if cfg.get("clip_depth") is not None else None,
     )
@@ -79,8 +110,8 @@ def build_camera(cfg: Mapping) -> LightFieldCamera:
             **common,
         )
     cam = LightFieldCamera.looking_at_volume(
-        distance=float(_get(cfg, "distance", 2.2)),
-        direction=tuple(_get(cfg, "direction", (0.0, 0.0, 1.0))),
+        distance=float(cfg["distance"]),
+        direction=tuple(cfg["direction"]),
         **common,
     )
     if cfg.get("near") is not None or cfg.get("far") is not None:

@@ -5,8 +5,8 @@ data set stores — the ground-truth light field and the reference view's Z-buff
 data set serves every heuristic:
 
 1. reference view ``lightfield[ref]`` as float in [0, 1]; disparity from ``depth[heuristic]`` with the sample's
-   camera (paper eqs. 1–3, :func:`lfnet.disparity.zbuffer_to_disparity`);
-2. backward warp of the whole grid (:func:`lfnet.warp.warp_light_field`, the numba CPU kernel, no grad);
+   camera (paper eqs. 1–3, :func:`lfnet.synthesis.disparity.zbuffer_to_disparity`);
+2. backward warp of the whole grid (:func:`lfnet.synthesis.warp.warp_light_field`, the numba CPU kernel, no grad);
 3. training only: ``patches_per_lf`` crops of ``patch_size`` (the paper: 4 random 128×128 patches per light
    field per epoch), taken at the same place in the warped light field, the ground truth and the disparity —
    *after* the warp, so patch borders see the true neighbours;
@@ -32,9 +32,9 @@ import lightning as L
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from lfnet.dataset import LightFieldDataset, open_dataset, read_manifest
-from lfnet.disparity import zbuffer_to_disparity
-from lfnet.warp import warp_light_field
+from lfnet.dataset.reader import LightFieldDataset, open_dataset, read_manifest
+from lfnet.lightfield import reference_index, reference_view
+from lfnet.synthesis.pipeline import warp_reference
 
 __all__ = ["CROPS", "LightFieldDataModule", "WarpedLightFields", "collate_patches", "crop_box"]
 
@@ -69,7 +69,7 @@ class WarpedLightFields(Dataset):
     """A split of a data set as (warped input, ground truth, disparity) patches; see the module docstring.
 
     Args:
-        base: the split (:class:`lfnet.dataset.LightFieldDataset`).
+        base: the split (:class:`lfnet.dataset.reader.LightFieldDataset`).
         heuristic: which stored Z-buffer drives the warp (``base.heuristics``).
         patch_size: side of the square patches (clamped to the view size); ``None``: full views.
         patches_per_lf: patches cut from each warped light field per item.
@@ -118,9 +118,8 @@ class WarpedLightFields(Dataset):
         self.refine_steps = int(refine_steps)
         self.warp_threads = None if warp_threads is None else int(warp_threads)
         self.grid = base.grid
-        r, c = base.reference_index
-        self.reference_index = (r, c)
-        self.reference_view = r * self.grid[1] + c
+        self.reference_index = reference_index(self.grid)
+        self.reference_view = reference_view(self.grid)
 
     def __len__(self) -> int:
         return len(self.base)
@@ -134,11 +133,10 @@ class WarpedLightFields(Dataset):
         item = self.base.get(index, heuristics=[self.heuristic])
         target = item["lightfield"].float().div_(255.0)  # [V, 3, H, W]
         ref = target[self.reference_view].unsqueeze(0)  # [1, 3, H, W]
-        disparity = zbuffer_to_disparity(item["depth"][self.heuristic].float(), item["camera"]).float()
+        zbuffer = item["depth"][self.heuristic].float().unsqueeze(0)
         with torch.no_grad(), _numba_threads(self.warp_threads):
-            warped = warp_light_field(ref, disparity.unsqueeze(0), self.grid, self.reference_index,
-                                      refine_steps=self.refine_steps, backend="auto")[0]  # fmt: skip
-        return {"warped": warped, "target": target, "disparity": disparity}
+            warped, disparity = warp_reference(ref, zbuffer, item["camera"], self.refine_steps)
+        return {"warped": warped[0], "target": target, "disparity": disparity[0]}
 
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         full = self.warp(index)
@@ -200,7 +198,7 @@ class LightFieldDataModule(L.LightningDataModule):
             numba's OpenMP warp kernel).
         refine_steps: warp refinement steps (0: the paper's single read).
         warp_threads: numba threads per warp (default 1; ``null``: numba's default).
-        verify: shard verification, ``"lazy"`` or ``"eager"`` (see :class:`lfnet.dataset.LightFieldDataset`).
+        verify: shard verification, ``"lazy"`` or ``"eager"`` (see :class:`lfnet.dataset.reader.LightFieldDataset`).
         shuffle: shuffle the training light fields.
 
     Nothing is read before :meth:`setup` except by :meth:`manifest` (the grid check of ``lfnet-train``).

@@ -3,8 +3,9 @@
 Every point varies what users trade — samples per ray (the step), the early-termination threshold, empty-space
 skipping, the depth heuristic, warp refinement, the CNN size, the sampling dtype, the image size — one at a time
 around a base configuration (``axes``), plus any ``extra`` combinations, plus ray-casting every view (``raycast``,
-the alternative to synthesis). Each point is timed end to end (``lfnet.pipeline.synthesise``; median of at least
-``repeats`` calls after a warm-up, more for fast points until they add up to ``min_time_s``) and scored against
+the alternative to synthesis). Each synthesis point is timed by the pipeline's stage timer
+(:mod:`lfnet.synthesis.timing`: the median stage total of at least ``repeats`` calls after a warm-up, more for
+fast points until they add up to ``min_time_s``) and scored against
 the *exact* light field of each scene: every view ray-cast with ``exact`` settings (fine step, no early
 termination) at the point's image size. Scores exclude the reference view (DESIGN §4) and are means over scenes.
 Points at another image size than the base are scored against the exact light field at *their* size, so they are
@@ -29,10 +30,11 @@ from pathlib import Path
 
 import torch
 
+from lfnet.config.scene import build_camera, build_tf, build_volume
 from lfnet.metrics import lightfield_scores
-from lfnet.pipeline import TIMING_KEYS, synthesise
 from lfnet.render import RenderSettings, render
-from lfnet.scene import build_camera, build_tf, build_volume
+from lfnet.synthesis.pipeline import synthesise
+from lfnet.synthesis.timing import median_stages
 
 __all__ = ["expand_points", "pareto_front", "recommend", "run_sweep", "sweep_table"]
 
@@ -211,6 +213,67 @@ def _mean(xs):
     return sum(xs) / len(xs) if xs else None
 
 
+def _load_scenes(cfg: Mapping, device: torch.device) -> list[dict]:
+    cam_cfg = dict(cfg.get("camera") or {})
+    scenes = []
+    for s in cfg["scenes"]:
+        vol = build_volume(s["volume"]).to(device)
+        scenes.append({"name": s["name"], "volume": vol, "tf": build_tf(s.get("tf") or {}, vol),
+                       "camera": {**cam_cfg, **dict(s.get("camera") or {})}})  # fmt: skip
+    return scenes
+
+
+class _Models:
+    """The CNN of each point, built once: ``(network, trained)`` from a checkpoint, or untrained from a node."""
+
+    def __init__(self, cfg: Mapping, device: torch.device) -> None:
+        cam_cfg = dict(cfg.get("camera") or {})
+        self.grid = (int(cam_cfg.get("rows", 8)), int(cam_cfg.get("cols", 8)))
+        self.ckpts, self.nodes = dict(cfg.get("checkpoints") or {}), dict(cfg.get("cnns") or {})
+        self.device, self.cache = device, {}
+
+    def get(self, cnn: str) -> tuple[torch.nn.Module | None, bool]:
+        if cnn == "none":
+            return None, False
+        if cnn not in self.cache:
+            if cnn in self.ckpts:
+                from lfnet.learn.models import load_network
+
+                self.cache[cnn] = (load_network(str(self.ckpts[cnn]), map_location=self.device).eval(), True)
+            else:
+                import hydra.utils
+
+                node = self.nodes.get(cnn)
+                if node is None:
+                    raise ValueError(f"unknown CNN size {cnn!r}; define it under sweep.cnns or sweep.checkpoints")
+                net = hydra.utils.instantiate({**dict(node), "grid": list(self.grid)}).to(self.device).eval()
+                self.cache[cnn] = (net, False)
+        return self.cache[cnn]
+
+
+def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device) -> tuple[dict, torch.Tensor]:
+    """Time one point on one scene; returns its row (time, timed calls, stages) and the light field.
+
+    A synthesis point's ``time_ms`` is the median of its stage total (:mod:`lfnet.synthesis.timing`, the one
+    definition every command uses); ``wall_ms`` is the median wall time of the whole call, which also holds the
+    colour-only cast that measures ``depth_heuristic``. A ray-cast point's time is the wall time of the cast.
+    """
+    st = _settings(p, sc["volume"].unit_distance)
+    if p["family"] == "raycast":
+        fn = functools.partial(render, sc["volume"], sc["tf"], cam, views="all", heuristics=(), settings=st,
+                               device=device)  # fmt: skip
+        wall, n_timed, _, res = _time_call(fn, timing["raycast_repeats"])
+        return {"time_ms": wall, "wall_ms": wall, "timed_calls": n_timed, "stages_ms": {"full_render": wall}}, res.rgb
+    fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
+                           refine_steps=int(p["refine_steps"]), device=device,
+                           render_backend=str(p.get("backend") or "auto"))  # fmt: skip
+    with torch.no_grad():
+        reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
+        wall, n_timed, st_list, res = _time_call(fn, reps, min_time)
+    stages = median_stages(st_list)
+    return {"time_ms": stages["total"], "wall_ms": wall, "timed_calls": n_timed, "stages_ms": stages}, res.lightfield
+
+
 def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
     """Run the sweep described by ``cfg`` (``conf/speed_accuracy/default.yaml``) and write ``sweep.json``, ``sweep.csv``
     and ``figures/speed_accuracy.png`` to ``out``.
@@ -218,31 +281,22 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
     Returns:
         The content of ``sweep.json``.
     """
-    import hydra.utils
-
-    from lfnet.eval_outputs import run_info, write_csv
-    from lfnet.report_figures import speed_accuracy_plot
+    from lfnet.evaluation.outputs import write_csv
+    from lfnet.evaluation.provenance import run_info
+    from lfnet.evaluation.sweep_figure import speed_accuracy_plot
 
     out = Path(str(out if out is not None else cfg["out"])).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(str(device or cfg.get("device") or "cpu"))
     points = expand_points(cfg)
-    repeats, cnn_repeats = int(cfg.get("repeats", 5)), int(cfg.get("cnn_repeats", 1))
-    raycast_repeats, min_time = int(cfg.get("raycast_repeats", 1)), float(cfg.get("min_time_s", 0.0))
-    cam_cfg = dict(cfg.get("camera") or {})
-    ckpts = dict(cfg.get("checkpoints") or {})
+    timing = {
+        "repeats": int(cfg.get("repeats", 5)),
+        "cnn_repeats": int(cfg.get("cnn_repeats", 1)),
+        "raycast_repeats": int(cfg.get("raycast_repeats", 1)),
+        "min_time": float(cfg.get("min_time_s", 0.0)),
+    }
     t_start = time.perf_counter()
-    scenes = []
-    for s in cfg["scenes"]:
-        vol = build_volume(s["volume"]).to(device)
-        scenes.append(
-            {
-                "name": s["name"],
-                "volume": vol,
-                "tf": build_tf(s.get("tf") or {}, vol),
-                "camera": {**cam_cfg, **dict(s.get("camera") or {})},
-            }
-        )
+    scenes = _load_scenes(cfg, device)
     exact_cfg = {**points[0], **dict(cfg.get("exact") or {})}
     exact: dict = {}
 
@@ -257,66 +311,20 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
             ).rgb.cpu()
         return exact[(k, size)]
 
-    models: dict = {}
+    models = _Models(cfg, device)
     for n, p in enumerate(points):
         log(f"[{n + 1}/{len(points)}] {p['label']}")
-        cnn = p.get("cnn") or "none"
-        model, trained = None, False
-        if cnn != "none":
-            if cnn not in models:
-                grid = (int(cam_cfg.get("rows", 8)), int(cam_cfg.get("cols", 8)))
-                if cnn in ckpts:
-                    from lfnet.models import load_network
-
-                    models[cnn] = (load_network(str(ckpts[cnn]), map_location=device).eval(), True)
-                else:
-                    node = (cfg.get("cnns") or {}).get(cnn)
-                    if node is None:
-                        raise ValueError(f"unknown CNN size {cnn!r}; define it under sweep.cnns or sweep.checkpoints")
-                    models[cnn] = (hydra.utils.instantiate({**dict(node), "grid": list(grid)}).to(device).eval(), False)
-            model, trained = models[cnn]
+        model, trained = models.get(p.get("cnn") or "none")
         per_scene = []
         for k, sc in enumerate(scenes):
-            if cnn != "none" and not trained and k > 0:
+            if model is not None and not trained and k > 0:
                 break  # an untrained CNN: time only, on the first scene
             size = int(p["size"])
             cam = build_camera({**sc["camera"], "width": size, "height": size})
-            st = _settings(p, sc["volume"].unit_distance)
-            if p["family"] == "raycast":
-                fn = functools.partial(
-                    render, sc["volume"], sc["tf"], cam, views="all", heuristics=(), settings=st, device=device
-                )
-                wall, n_timed, _, res = _time_call(fn, raycast_repeats)
-                lf, stages = res.rgb.cpu(), {"full_render": wall}
-            else:
-                fn = functools.partial(
-                    synthesise,
-                    sc["volume"],
-                    sc["tf"],
-                    cam,
-                    p["heuristic"],
-                    model,
-                    settings=st,
-                    refine_steps=int(p["refine_steps"]),
-                    device=device,
-                    render_backend=str(p.get("backend") or "auto"),
-                )
-                with torch.no_grad():
-                    wall, n_timed, st_list, res = _time_call(
-                        fn, cnn_repeats if model is not None else repeats, 0.0 if model is not None else min_time
-                    )
-                stages = {k: statistics.median(t[k] for t in st_list) for k in TIMING_KEYS}
-                lf = res.lightfield.cpu()
-            row = {
-                "scene": sc["name"],
-                "time_ms": wall,
-                "timed_calls": n_timed,
-                "stages_ms": stages,
-                "psnr": None,
-                "ssim": None,
-            }
+            row, lf = _measure(p, sc, cam, model, timing, device)
+            row = {"scene": sc["name"], **row, "psnr": None, "ssim": None}
             if model is None or trained:
-                s = lightfield_scores(lf, truth(k, size), cam.reference_view)
+                s = lightfield_scores(lf.cpu(), truth(k, size), cam.reference_view)
                 row.update(psnr=s["psnr"]["mean"], ssim=s["ssim"]["mean"])
             per_scene.append(row)
         p["scenes"] = per_scene
@@ -353,10 +361,10 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
             for s in scenes
         ],
         "exact": {k: exact_cfg[k] for k in ("step_voxels", "early_termination", "empty_space_skipping", "dtype")},
-        "repeats": repeats,
-        "cnn_repeats": cnn_repeats,
-        "raycast_repeats": raycast_repeats,
-        "min_time_s": min_time,
+        "repeats": timing["repeats"],
+        "cnn_repeats": timing["cnn_repeats"],
+        "raycast_repeats": timing["raycast_repeats"],
+        "min_time_s": timing["min_time"],
         "config": _plain(cfg),
     }
     (out / "sweep.json").write_text(json.dumps(result, indent=2, default=str))

@@ -22,11 +22,11 @@ LIGHTNING_CKPT_KEYWORDS = ("last", "hpc", "registry")
 
 
 def run_dir(cfg: DictConfig) -> Path:
-    """The run's folder, absolute: :func:`lfnet.cli._hydra.output_dir` (``out=DIR`` or the Hydra run folder),
+    """The run's folder, absolute: :func:`lfnet.config.hydra.output_dir` (``out=DIR`` or the Hydra run folder),
     or ``outputs/train/<date>/<time>`` when called outside Hydra without ``out``."""
     from hydra.core.hydra_config import HydraConfig
 
-    from lfnet.cli._hydra import output_dir
+    from lfnet.config.hydra import output_dir
 
     if not cfg.get("out") and not HydraConfig.initialized():
         with open_dict(cfg):
@@ -50,7 +50,7 @@ def check_targets(cfg: DictConfig, keys: Sequence[str] = ("data", "model", "trai
     """Check that every ``_target_`` under ``keys`` can be imported.
 
     Raises:
-        ValueError: naming the config key and the target, e.g. ``unknown model.net._target_ 'lfnet.models.X'``.
+        ValueError: naming the config key and the target, e.g. ``unknown model.net._target_ 'lfnet.learn.models.X'``.
     """
     import logging
 
@@ -168,7 +168,7 @@ def train(cfg: DictConfig) -> dict:
     """Train the configured network on the configured data set (see the module docstring).
 
     Args:
-        cfg: the composed ``conf/train.yaml`` (e.g. from :func:`lfnet.cli._hydra.compose`).
+        cfg: the composed ``conf/train.yaml`` (e.g. from :func:`lfnet.config.hydra.compose`).
 
     Returns:
         ``{"out", "global_step", "epoch", "best": {monitor: {"path", "score"}}, "last", "metrics"}``; the

@@ -1,186 +1,24 @@
 """Scoring synthesis methods on the splits of a data set (``lfnet-eval``; ``docs/evaluation.md``).
 
-A *method* turns a data-set sample (the stored reference view, its Z-buffers and the camera) into a light field:
-warping alone with one depth heuristic, optionally with fixed-point refinement, optionally followed by a residual
-network (a trained checkpoint or an untrained/identity network). Every method is scored against the stored,
-ray-cast light field with :mod:`lfnet.metrics` — means and standard deviations over light fields of the per-light-
-field mean over views, **excluding the reference view** (DESIGN §4); per-view arrays are means over light fields
-in grid order. The timing of the paper's Table 1 for each method is in :mod:`lfnet.eval_timing`.
-
-Method specs (strings; a dict with the fields of :class:`Method` does the same)::
-
-    warp:two_layer            warping with the two_layer Z-buffer
-    warp:threshold+refine2    ... with two fixed-point refinement steps
-    ckpt:PATH                 a trained network (lfnet.models.load_network) after the two_layer warp
-    ckpt:PATH+threshold       ... after the threshold warp
-    model:lfnet.models.Identity   a network class built untrained for the data set's grid
+Every method (:mod:`lfnet.evaluation.methods`) is scored against the stored, ray-cast light field with
+:mod:`lfnet.metrics` — means and standard deviations over light fields of the per-light-field mean over views,
+**excluding the reference view** (DESIGN §4); per-view arrays are means over light fields in grid order. The
+timing of the paper's Table 1 for each method is in :mod:`lfnet.evaluation.timing`.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from lfnet.disparity import zbuffer_to_disparity
+from lfnet.evaluation.methods import Method, build_model, parse_methods, predict
 from lfnet.metrics import LpipsMetric, lightfield_scores, summarise
-from lfnet.render import HEURISTICS
-from lfnet.warp import warp_light_field
 
-__all__ = [
-    "Method",
-    "build_model",
-    "evaluate",
-    "evaluate_split",
-    "parse_method",
-    "parse_methods",
-    "pick_indices",
-    "predict",
-]
-
-
-@dataclass(frozen=True)
-class Method:
-    """One synthesis method.
-
-    Attributes:
-        name: the label used in every output file.
-        heuristic: the depth heuristic whose Z-buffer drives the warp.
-        refine_steps: fixed-point refinement steps of the warp (0: the paper's single read).
-        checkpoint: a trained network's file (read with ``lfnet.models.load_network``).
-        model: a network class path or a Hydra node (``_target_``) built untrained; ``grid`` is filled in.
-    """
-
-    name: str
-    heuristic: str = "two_layer"
-    refine_steps: int = 0
-    checkpoint: str | None = None
-    model: object = None
-
-    @property
-    def kind(self) -> str:
-        """``"warp"``, ``"ckpt"`` or ``"model"``."""
-        return "ckpt" if self.checkpoint else ("model" if self.model else "warp")
-
-    @property
-    def has_network(self) -> bool:
-        return self.kind != "warp"
-
-    @property
-    def warp_key(self) -> tuple[str, int]:
-        return self.heuristic, self.refine_steps
-
-    def to_dict(self) -> dict:
-        model = self.model if isinstance(self.model, str | type(None)) else dict(self.model)
-        return {
-            "name": self.name,
-            "kind": self.kind,
-            "heuristic": self.heuristic,
-            "refine_steps": self.refine_steps,
-            "checkpoint": self.checkpoint,
-            "model": model,
-        }
-
-
-def _check_method(m: Method) -> Method:
-    if m.heuristic not in HEURISTICS:
-        raise ValueError(f"method {m.name!r}: unknown depth heuristic {m.heuristic!r}; known: {', '.join(HEURISTICS)}")
-    if m.refine_steps < 0:
-        raise ValueError(f"method {m.name!r}: refine_steps must be >= 0; got {m.refine_steps}")
-    if m.checkpoint and m.model:
-        raise ValueError(f"method {m.name!r}: give either checkpoint or model, not both")
-    return m
-
-
-def parse_method(spec) -> Method:
-    """A :class:`Method` from a spec string (module docstring) or a mapping of its fields.
-
-    >>> parse_method("warp:threshold+refine2")
-    Method(name='warp:threshold+refine2', heuristic='threshold', refine_steps=2, checkpoint=None, model=None)
-    """
-    if isinstance(spec, Mapping):
-        d = dict(spec)
-        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model"}
-        if unknown:
-            raise ValueError(f"method {d}: unknown keys {sorted(unknown)}")
-        if "name" not in d:
-            raise ValueError(f"method {d}: a method given as a mapping needs a 'name'")
-        d["refine_steps"] = int(d.get("refine_steps", 0))
-        return _check_method(Method(**d))
-    s = str(spec)
-    kind, sep, rest = s.partition(":")
-    if not sep or kind not in ("warp", "ckpt", "model") or not rest:
-        raise ValueError(
-            f"bad method {s!r}; expected warp:HEURISTIC[+refineN], ckpt:PATH[+HEURISTIC][+refineN] "
-            "or model:CLASS[+HEURISTIC]"
-        )
-    first, *mods = rest.split("+")
-    heuristic, refine = ("two_layer", 0) if kind != "warp" else (first, 0)
-    for mod in mods:
-        if mod.startswith("refine") and mod[6:].isdigit():
-            refine = int(mod[6:])
-        elif mod in HEURISTICS and kind != "warp":
-            heuristic = mod
-        else:
-            raise ValueError(f"method {s!r}: cannot read {mod!r} (expected refineN or a depth heuristic)")
-    if kind == "warp":
-        return _check_method(Method(s, heuristic, refine))
-    if kind == "ckpt":
-        name = "ckpt:" + "+".join([Path(first).stem, *mods])
-        return _check_method(Method(name, heuristic, refine, checkpoint=first))
-    name = "model:" + "+".join([first.rsplit(".", 1)[-1], *mods])
-    return _check_method(Method(name, heuristic, refine, model=first))
-
-
-def parse_methods(specs: Sequence) -> list[Method]:
-    """Parse a list of specs; repeated names get ``#2``, ``#3`` … appended (``run.json`` maps them to files)."""
-    if not specs:
-        raise ValueError("no methods to evaluate: set methods=[warp:two_layer, ...]")
-    out, seen = [], {}
-    for spec in specs:
-        m = parse_method(spec)
-        n = seen.get(m.name, 0) + 1
-        seen[m.name] = n
-        if n > 1:
-            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model)
-        out.append(m)
-    return out
-
-
-def build_model(method: Method, grid: tuple[int, int], device: torch.device | str = "cpu") -> torch.nn.Module | None:
-    """The method's network on ``device`` in eval mode (``None`` for warping alone).
-
-    Raises:
-        ValueError: when the network was built for another grid than the data set's.
-        FileNotFoundError: for a missing checkpoint.
-    """
-    if method.kind == "warp":
-        return None
-    if method.kind == "ckpt":
-        path = Path(method.checkpoint).expanduser()
-        if not path.is_file():
-            raise FileNotFoundError(f"method {method.name!r}: checkpoint {path} does not exist")
-        from lfnet.models import load_network
-
-        net = load_network(str(path), map_location=device)
-    else:
-        import hydra.utils
-
-        node = method.model
-        if isinstance(node, str):
-            net = hydra.utils.get_class(node)(grid=tuple(grid))
-        else:
-            net = hydra.utils.instantiate({**dict(node), "grid": list(grid)})
-    net_grid = tuple(int(g) for g in getattr(net, "grid", grid))
-    if net_grid != tuple(grid):
-        raise ValueError(
-            f"method {method.name!r}: the network is for a {net_grid} grid; the data set has {tuple(grid)}"
-        )
-    return net.to(device).eval()
+__all__ = ["evaluate", "evaluate_split", "pick_indices"]
 
 
 def pick_indices(n: int, max_samples: int | None) -> list[int]:
@@ -194,43 +32,6 @@ def pick_indices(n: int, max_samples: int | None) -> list[int]:
     if max_samples < 1:
         raise ValueError(f"max_samples must be >= 1 or null; got {max_samples}")
     return sorted({int(i) for i in np.linspace(0, n - 1, int(max_samples)).round()})
-
-
-@torch.no_grad()
-def predict(
-    item: Mapping, methods: Sequence[Method], models: Mapping[str, torch.nn.Module | None], device: torch.device
-) -> dict[str, dict[str, torch.Tensor]]:
-    """Run every method on one data-set item.
-
-    Args:
-        item: a :class:`lfnet.dataset.LightFieldDataset` item (uint8 light field, Z-buffers, camera).
-
-    Returns:
-        method name → ``{"out": [V, 3, H, W], "warped": [V, 3, H, W]}`` (floats in [0, 1], on ``device``).
-        Warps are shared by methods with the same heuristic and refinement.
-    """
-    camera = item["camera"]
-    target = item["lightfield"].to(device).float() / 255.0
-    ref = target[camera.reference_view][None]
-    warps: dict[tuple[str, int], tuple[torch.Tensor, torch.Tensor]] = {}
-    out = {}
-    for m in methods:
-        if m.warp_key not in warps:
-            disp = zbuffer_to_disparity(item["depth"][m.heuristic].to(device), camera).float()[None]
-            w = warp_light_field(
-                ref, disp, grid=camera.grid, ref_index=camera.reference_index, refine_steps=m.refine_steps
-            )
-            warps[m.warp_key] = (w, disp)
-        warped, disp = warps[m.warp_key]
-        model = models.get(m.name)
-        if model is None:
-            pred = warped
-        else:
-            from lfnet.models import apply_residual
-
-            pred = apply_residual(warped, model(warped, disp))
-        out[m.name] = {"out": pred[0], "warped": warped[0]}
-    return out
 
 
 def _lpips_views(lpips: LpipsMetric, pred: torch.Tensor, target: torch.Tensor, ref_view: int) -> list[float]:
@@ -322,10 +123,14 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     """
     import json
 
-    from data_gen.info import preview, summary
-    from lfnet.dataset import open_dataset
-    from lfnet.eval_outputs import metrics_rows, run_info, save_examples, write_csv
-    from lfnet.eval_timing import time_methods
+    import hydra.utils
+
+    from lfnet.dataset.info import preview, summary
+    from lfnet.dataset.reader import open_dataset
+    from lfnet.evaluation.examples import save_examples
+    from lfnet.evaluation.outputs import metrics_rows, write_csv
+    from lfnet.evaluation.provenance import run_info
+    from lfnet.evaluation.timing import time_methods
 
     device = torch.device(str(cfg.get("device", "cpu")))
     methods = parse_methods(list(cfg["methods"]))
@@ -378,6 +183,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
         if t_split not in splits:
             raise ValueError(f"timing.split {t_split!r} is not a split of the data set")
         log("timing (the paper's Table 1) ...")
+        scenes = hydra.utils.instantiate(t_cfg["scenes"]) if t_cfg.get("scenes") else None
         timings = time_methods(
             splits[t_split],
             methods,
@@ -387,6 +193,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
             int(t_cfg.get("repeats", 3)),
             t_cfg.get("cnn_repeats"),
             t_cfg.get("size"),
+            scenes=scenes,
             log=log,
         )
     else:

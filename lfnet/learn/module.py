@@ -23,8 +23,8 @@ import torch
 from torch import nn
 from torchmetrics import MeanMetric
 
+from lfnet.learn.models import apply_residual, use_channels_last, zero_last_conv
 from lfnet.metrics import psnr, ssim, summarise
-from lfnet.models import apply_residual, use_channels_last, zero_last_conv
 
 __all__ = ["VAL_METRICS", "LightFieldModule", "per_lightfield_mean"]
 
@@ -54,7 +54,7 @@ class LightFieldModule(L.LightningModule):
     """Trains ``net`` so that ``clamp(warped + net(warped, disparity), 0, 1)`` matches the ray-cast views.
 
     Args:
-        net: the residual network (an :class:`lfnet.models.LightFieldNet`), or its Hydra config (a mapping with
+        net: the residual network (an :class:`lfnet.learn.models.LightFieldNet`), or its Hydra config (a mapping with
             ``_target_``), which is then instantiated — that is how :meth:`load_from_checkpoint` rebuilds it.
         optimizer: ``params -> torch.optim.Optimizer`` (a ``_partial_`` Hydra node); ``None`` for inference.
         scheduler: ``optimizer -> LRScheduler`` or ``None``.
@@ -62,16 +62,16 @@ class LightFieldModule(L.LightningModule):
         val_splits: names of the validation loaders, in order.
         loss_on_reference: include the reference view in the training loss (the paper does).
         net_config: the network's Hydra config, saved in the checkpoint's hyper-parameters (key ``net``) so
-            that :func:`lfnet.models.load_network` can rebuild it; ``lfnet-train`` passes it (see
+            that :func:`lfnet.learn.models.load_network` can rebuild it; ``lfnet-train`` passes it (see
             :meth:`record_net_config`).
         channels_last: run the network's convolutions in channels-last format
-            (:func:`lfnet.models.use_channels_last`; 2–4× faster training on the CPU, same results).
+            (:func:`lfnet.learn.models.use_channels_last`; 2–4× faster training on the CPU, same results).
         zero_init_residual: zero the network's output layer first, so the residual starts at exactly 0 and
             training starts from the warp rather than from a random correction of it
-            (:func:`lfnet.models.zero_last_conv`); ignored when loading a checkpoint's weights.
+            (:func:`lfnet.learn.models.zero_last_conv`); ignored when loading a checkpoint's weights.
 
     Convention:
-        Batches are dicts from :class:`lfnet.data.LightFieldDataModule`: ``warped``/``target``
+        Batches are dicts from :class:`lfnet.learn.datamodule.LightFieldDataModule`: ``warped``/``target``
         ``[N, V, 3, h, w]``, ``disparity`` ``[N, 1, h, w]``, ``reference_view`` ``[N]``.
     """
 

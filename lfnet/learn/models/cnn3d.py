@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from lfnet.models.blocks import LightFieldNet, conv3d, make_activation
+from lfnet.learn.models.blocks import LightFieldNet, conv3d, make_activation
 
 __all__ = ["C3D", "Srinivasan3D"]
 

@@ -14,8 +14,8 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from lfnet.learn.models.blocks import LightFieldNet, MeanShift, ResBlock, conv2d
 from lfnet.lightfield import angular_remap, angular_unmap
-from lfnet.models.blocks import LightFieldNet, MeanShift, ResBlock, conv2d
 
 __all__ = ["AngularEDSR", "EDSRBody", "StackedEDSR"]
 
@@ -29,7 +29,7 @@ class EDSRBody(nn.Module):
     Args:
         in_channels: input channels.
         out_channels: output channels (no output activation here).
-        n_resblocks: number of :class:`~lfnet.models.blocks.ResBlock`.
+        n_resblocks: number of :class:`~lfnet.learn.models.blocks.ResBlock`.
         n_feats: feature channels.
         kernel: odd kernel size.
         act: activation name.

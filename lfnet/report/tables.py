@@ -54,8 +54,8 @@ def residual_blocks(diag: Mapping | None) -> list[tuple]:
         ("h3", "What the residual is made of (residuals.json)"),
         (
             "p",
-            "Medians over light fields, reference view excluded (lfnet.residuals): the mean |target − warp| a "
-            "perfect network would add (needed), the mean |residual| the network adds (added), their ratio "
+            "Medians over light fields, reference view excluded (lfnet.evaluation.residuals): the mean |target − warp| "
+            "a perfect network would add (needed), the mean |residual| the network adds (added), their ratio "
             "(amplitude), the cosine similarity of the two (correlation), the share of the warp's squared error "
             "the network removes, and the share the same residual would remove at its best single scale "
             "(per light field, correlation²). A collapsed but right residual has a small amplitude and a best "

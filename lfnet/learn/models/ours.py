@@ -14,7 +14,7 @@ is fixed by geometry alone, the same for every transfer function:
   direction — the brief's "disparity gradient times view offset";
 - the reference view itself is ray-cast, so its correct residual is exactly zero.
 
-:class:`GeometryAwareEDSR` is :class:`~lfnet.models.edsr.AngularEDSR` with these cues as extra per-view
+:class:`GeometryAwareEDSR` is :class:`~lfnet.learn.models.edsr.AngularEDSR` with these cues as extra per-view
 input channels (see :meth:`GeometryAwareEDSR.extra_channels`) and, by default, its residual forced to zero
 on the reference view. It costs 576 parameters more than the authors' 4×8 network and keeps its 3×3
 nearest-view receptive field, so the comparison with the paper's network isolates the inputs.
@@ -27,8 +27,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from lfnet.learn.models.edsr import AngularEDSR
 from lfnet.lightfield import reference_index, view_offsets
-from lfnet.models.edsr import AngularEDSR
 
 __all__ = ["GEOMETRY_CHANNELS", "GeometryAwareEDSR", "disparity_gradient"]
 

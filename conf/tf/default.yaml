@@ -1,0 +1,3 @@
+# Transfer function (lfnet.transfer.TransferFunction; built by lfnet.config.scene.build_tf)
+preset: null        # null = the volume's default preset; names: lfnet.transfer.TransferFunction.presets()
+random_seed: null   # an integer: a random TF instead

@@ -1,0 +1,133 @@
+"""What ``lfnet-synth`` does, as one library call: build the scene from a config, synthesise, write every file.
+
+:func:`run_synthesis` is the command (``lfnet-synth`` only wraps it); :func:`write_outputs` writes the files of
+one synthesis and :func:`score_against_truth` those of ``exact=true``, so a user can do from Python what the
+command does. Files (DESIGN §4): ``views.png`` (grid), ``reference.png``, ``disparity.png``,
+``quilt_qs{C}x{R}a{A}.png``, ``lightfield.npz``, ``views.gif``, ``timings.json``; with ``exact=true`` also
+``groundtruth.png``, ``groundtruth.npz`` and ``metrics.json``.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+
+from lfnet.camera import LightFieldCamera
+from lfnet.config.hydra import output_dir
+from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume, describe_volume
+from lfnet.images import colour_map, save_gif, save_png, to_uint8
+from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
+from lfnet.metrics import lightfield_scores
+from lfnet.render import render
+from lfnet.synthesis.pipeline import SynthesisResult, synthesise
+from lfnet.synthesis.timing import with_total
+
+__all__ = ["run_synthesis", "score_against_truth", "write_outputs"]
+
+
+def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
+    return np.stack([to_uint8(v) for v in lf])  # [V, H, W, 3] uint8
+
+
+def write_outputs(
+    out: Path, res: SynthesisResult, camera: LightFieldCamera, quilt_aspect: float | None = None, gif: bool = True
+) -> list[Path]:
+    """Write the images and arrays of one synthesis into ``out``; returns the files written."""
+    lf, grid = res.lightfield.cpu(), camera.grid
+    aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
+    q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
+    files = [
+        save_png(views_to_grid_image(lf, grid, pad=2), out / "views.png"),
+        save_png(res.reference, out / "reference.png"),
+        save_png(colour_map(res.disparity[0]), out / "disparity.png"),
+        save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)),
+    ]
+    if gif:
+        files.append(save_gif(lf, grid, out / "views.gif"))
+    np.savez_compressed(
+        out / "lightfield.npz",
+        lightfield=_lightfield_u8(lf),
+        disparity=res.disparity.cpu().numpy().astype(np.float32),
+        zbuffer=res.zbuffer.cpu().numpy().astype(np.float32),
+        grid=np.array(grid),
+        reference_index=np.array(camera.reference_index),
+        camera=json.dumps(camera.to_dict()),
+    )
+    return [*files, out / "lightfield.npz"]
+
+
+def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, settings, device, timings: dict) -> dict:
+    """Ray-cast every view (after a warm-up at full size), write ``groundtruth.png``/``.npz`` and ``metrics.json``;
+    adds ``full_render`` to ``timings``; returns the metrics."""
+    render(volume, tf, camera, views="all", settings=settings, device=device)  # warm-up at full size
+    t0 = time.perf_counter()
+    truth = render(volume, tf, camera, views="all", settings=settings, device=device).rgb.cpu()
+    timings["full_render"] = 1e3 * (time.perf_counter() - t0)
+    save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png")
+    np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
+    scores = lightfield_scores(res.lightfield.cpu(), truth, camera.reference_view)
+    metrics = {**scores, "speedup": timings["full_render"] / timings["total"],
+               "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics
+
+
+def _load_model(path: str | None, device):
+    if not path:
+        return None
+    from lfnet.learn.models import load_network
+
+    return load_network(path, map_location=device)
+
+
+def run_synthesis(cfg: Mapping) -> dict:
+    """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
+    (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
+    out = output_dir(cfg)
+    device = torch.device(cfg.get("device", "cpu"))
+    print(f"building the scene ({describe_volume(cfg['volume'])}) ...", flush=True)
+    volume = build_volume(cfg["volume"]).to(device)
+    tf = build_tf(cfg.get("tf") or {}, volume)
+    camera = build_camera(cfg["camera"])
+    settings = build_settings(cfg.get("render"))
+    model = _load_model(cfg.get("checkpoint"), device)
+    if model is not None and tuple(model.grid) != camera.grid:
+        raise ValueError(f"the checkpoint's network is for a {model.grid} grid, the camera has {camera.grid}")
+
+    # the first call compiles the CPU kernels; time a second, warm call as an interactive viewer would see
+    # (which also reuses its output buffer for the warp)
+    print("synthesising ...", flush=True)
+    buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
+    call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
+                             model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
+                             depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf)  # fmt: skip
+    t0 = time.perf_counter()
+    call()
+    first_ms = 1e3 * (time.perf_counter() - t0)
+    res = call()
+    write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)))
+    timings = {**with_total(res.timings), "first_call_ms": first_ms}
+    summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path}
+
+    if cfg.get("exact"):
+        print(f"ray-casting all {camera.n_views} views for the ground truth ...", flush=True)
+        metrics = score_against_truth(out, res, volume, tf, camera, settings, device, timings)
+        summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {"speedup": metrics["speedup"]}
+
+    plain_cfg = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    (out / "timings.json").write_text(json.dumps(
+        {**timings, "device": str(device), "depth_path": res.depth_path, "config": plain_cfg}, indent=2))  # fmt: skip
+    line = ", ".join(f"{k} {v:.1f} ms" for k, v in timings.items() if k != "first_call_ms")
+    print(f"timings: {line}")
+    if "metrics" in summary:
+        m = summary["metrics"]
+        print(f"vs ray-cast: PSNR {m['psnr']:.2f} dB, SSIM {m['ssim']:.4f}, speed-up {m['speedup']:.1f}x")
+    print(f"wrote {out}")
+    return summary

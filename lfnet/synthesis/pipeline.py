@@ -1,0 +1,161 @@
+"""Light-field synthesis: ray-cast one view with a depth heuristic, convert depth to disparity, backward-warp
+to every view, optionally add a CNN residual (the paper's Fig. 1).
+
+Every stage is timed by :class:`lfnet.synthesis.timing.StageTimer` under the names of DESIGN §4, each with the
+one definition given in :mod:`lfnet.synthesis.timing`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from lfnet.camera import LightFieldCamera
+from lfnet.render import HEURISTICS, RenderSettings, render
+from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
+from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
+from lfnet.synthesis.warp import warp_light_field
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume
+
+__all__ = ["TIMING_KEYS", "SynthesisResult", "synthesise", "time_synthesis", "warp_reference"]
+
+
+def warp_reference(
+    ref: torch.Tensor,
+    zbuffer: torch.Tensor,
+    camera: LightFieldCamera,
+    refine_steps: int = 0,
+    *,
+    backend: str = "auto",
+    out: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Backward-warp a reference view to every view of ``camera`` from its Z-buffer (eqs. 1–3, then the warp).
+
+    The one place where a stored or rendered reference view becomes a warped light field (training, evaluation
+    and timing all call it).
+
+    Args:
+        ref: ``[B, 3, H, W]`` reference view(s).
+        zbuffer: ``[B, 1, H, W]`` Z-buffer of the reference view, in [0, 1].
+        camera: the light-field camera (grid, reference index, intrinsics).
+        refine_steps: fixed-point refinement steps of the warp.
+
+    Returns:
+        ``(warped [B, V, 3, H, W], disparity [B, 1, H, W])`` (float32).
+    """
+    disparity = zbuffer_to_disparity(zbuffer, camera).to(torch.float32)
+    warped = warp_light_field(ref, disparity, grid=camera.grid, ref_index=camera.reference_index,
+                              refine_steps=refine_steps, backend=backend, out=out)  # fmt: skip
+    return warped, disparity
+
+
+@dataclass
+class SynthesisResult:
+    """Attributes:
+    lightfield: ``[V, 3, H, W]`` synthesised views in [0, 1] (view-index order).
+    disparity: ``[1, H, W]`` reference disparity, pixels per grid step.
+    reference: ``[3, H, W]`` the ray-cast reference view.
+    zbuffer: ``[1, H, W]`` the heuristic's Z-buffer of the reference view.
+    warped: ``[V, 3, H, W]`` the warp before the CNN (the same tensor as ``lightfield`` without a model).
+    timings: stage → ms (:data:`TIMING_KEYS`; :func:`lfnet.synthesis.timing.with_total` adds ``total``).
+    depth_path: ``"zbuffer"`` or ``"linear"`` (see :func:`lfnet.synthesis.disparity.choose_depth_path`).
+    """
+
+    lightfield: torch.Tensor
+    disparity: torch.Tensor
+    reference: torch.Tensor
+    zbuffer: torch.Tensor
+    warped: torch.Tensor
+    timings: dict[str, float] = field(default_factory=dict)
+    depth_path: str = "zbuffer"
+
+
+def synthesise(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: LightFieldCamera,
+    heuristic: str = "two_layer",
+    model: torch.nn.Module | None = None,
+    *,
+    settings: RenderSettings | None = None,
+    refine_steps: int = 0,
+    depth_path: str = "auto",
+    device: torch.device | str | None = None,
+    render_backend: str = "auto",
+    warp_backend: str = "auto",
+    warp_out: torch.Tensor | None = None,
+) -> SynthesisResult:
+    """Synthesise the light field of ``camera`` from one ray-cast reference view.
+
+    Args:
+        volume, tf, camera: the scene (see :func:`lfnet.render.render`).
+        heuristic: the depth heuristic (one of :data:`lfnet.render.HEURISTICS`).
+        model: an optional residual network (``lfnet.learn.models``): ``out = clamp(warped + model(warped, d), 0, 1)``.
+        settings: render settings for the reference view.
+        refine_steps: fixed-point refinement steps of the warp (0: the paper's single read).
+        depth_path: ``"zbuffer"`` (the paper's eqs. 1–3), ``"linear"`` (eye depth straight from the marcher) or
+            ``"auto"`` (Z-buffer unless its float32 precision would cost more than 0.05 px; then warn and
+            use linear depth).
+        device: where to run (default: the volume's device).
+        warp_out: a preallocated ``[1, V, 3, H, W]`` buffer for the CPU warp (interactive use).
+    """
+    if heuristic not in HEURISTICS:
+        raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
+    if depth_path not in ("auto", "zbuffer", "linear"):
+        raise ValueError(f"depth_path must be 'auto', 'zbuffer' or 'linear'; got {depth_path!r}")
+    device = torch.device(device) if device is not None else volume.data.device
+    timer = StageTimer(device)
+    path = choose_depth_path(camera, torch.float32) if depth_path == "auto" else depth_path
+
+    def cast(heuristics):
+        eye = path == "linear" and bool(heuristics)
+        return render(volume, tf, camera, views="reference", heuristics=heuristics, settings=settings,
+                      backend=render_backend, device=device, return_eye_depth=eye)  # fmt: skip
+
+    ref = timer.reference_cast(lambda: cast((heuristic,)), lambda: cast(()))
+    zb = ref.depth[heuristic][0]  # [1, H, W]
+    with timer("disparity"):
+        if path == "linear":
+            disparity = eye_to_disparity(ref.eye_depth[heuristic][0].to(torch.float32), camera)
+        else:
+            disparity = zbuffer_to_disparity(zb, camera)
+        disparity = disparity.to(torch.float32)
+    with timer("warp"):
+        warped = warp_light_field(ref.rgb[0][None], disparity[None], grid=camera.grid,
+                                  ref_index=camera.reference_index, refine_steps=refine_steps,
+                                  backend=warp_backend, out=warp_out)[0]  # fmt: skip
+    out = warped
+    if model is not None:
+        from lfnet.learn.models import apply_residual
+
+        with timer("cnn"), torch.no_grad():
+            model_device = next((p.device for p in model.parameters()), device)
+            w = warped[None].to(model_device)
+            residual = model(w, disparity[None].to(model_device))
+            out = apply_residual(w, residual)[0].to(device)
+    return SynthesisResult(
+        lightfield=out,
+        disparity=disparity,
+        reference=ref.rgb[0],
+        zbuffer=zb,
+        warped=warped,
+        timings=timer.stages(),
+        depth_path=path,
+    )
+
+
+def time_synthesis(volume: Volume, tf: TransferFunction, camera: LightFieldCamera, repeats: int = 3, **kwargs):
+    """Median stage times (ms, :data:`lfnet.synthesis.timing.STAGE_KEYS`) of ``repeats`` calls of
+    :func:`synthesise` after one warm-up call; ``kwargs`` go to :func:`synthesise`.
+
+    Returns:
+        ``(stages, result)``: the medians and the last call's :class:`SynthesisResult`.
+    """
+    res = synthesise(volume, tf, camera, **kwargs)
+    runs = []
+    for _ in range(max(1, int(repeats))):
+        res = synthesise(volume, tf, camera, **kwargs)
+        runs.append(res.timings)
+    return median_stages(runs), res
