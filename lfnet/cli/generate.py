@@ -16,13 +16,11 @@ __all__ = ["main"]
 
 
 def _task(cfg: DictConfig) -> None:
-    from hydra.core.hydra_config import HydraConfig
-
     from data_gen.generate import generate
+    from lfnet.config.hydra import output_dir
 
-    if cfg.get("out") is None:
-        with open_dict(cfg):
-            cfg.out = HydraConfig.get().runtime.output_dir
+    with open_dict(cfg):
+        cfg.out = str(output_dir(cfg))
     generate(cfg)
 
 

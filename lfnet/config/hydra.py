@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -38,13 +39,23 @@ def conf_dir() -> Path:
     raise FileNotFoundError(f"no Hydra config folder found (tried {', '.join(map(str, candidates))})")
 
 
-def output_dir(cfg: DictConfig) -> Path:
-    """A command's output folder: ``out=DIR`` when given, else the Hydra run folder; created if needed."""
+def output_dir(cfg: DictConfig, default: str | None = None) -> Path:
+    """A command's output folder, the one rule for every command: ``out=DIR`` when given, else the Hydra run
+    folder, else (called from Python outside a Hydra app) ``{default}/<date>/<time>``; created if needed.
+
+    Raises:
+        ValueError: outside a Hydra app with neither ``out`` nor ``default``.
+    """
     out = cfg.get("out")
     if not out:
         from hydra.core.hydra_config import HydraConfig
 
-        out = HydraConfig.get().runtime.output_dir
+        if HydraConfig.initialized():
+            out = HydraConfig.get().runtime.output_dir
+        elif default:
+            out = Path(default) / time.strftime("%Y-%m-%d/%H-%M-%S")
+        else:
+            raise ValueError("no output folder: set out=DIR")
     path = Path(str(out)).expanduser()
     path.mkdir(parents=True, exist_ok=True)
     return path

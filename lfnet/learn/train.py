@@ -9,7 +9,6 @@ or heuristic, and a network grid that differs from the data set's.
 from __future__ import annotations
 
 import json
-import time
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
@@ -24,14 +23,12 @@ LIGHTNING_CKPT_KEYWORDS = ("last", "hpc", "registry")
 def run_dir(cfg: DictConfig) -> Path:
     """The run's folder, absolute: :func:`lfnet.config.hydra.output_dir` (``out=DIR`` or the Hydra run folder),
     or ``outputs/train/<date>/<time>`` when called outside Hydra without ``out``."""
-    from hydra.core.hydra_config import HydraConfig
-
     from lfnet.config.hydra import output_dir
 
-    if not cfg.get("out") and not HydraConfig.initialized():
-        with open_dict(cfg):
-            cfg.out = str(Path("outputs/train") / time.strftime("%Y-%m-%d/%H-%M-%S"))
-    return output_dir(cfg).resolve()
+    out = output_dir(cfg, default="outputs/train").resolve()
+    with open_dict(cfg):
+        cfg.out = str(out)
+    return out
 
 
 def _targets(node, where: str) -> Iterable[tuple[str, str]]:
