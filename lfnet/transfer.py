@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-__all__ = ["TransferFunction", "correct_opacity"]
+__all__ = ["CT_PRESETS_HU", "TransferFunction", "correct_opacity", "default_preset"]
 
 DEFAULT_LUT_SIZE = 4096
 
@@ -119,21 +119,87 @@ class TransferFunction:
     # ------------------------------------------------------------------ presets and random TFs
     @staticmethod
     def presets() -> list[str]:
-        """Names accepted by :meth:`preset`."""
-        return sorted(_PRESETS)
+        """Names accepted by :meth:`preset` (the phantoms' presets and the CT presets keyed in HU)."""
+        return sorted([*_PRESETS, *CT_PRESETS_HU])
 
     @classmethod
     def preset(cls, name: str) -> TransferFunction:
         """A hand-designed TF: ``head_skin``, ``head_bone``, ``head_brain``, ``head_mixed``, ``heart_vessels``,
-        ``heart_chambers``, ``grey_ramp``.
+        ``heart_chambers``, ``grey_ramp`` (tuned to the phantoms), ``mr_default`` (MR under lfnet's percentile
+        window), and the CT presets ``ct_skin``, ``ct_bone``, ``ct_soft_tissue``, ``ct_vessels`` (defined in HU
+        in :data:`CT_PRESETS_HU`, converted through the fixed CT window of :mod:`lfnet.io.intensity`).
 
         Raises:
             ValueError: for an unknown name (the message lists the known ones).
         """
+        if name in CT_PRESETS_HU:
+            return cls.from_data_points(*zip(*CT_PRESETS_HU[name]), mapping=_ct_mapping(), name=name)
         if name not in _PRESETS:
             raise ValueError(f"unknown transfer-function preset {name!r}; known: {', '.join(cls.presets())}")
         pos, rgba = zip(*_PRESETS[name])
         return cls.from_points(pos, rgba, name=name)
+
+    @classmethod
+    def from_data_points(cls, values, rgba, mapping=None, name: str = "") -> TransferFunction:
+        """A TF whose control points are given in *data* units (e.g. HU), mapped through ``mapping``.
+
+        The piecewise-linear function of the data value is restricted exactly to the mapping's window: points
+        outside ``[mapping.low, mapping.high]`` are dropped and the function's values at the window's ends are
+        added, so voxels clipped to 0 (or 1) by the intensity mapping get the colour the data-space TF has at
+        the window's end — what a renderer working in HU would show for them (padding and air stay clear).
+
+        Args:
+            values: ``K ≥ 1`` non-decreasing data values.
+            rgba: ``K`` RGBA tuples in [0, 1].
+            mapping: a :class:`~lfnet.io.intensity.IntensityMapping` (``None``: the values are already
+                normalised intensities in [0, 1]).
+
+        >>> from lfnet.io.intensity import IntensityMapping
+        >>> tf = TransferFunction.from_data_points([-1000, 1000], [(0, 0, 0, 0), (1, 1, 1, 1)],
+        ...                                        mapping=IntensityMapping.ct((-1000.0, 1000.0)))
+        >>> tf.positions.tolist(), tf(np.array([0.5]))[0, 3]
+        ([0.0, 1.0], 0.5)
+        """
+        x = np.asarray(values, dtype=np.float64).reshape(-1)
+        col = np.asarray(rgba, dtype=np.float64)
+        if x.size == 0:
+            raise ValueError("a transfer function needs at least one control point")
+        if col.shape != (x.size, 4):
+            raise ValueError(f"rgba must have shape ({x.size}, 4) to match the values; got {col.shape}")
+        if not (np.isfinite(x).all() and np.isfinite(col).all()):
+            raise ValueError("transfer function values and colours must not contain NaN or inf")
+        if np.any(np.diff(x) < 0):
+            bad = int(np.argmax(np.diff(x) < 0))
+            raise ValueError(f"data values must be non-decreasing; value {bad + 1} ({x[bad + 1]:.6g}) < {x[bad]:.6g}")
+        lo, hi = (0.0, 1.0) if mapping is None else (float(mapping.low), float(mapping.high))
+        if hi <= lo:
+            return cls.from_points([0.0], [np.clip(col[0], 0, 1)], name=name)
+
+        def at(v: float) -> np.ndarray:
+            if x.size == 1:
+                return col[0]
+            return np.asarray([np.interp(v, x, col[:, c]) for c in range(4)])
+
+        inside = (x > lo) & (x < hi)
+        xs = [lo, *x[inside].tolist(), hi]
+        cs = [at(lo), *col[inside], at(hi)]
+        pos = np.clip((np.asarray(xs) - lo) / (hi - lo), 0.0, 1.0)
+        return cls.from_points(pos, np.clip(np.asarray(cs), 0.0, 1.0), name=name)
+
+    @classmethod
+    def from_file(cls, path, mapping=None, rescale: bool = False) -> TransferFunction:
+        """Read a ParaView colour-map/opacity preset (``.json``) or an Inviwo transfer function (``.itf``).
+
+        Data-space positions go through ``mapping`` (the volume's ``meta["intensity"]``), so a CT preset
+        keyed in HU lands on the same tissue as in ParaView; see :mod:`lfnet.io.tf_files` for the details.
+
+        Raises:
+            FileNotFoundError: when the file is missing.
+            ValueError: in one line for an unreadable or malformed file.
+        """
+        from lfnet.io.tf_files import read_transfer_function
+
+        return read_transfer_function(path, mapping=mapping, rescale=rescale)
 
     @classmethod
     def random(
@@ -239,3 +305,81 @@ _PRESETS: dict[str, list[tuple[float, tuple[float, float, float, float]]]] = {
         (1.0, (1.0, 1.0, 1.0, 1.0)),
     ],
 }
+
+
+def _ct_mapping():
+    from lfnet.io.intensity import IntensityMapping
+
+    return IntensityMapping.ct()
+
+
+# CT presets in Hounsfield units: (HU, (r, g, b, alpha per voxel)). Modelled on 3D Slicer's volume-rendering
+# presets (Modules/Loadable/VolumeRendering/Resources/presets.xml: CT-AAA, CT-Bone, CT-Muscle,
+# CT-Coronary-Arteries-2, CT-Cardiac3): their colours, and their HU breakpoints where those stand on their
+# own. Slicer relies on shading and gradient opacity; lfnet renders without them by default, so the
+# opacity ramps start above the tissue a preset should look through (CT-Bone's ramp from -16 HU would
+# make a head of soft tissue an opaque brown block here). Everything at or below -500 HU (air, lungs,
+# padding such as -3024, which the CT window clips to -1024) is transparent in every preset.
+CT_PRESETS_HU: dict[str, list[tuple[float, tuple[float, float, float, float]]]] = {
+    "ct_skin": [  # the body's surface: an iso-surface-like ramp through the air/skin boundary
+        (-1024.0, (0.0, 0.0, 0.0, 0.0)),
+        (-500.0, (0.55, 0.25, 0.15, 0.0)),  # CT-Muscle's first colour
+        (-300.0, (0.88, 0.60, 0.29, 0.45)),  # CT-AAA's / CT-Muscle's skin tone
+        (-100.0, (0.95, 0.74, 0.62, 0.8)),
+        (3071.0, (1.0, 0.88, 0.78, 0.8)),
+    ],
+    "ct_bone": [  # CT-Bone's colours (red-brown to bone white) on a ramp above soft tissue
+        (-1024.0, (0.0, 0.0, 0.0, 0.0)),
+        (150.0, (0.73, 0.25, 0.30, 0.0)),
+        (300.0, (0.82, 0.55, 0.45, 0.35)),
+        (641.4, (0.91, 0.82, 0.55, 0.72)),  # CT-Bone's middle point
+        (3071.0, (1.0, 1.0, 1.0, 0.71)),
+    ],
+    "ct_soft_tissue": [  # CT-Muscle's colours: faint fat, translucent muscle/organs, opaque bone
+        (-1024.0, (0.0, 0.0, 0.0, 0.0)),
+        (-200.0, (0.55, 0.25, 0.15, 0.0)),
+        (-80.0, (0.55, 0.25, 0.15, 0.003)),  # fat
+        (20.0, (0.70, 0.35, 0.20, 0.01)),
+        (80.0, (0.88, 0.60, 0.29, 0.04)),  # muscle, organs
+        (220.0, (0.88, 0.60, 0.29, 0.05)),
+        (420.0, (1.0, 0.94, 0.95, 0.6)),  # CT-Muscle's 419.7 HU point: bone
+        (3071.0, (0.83, 0.66, 1.0, 0.8)),
+    ],
+    "ct_vessels": [  # contrast-enhanced blood (vessels, heart chambers): CT-Coronary-Arteries-2
+        (-1024.0, (0.0, 0.0, 0.0, 0.0)),
+        (142.7, (0.0, 0.0, 0.0, 0.0)),
+        (145.0, (0.62, 0.0, 0.02, 0.12)),
+        (192.2, (0.91, 0.45, 0.0, 0.56)),
+        (217.2, (0.97, 0.81, 0.61, 0.78)),
+        (384.3, (0.91, 0.91, 1.0, 0.83)),
+        (3071.0, (1.0, 1.0, 1.0, 0.83)),
+    ],
+}
+
+# MR has no absolute scale: under lfnet's percentile window (0.5 %-99.5 %) the background is near 0.
+# Shape and colours after 3D Slicer's MR-Default (opacity 0 → 0.15 → 0.3 → 0.5, dark red to white).
+_PRESETS["mr_default"] = [
+    (0.0, (0.0, 0.0, 0.0, 0.0)),
+    (0.08, (0.17, 0.0, 0.0, 0.0)),
+    (0.15, (0.40, 0.15, 0.08, 0.15)),
+    (0.35, (0.78, 0.61, 0.38, 0.3)),
+    (0.6, (0.85, 0.84, 0.79, 0.375)),
+    (1.0, (1.0, 1.0, 1.0, 0.5)),
+]
+
+_DEFAULT_PRESETS = {"CT": "ct_skin", "MR": "mr_default"}
+
+
+def default_preset(modality: str | None) -> str | None:
+    """The preset a volume of this modality gets when the user names none.
+
+    ``"CT"`` → ``"ct_skin"`` (a CT looks like a CT with no options), ``"MR"`` and ``"unknown"`` (a file
+    mapped by percentiles) → ``"mr_default"``; ``None`` (a phantom or an array built in code) → ``None``:
+    the caller keeps its own choice (the phantom's ``head_skin`` / ``heart_vessels``).
+
+    >>> default_preset("CT"), default_preset("MR"), default_preset(None)
+    ('ct_skin', 'mr_default', None)
+    """
+    if modality is None:
+        return None
+    return _DEFAULT_PRESETS.get(str(modality).upper(), "mr_default")

@@ -21,7 +21,8 @@ import torch
 
 __all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity"]
 
-SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha")
+SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
+DICOM_SUFFIXES = (".dcm", ".dicom", ".ima")
 
 
 @dataclass(eq=False)
@@ -32,6 +33,10 @@ class Volume:
         data: ``D×H×W`` array or tensor, already normalised to [0, 1] (use :func:`normalise_intensity`).
         spacing: voxel spacing ``(sz, sy, sx)`` in any physical unit, one per array axis.
         name: a label used in file names and manifests.
+        meta: provenance filled by :func:`load_volume` — ``path``, ``modality`` (``"CT"``, ``"MR"``, ...,
+            ``"unknown"``), ``modality_reason``, ``intensity`` (the :class:`~lfnet.io.intensity.IntensityMapping`
+            that produced ``data``) and, for DICOM, ``series_uid``, ``series_description``, ``padding_voxels``,
+            ``resampled``. Empty for volumes built in code.
 
     Raises:
         ValueError: for a non-3-D array, an axis shorter than 2 voxels, NaN/inf voxels, values outside
@@ -158,28 +163,45 @@ def load_volume(
     normalise: bool = True,
     percentiles: tuple[float, float] | None = (0.5, 99.5),
     name: str | None = None,
+    *,
+    series: str | None = None,
+    intensity="auto",
 ) -> Volume:
-    """Read a volume file into a :class:`Volume` in the project's world orientation.
+    """Read a volume file or a DICOM folder into a :class:`Volume` in the project's world orientation.
 
     Supported: ``.npy`` (array already ``D×H×W`` = world ``z, y, x``, unit spacing), ``.nii``/``.nii.gz``
-    (NIfTI via nibabel), ``.nrrd``/``.nhdr`` (pynrrd), ``.mhd``/``.mha`` (MetaImage, with its ``.raw``).
-    Medical images are reoriented from their affine (RAS+) so that superior is world ``+y``, anterior is
-    ``+z`` and the subject's left is ``+x`` — a head stands upright facing the default camera.
+    (NIfTI via nibabel), ``.nrrd``/``.nhdr`` (pynrrd), ``.mhd``/``.mha`` (MetaImage, with its ``.raw``),
+    a **folder of DICOM slices** or a multi-frame DICOM file (:mod:`lfnet.io.dicom`; ``.dcm`` or any file with
+    the DICOM preamble), and InVesalius ``.inv3`` projects (:mod:`lfnet.io.invesalius`). Medical images are
+    reoriented from their affine / direction cosines (RAS+ or LPS) so that superior is world ``+y``,
+    anterior is ``+z`` and the subject's left is ``+x`` — a head stands upright facing the default camera.
+
+    Intensities (:mod:`lfnet.io.intensity`): with ``intensity="auto"`` a CT (DICOM ``Modality`` or HU-like
+    values) is mapped through the fixed window [−1024, 3071] HU, anything else through ``percentiles``;
+    padding (``PixelPaddingValue``) becomes 0. ``volume.meta`` records ``modality``, ``modality_reason`` and
+    ``intensity`` (an :class:`~lfnet.io.intensity.IntensityMapping`); ``lfnet.io.intensity.volume_record``
+    turns them into the ``timings.json`` entry.
 
     Args:
-        path: the file.
-        normalise: map intensities to [0, 1] by ``percentiles`` (otherwise the data must already be in [0, 1]).
-        percentiles: see :func:`normalise_intensity`.
-        name: the volume's name (default: the file name without suffix).
+        path: the file, or a folder holding a DICOM series.
+        normalise: map intensities to [0, 1] (otherwise the data must already be in [0, 1]).
+        percentiles: the robust window of non-CT volumes, see :func:`normalise_intensity`.
+        name: the volume's name (default: the file or folder name without suffix).
+        series: the DICOM ``SeriesInstanceUID`` to read when a folder holds several (``volume.series=UID``).
+        intensity: ``"auto"``, ``"ct"``, ``"percentile"`` or an ``IntensityMapping`` (see
+            :func:`lfnet.io.intensity.choose_mapping`).
 
     Raises:
-        FileNotFoundError: when the file does not exist.
-        ValueError: for an unknown suffix, an unreadable or truncated file, or bad contents.
+        FileNotFoundError: when the file or folder does not exist.
+        ValueError: for an unknown suffix, an unreadable or truncated file, bad contents, or (DICOM) several
+            series, missing slices, mixed slice sizes, undecodable pixel data — each in one line.
     """
+    from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
+
     path = Path(path)
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(f"volume file not found: {path}")
-    suffix = _suffix(path)
+    suffix = "" if path.is_dir() else _suffix(path)
     readers = {
         ".npy": _read_npy,
         ".nii": _read_nifti,
@@ -189,10 +211,25 @@ def load_volume(
         ".mhd": _read_metaimage,
         ".mha": _read_metaimage,
     }
-    if suffix not in readers:
-        raise ValueError(f"unsupported volume format {suffix!r} for {path}; supported: {', '.join(SUPPORTED_SUFFIXES)}")
+    keep = None
+    extra: dict = {}
     try:
-        data, spacing = readers[suffix](path)
+        if path.is_dir() or suffix in DICOM_SUFFIXES or (suffix not in readers and _is_dicom(path)):
+            from lfnet.io.dicom import read_dicom
+
+            dv = read_dicom(path, series=series)
+            data, spacing, keep, extra = dv.data, dv.spacing, dv.keep, dv.meta
+        elif series is not None:
+            raise ValueError(f"volume.series={series} applies to DICOM folders only, not to {path}")
+        elif suffix == ".inv3":
+            from lfnet.io.invesalius import read_inv3
+
+            data, spacing, extra = read_inv3(path)
+        elif suffix in readers:
+            data, spacing = readers[suffix](path)
+        else:
+            known = ", ".join((*SUPPORTED_SUFFIXES, "a DICOM folder"))
+            raise ValueError(f"unsupported volume format {suffix!r} for {path}; supported: {known}")
     except ValueError:
         raise
     except Exception as exc:  # a library's own error from deep inside: name the file and the problem
@@ -206,10 +243,28 @@ def load_volume(
         raise ValueError(f"{path}: voxel type {data.dtype} is not a real number type")
     if not np.isfinite(data).all():
         raise ValueError(f"{path}: volume contains NaN or infinite voxels")
+    hint = extra.pop("modality", None) or None
     if normalise:
-        data = normalise_intensity(data, percentiles)
-    label = name if name is not None else path.name[: -len(suffix)] if suffix else path.stem
-    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta={"path": str(path)})
+        modality, reason = detect_modality(data, hint=hint, keep=keep)
+        mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
+        data = mapping(data, padding=None if keep is None else ~keep)
+    else:
+        modality, reason = (hint.upper(), "from the file") if hint else ("unknown", "normalise=False")
+        mapping = IntensityMapping.identity()
+    if name is not None:
+        label = name
+    elif path.is_dir():
+        label = path.name
+    else:
+        label = path.name[: -len(suffix)] if suffix else path.stem
+    meta = {"path": str(path), **extra, "modality": modality, "modality_reason": reason, "intensity": mapping}
+    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta=meta)
+
+
+def _is_dicom(path: Path) -> bool:
+    from lfnet.io.dicom import is_dicom_file
+
+    return path.is_file() and is_dicom_file(path)
 
 
 def _read_npy(path: Path):
