@@ -184,7 +184,13 @@ def view_offsets(
     return torch.stack([col, row], dim=1)
 
 
-def quilt(lf: torch.Tensor, grid: tuple[int, int], quilt_cols: int, quilt_rows: int) -> torch.Tensor:
+def quilt(
+    lf: torch.Tensor,
+    grid: tuple[int, int],
+    quilt_cols: int,
+    quilt_rows: int,
+    size: tuple[int, int] | None = None,
+) -> torch.Tensor:
     """Arrange the views as a Looking Glass quilt.
 
     Args:
@@ -192,9 +198,12 @@ def quilt(lf: torch.Tensor, grid: tuple[int, int], quilt_cols: int, quilt_rows: 
         grid: ``(rows, cols)`` of the light field (only used to check ``V``).
         quilt_cols: tiles across the quilt.
         quilt_rows: tiles up the quilt.
+        size: optional ``(width, height)`` of the quilt canvas, at least ``(quilt_cols * W, quilt_rows * H)``
+            — a device's quilt resolution (e.g. 4096 × 4096 for 5 × 9 tiles of 819 × 455); the spare pixels
+            pad the top and the right, as Looking Glass documents, and are 0.
 
     Returns:
-        ``[C, quilt_rows * H, quilt_cols * W]``.
+        ``[C, quilt_rows * H, quilt_cols * W]``, or ``[C, height, width]`` with ``size``.
 
     Convention:
         Quilt tile ``k`` shows light-field view ``k`` in lfnet's view-index order (``k = row * cols + col``,
@@ -205,7 +214,8 @@ def quilt(lf: torch.Tensor, grid: tuple[int, int], quilt_cols: int, quilt_rows: 
         are simply concatenated — reorder the views first if a display needs another order.
 
     Raises:
-        ValueError: when ``V != quilt_cols * quilt_rows`` (the caller chooses a matching layout).
+        ValueError: when ``V != quilt_cols * quilt_rows`` (the caller chooses a matching layout) or ``size``
+            is smaller than the tiles.
     """
     check_lightfield(lf, grid, batched=False)
     if quilt_cols < 1 or quilt_rows < 1:
@@ -216,10 +226,16 @@ def quilt(lf: torch.Tensor, grid: tuple[int, int], quilt_cols: int, quilt_rows: 
             f"quilt {quilt_cols}x{quilt_rows} holds {quilt_cols * quilt_rows} views but the light field has "
             f"V={v}; choose quilt_cols * quilt_rows == V"
         )
-    out = lf.new_zeros((c, quilt_rows * h, quilt_cols * w))
+    width, height = (quilt_cols * w, quilt_rows * h) if size is None else (int(size[0]), int(size[1]))
+    if width < quilt_cols * w or height < quilt_rows * h:
+        raise ValueError(
+            f"quilt size {width}x{height} is smaller than {quilt_cols}x{quilt_rows} tiles of {w}x{h} "
+            f"({quilt_cols * w}x{quilt_rows * h})"
+        )
+    out = lf.new_zeros((c, height, width))
     for k in range(v):
         qr_up, qc = divmod(k, quilt_cols)
-        y0 = (quilt_rows - 1 - qr_up) * h  # quilt rows count from the bottom
+        y0 = height - (qr_up + 1) * h  # quilt rows count from the bottom; spare rows stay at the top
         out[:, y0 : y0 + h, qc * w : (qc + 1) * w] = lf[k]
     return out
 

@@ -439,8 +439,9 @@ def _untilt(raw: np.ndarray, keep: np.ndarray, shift_px: np.ndarray):
 
     out = np.empty_like(raw)
     out_keep = np.empty_like(keep)
+    fill = float(raw.min())  # uncovered pixels: the lowest value (air or padding), masked as padding anyway
     for k in range(raw.shape[0]):
-        out[k] = ndimage.shift(raw[k], shift_px[k], order=1, mode="nearest")
+        out[k] = ndimage.shift(raw[k], shift_px[k], order=1, mode="constant", cval=fill)
         moved = ndimage.shift(keep[k].astype(np.float32), shift_px[k], order=1, mode="constant", cval=0.0)
         out_keep[k] = moved > 0.999
     return out, out_keep
