@@ -36,9 +36,10 @@ def as_uint8(lf: torch.Tensor) -> np.ndarray:
 
 def test_viewer_is_self_contained_and_exact(tmp_path):
     lf = random_lightfield()
-    path = write_viewer(lf, GRID, tmp_path / "out" / "viewer.html", disparity=torch.linspace(-2, 3, 48 * 64).view(1, 48, 64))
+    disparity = torch.linspace(-2, 3, 48 * 64).view(1, 48, 64)
+    path = write_viewer(lf, GRID, tmp_path / "out" / "viewer.html", disparity=disparity)
     text = path.read_text()
-    assert "http://" not in text and "https://" not in text and "<link" not in text and "src=\"" not in text
+    assert "http://" not in text and "https://" not in text and "<link" not in text and 'src="' not in text
     cfg = page_config(path)
     assert (cfg["rows"], cfg["cols"], cfg["ref"]) == (2, 3, [1, 1])
     assert cfg["refocus"]["min"] < 0 < cfg["refocus"]["max"]
@@ -142,8 +143,7 @@ def test_viewer_in_headless_chromium(tmp_path):
         np.testing.assert_array_equal(_canvas_rgb(drv, h, w), views[4])
         # the refocus slider: shift-and-add at the slider's disparity, pixel for pixel as in numpy
         drv.execute_script(
-            "const s = document.getElementById('refocus'); s.value = 1.5;"
-            "s.dispatchEvent(new Event('input'));"
+            "const s = document.getElementById('refocus'); s.value = 1.5;s.dispatchEvent(new Event('input'));"
         )
         assert "refocused at 1.50" in info.text
         np.testing.assert_array_equal(_canvas_rgb(drv, h, w), shift_and_add(views, GRID, 1.5))
