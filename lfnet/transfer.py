@@ -157,7 +157,7 @@ class TransferFunction:
         >>> from lfnet.io.intensity import IntensityMapping
         >>> tf = TransferFunction.from_data_points([-1000, 1000], [(0, 0, 0, 0), (1, 1, 1, 1)],
         ...                                        mapping=IntensityMapping.ct((-1000.0, 1000.0)))
-        >>> tf.positions.tolist(), tf(np.array([0.5]))[0, 3]
+        >>> tf.positions.tolist(), float(tf(np.array([0.5]))[0, 3])
         ([0.0, 1.0], 0.5)
         """
         x = np.asarray(values, dtype=np.float64).reshape(-1)

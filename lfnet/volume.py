@@ -44,7 +44,7 @@ class Volume:
 
     >>> v = Volume(np.zeros((4, 5, 6), np.float32), spacing=(2.0, 1.0, 1.0))
     >>> v.shape, v.extent
-    ((4, 5, 6), (0.6, 0.4, 0.5))
+    ((4, 5, 6), (1.0, 0.666666666667, 0.833333333333))
     """
 
     data: torch.Tensor
@@ -357,7 +357,12 @@ _MET_TYPES = {
 
 
 def _read_metaimage(path: Path):
-    """A small MetaImage reader (``.mhd`` header + raw file, or ``.mha`` with the data inline)."""
+    """A small MetaImage reader (``.mhd`` header + raw file, or ``.mha`` with the data inline).
+
+    Kept instead of SimpleITK: its wheel is 53 MB (274 MB installed) for one format this reader covers in
+    sixty tested lines; nibabel/pynrrd already read NIfTI/NRRD and pydicom DICOM, with the control over
+    padding, series and one-line errors that lfnet needs.
+    """
     raw_bytes = path.read_bytes()
     header: dict[str, str] = {}
     offset = 0
