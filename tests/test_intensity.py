@@ -147,7 +147,10 @@ def test_air_and_padding_only_ct_renders_empty_with_defaults(tmp_path):
 
 def test_volume_record_of_a_phantom_and_a_dicom_like_meta():
     v = Volume(np.zeros((4, 4, 4), np.float32))
-    assert volume_record(v) == {"modality": "unknown", "intensity": None}
+    assert volume_record(v) == {
+        "modality": "none",
+        "intensity": {"kind": "as built", "reason": "a volume built in code (a phantom)"},
+    }
     v.meta.update(modality="CT", intensity=IntensityMapping.ct(), modality_reason="CT from the file's modality field",
                   padding_voxels=12)  # fmt: skip
     rec = volume_record(v)

@@ -91,3 +91,37 @@ def test_lfnet_synth_bad_arguments_give_one_line_errors(tmp_path, args, message)
     err = [line for line in proc.stderr.strip().splitlines() if line.strip()]
     assert len(err) == 1 and err[0].startswith("error:") and message in err[0], proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_lfnet_synth_writes_viewer_tf_strip_and_volume_record(tmp_path):
+    cfg = compose("synth", [*TINY, f"out={tmp_path}", "gif=false"])
+    synth(cfg)
+    assert (tmp_path / "viewer.html").read_text().count("data:image/png;base64,") == 12
+    assert Image.open(tmp_path / "tf.png").size[0] > 0
+    t = json.loads((tmp_path / "timings.json").read_text())
+    assert t["volume"]["modality"] == "none"  # a phantom: nothing detected or mapped
+
+
+def test_lfnet_synth_on_a_dicom_ct_folder_needs_no_options(tmp_path):
+    from .test_dicom import write_series
+
+    write_series(tmp_path / "ct")
+    out = tmp_path / "out"
+    cfg = compose("synth", [f"volume.path={tmp_path / 'ct'}", "camera.width=24", "camera.height=20", "camera.rows=3",
+                            "camera.cols=3", f"out={out}", "gif=false"])  # fmt: skip
+    summary = synth(cfg)
+    t = json.loads((out / "timings.json").read_text())
+    assert t["volume"]["modality"] == "CT" and t["volume"]["intensity"]["kind"] == "ct_window"
+    assert summary["tf"] == "ct_skin"
+    assert {"viewer.html", "tf.png", "views.png", "quilt_qs3x3a1.2.png"} <= {p.name for p in out.iterdir()}
+
+
+def test_display_preset_writes_the_device_quilt(tmp_path):
+    cfg = compose("synth", ["volume.shape=[16,16,16]", "display=lkg_portrait", f"out={tmp_path}", "gif=false"])
+    synth(cfg)
+    q = Image.open(tmp_path / "quilt_qs8x6a0.75.png")
+    assert q.size == (3360, 3360)
+    side = json.loads((tmp_path / "quilt_qs8x6a0.75.png.json").read_text())
+    assert side["quilt_settings"] == {"viewX": 8, "viewY": 6, "viewTotal": 48, "aspect": 0.75, "invertViews": False}
+    lf = np.load(tmp_path / "lightfield.npz")
+    assert tuple(lf["grid"]) == (1, 48)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from lfnet.camera import LightFieldCamera
 from lfnet.render import RenderSettings, Shading
-from lfnet.transfer import TransferFunction
+from lfnet.transfer import TransferFunction, default_preset
 from lfnet.volume import Volume, load_volume
 
 __all__ = ["build_camera", "build_settings", "build_tf", "build_volume", "describe_volume"]
@@ -33,7 +33,8 @@ def build_volume(cfg: Mapping) -> Volume:
     path = cfg.get("path")
     if path:
         pct = cfg.get("percentiles")
-        return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None)
+        return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None,
+                           series=cfg.get("series"), intensity=str(cfg.get("intensity") or "auto"))  # fmt: skip
     node = cfg.get("phantom")
     if not isinstance(node, Mapping) or "_target_" not in node:
         raise ValueError(
@@ -68,10 +69,17 @@ def _camera_defaults() -> dict:
 
 
 def build_tf(cfg: Mapping, volume: Volume | None = None) -> TransferFunction:
-    """``random_seed`` (a random TF) or a ``preset`` name (default: the phantom's first preset)."""
+    """``path`` (a ParaView JSON preset or an Inviwo ``.itf``, its data values mapped like the volume's),
+    ``random_seed`` (a random TF) or a ``preset`` name (default: the modality's preset for a file — ``ct_skin``
+    for a CT — else the phantom's)."""
+    mapping = volume.meta.get("intensity") if volume is not None else None
+    if cfg.get("path"):
+        return TransferFunction.from_file(Path(str(cfg["path"])).expanduser(), mapping=mapping)
     if cfg.get("random_seed") is not None:
         return TransferFunction.random(int(cfg["random_seed"]))
     preset = cfg.get("preset")
+    if preset is None and volume is not None:
+        preset = default_preset(volume.meta.get("modality"))
     if preset is None:
         kind = (volume.name.split("_")[0] if volume is not None else "head") or "head"
         preset = f"{kind}_skin" if kind == "head" else f"{kind}_vessels"

@@ -54,6 +54,7 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
+from lfnet.images import to_uint8
 from lfnet.lightfield import check_lightfield, quilt, quilt_filename
 
 __all__ = ["DEVICES", "LookingGlassDevice", "device", "lkg_camera", "quilt_metadata", "write_quilt"]
@@ -216,10 +217,6 @@ def quilt_metadata(display: str | LookingGlassDevice) -> dict:
     }
 
 
-def _to_uint8(img: torch.Tensor) -> np.ndarray:
-    arr = img.detach().float().clamp(0, 1).mul(255).round().to(torch.uint8).cpu().numpy()
-    return np.ascontiguousarray(arr.transpose(1, 2, 0))
-
 
 def write_quilt(lightfield: torch.Tensor, display: str | LookingGlassDevice, out_dir, name: str | None = None) -> Path:
     """Write the device's quilt PNG (at its resolution), its sidecar JSON and EXIF metadata.
@@ -250,7 +247,7 @@ def write_quilt(lightfield: torch.Tensor, display: str | LookingGlassDevice, out
     out_dir.mkdir(parents=True, exist_ok=True)
     path = out_dir / (name or dev.quilt_filename)
     meta = quilt_metadata(dev)
-    pil = Image.fromarray(_to_uint8(img[:3]), "RGB")
+    pil = Image.fromarray(np.ascontiguousarray(to_uint8(img[:3])), "RGB")
     exif = Image.Exif()
     exif.get_ifd(0x8769)[0x9286] = b"ASCII\0\0\0" + json.dumps(meta["exif_user_comment"]).encode("ascii")
     pil.save(path, format="PNG", exif=exif.tobytes())

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lfnet.images import quantise
 from lfnet.lightfield import check_lightfield, reference_index
 
 __all__ = ["shift_and_add", "write_viewer"]
@@ -40,9 +41,7 @@ def _png_data_uri(img: np.ndarray) -> str:
 
 
 def _to_uint8_views(lightfield) -> np.ndarray:
-    lf = lightfield.detach().float().cpu() if isinstance(lightfield, torch.Tensor) else torch.as_tensor(lightfield)
-    arr = lf.float().clamp(0, 1).mul(255).round().to(torch.uint8).numpy()
-    return np.ascontiguousarray(arr.transpose(0, 2, 3, 1))  # [V, H, W, 3]
+    return np.ascontiguousarray(quantise(lightfield).transpose(0, 2, 3, 1))  # [V, H, W, 3]
 
 
 def shift_and_add(views: np.ndarray, grid: tuple[int, int], shift: float, ref: tuple[int, int] | None = None):

@@ -212,7 +212,9 @@ def volume_record(volume) -> dict:
     """
     meta = getattr(volume, "meta", None) or {}
     mapping = meta.get("intensity")
-    record = {"modality": meta.get("modality", "unknown"), "intensity": None}
+    if "modality" not in meta:  # built in memory: already normalised, nothing was detected or mapped
+        return {"modality": "none", "intensity": {"kind": "as built", "reason": "a volume built in code (a phantom)"}}
+    record = {"modality": meta["modality"], "intensity": None}
     if isinstance(mapping, IntensityMapping):
         record["intensity"] = {**mapping.to_dict(), "reason": meta.get("modality_reason", "")}
     for key in ("padding_voxels", "resampled"):

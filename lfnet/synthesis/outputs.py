@@ -2,8 +2,9 @@
 
 :func:`run_synthesis` is the command (``lfnet-synth`` only wraps it); :func:`write_outputs` writes the files of
 one synthesis and :func:`score_against_truth` those of ``exact=true``, so a user can do from Python what the
-command does. Files (DESIGN §4): ``views.png`` (grid), ``reference.png``, ``disparity.png``,
-``quilt_qs{C}x{R}a{A}.png``, ``lightfield.npz``, ``views.gif``, ``timings.json``; with ``exact=true`` also
+command does. Files (DESIGN §4, §5): ``views.png`` (grid), ``reference.png``, ``disparity.png``,
+``quilt_qs{C}x{R}a{A}.png`` (with ``display=lkg_*`` at the device's resolution, with its ``.json`` sidecar),
+``lightfield.npz``, ``views.gif``, ``viewer.html``, ``tf.png``, ``timings.json``; with ``exact=true`` also
 ``groundtruth.png``, ``groundtruth.npz`` and ``metrics.json``.
 """
 
@@ -22,7 +23,9 @@ from omegaconf import OmegaConf
 from lfnet.camera import LightFieldCamera
 from lfnet.config.hydra import output_dir
 from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume, describe_volume
+from lfnet.display.tf_preview import tf_preview
 from lfnet.images import colour_map, save_gif, save_png, to_uint8
+from lfnet.io.intensity import volume_record
 from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render
@@ -37,20 +40,35 @@ def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
 
 
 def write_outputs(
-    out: Path, res: SynthesisResult, camera: LightFieldCamera, quilt_aspect: float | None = None, gif: bool = True
+    out: Path,
+    res: SynthesisResult,
+    camera: LightFieldCamera,
+    quilt_aspect: float | None = None,
+    gif: bool = True,
+    display: str | None = None,
 ) -> list[Path]:
-    """Write the images and arrays of one synthesis into ``out``; returns the files written."""
+    """Write the images, arrays and the viewer of one synthesis into ``out``; returns the files written.
+
+    ``display`` (a Looking Glass device name) writes that device's quilt instead of the grid-shaped one.
+    """
+    from lfnet.display.looking_glass import write_quilt
+    from lfnet.display.viewer import write_viewer
+
     lf, grid = res.lightfield.cpu(), camera.grid
-    aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
-    q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
     files = [
         save_png(views_to_grid_image(lf, grid, pad=2), out / "views.png"),
         save_png(res.reference, out / "reference.png"),
         save_png(colour_map(res.disparity[0]), out / "disparity.png"),
-        save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)),
     ]
+    if display:
+        files.append(write_quilt(lf, display, out))
+    else:
+        aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
+        q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
+        files.append(save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)))
     if gif:
         files.append(save_gif(lf, grid, out / "views.gif"))
+    files.append(write_viewer(lf, grid, out / "viewer.html", disparity=res.disparity.cpu()))
     np.savez_compressed(
         out / "lightfield.npz",
         lightfield=_lightfield_u8(lf),
@@ -79,6 +97,17 @@ def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, set
     return metrics
 
 
+def display_camera(display: str, cfg: Mapping) -> LightFieldCamera:
+    """The horizontal sweep of a Looking Glass device (``display=lkg_*``), seen from ``camera.direction``, its
+    view cone ``display_view_cone`` degrees (null: the device's)."""
+    from lfnet.display.looking_glass import lkg_camera
+
+    cam_cfg = cfg.get("camera") or {}
+    cone = cfg.get("display_view_cone")
+    return lkg_camera(str(display), view_cone_deg=None if cone is None else float(cone),
+                      direction=tuple(cam_cfg.get("direction") or (0.0, 0.0, 1.0)))  # fmt: skip
+
+
 def _load_model(path: str | None, device):
     if not path:
         return None
@@ -95,7 +124,8 @@ def run_synthesis(cfg: Mapping) -> dict:
     print(f"building the scene ({describe_volume(cfg['volume'])}) ...", flush=True)
     volume = build_volume(cfg["volume"]).to(device)
     tf = build_tf(cfg.get("tf") or {}, volume)
-    camera = build_camera(cfg["camera"])
+    display = cfg.get("display")
+    camera = display_camera(display, cfg) if display else build_camera(cfg["camera"])
     settings = build_settings(cfg.get("render"))
     model = _load_model(cfg.get("checkpoint"), device)
     if model is not None and tuple(model.grid) != camera.grid:
@@ -112,9 +142,10 @@ def run_synthesis(cfg: Mapping) -> dict:
     call()
     first_ms = 1e3 * (time.perf_counter() - t0)
     res = call()
-    write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)))
+    write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)), display)
+    tf_preview(tf, volume, out / "tf.png")
     timings = {**with_total(res.timings), "first_call_ms": first_ms}
-    summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path}
+    summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
 
     if cfg.get("exact"):
         print(f"ray-casting all {camera.n_views} views for the ground truth ...", flush=True)
@@ -123,7 +154,8 @@ def run_synthesis(cfg: Mapping) -> dict:
 
     plain_cfg = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
     (out / "timings.json").write_text(json.dumps(
-        {**timings, "device": str(device), "depth_path": res.depth_path, "config": plain_cfg}, indent=2))  # fmt: skip
+        {**timings, "device": str(device), "depth_path": res.depth_path, "volume": volume_record(volume),
+         "config": plain_cfg}, indent=2, default=str))  # fmt: skip
     line = ", ".join(f"{k} {v:.1f} ms" for k, v in timings.items() if k != "first_call_ms")
     print(f"timings: {line}")
     if "metrics" in summary:
