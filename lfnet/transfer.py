@@ -199,7 +199,8 @@ class TransferFunction:
         """
         from lfnet.io.tf_files import read_transfer_function
 
-        return read_transfer_function(path, mapping=mapping, rescale=rescale)
+        p = read_transfer_function(path, mapping=mapping, rescale=rescale)
+        return cls.from_data_points(p.values, p.rgba, mapping=p.mapping, name=p.name)
 
     @classmethod
     def random(

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lfnet.io.orientation import orient_by_directions, ras_to_world
+
 __all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity"]
 
 SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
@@ -275,14 +277,6 @@ def _read_npy(path: Path):
     return data, (1.0, 1.0, 1.0)
 
 
-def _ras_to_world(data: np.ndarray, zooms: tuple[float, float, float]):
-    """Array with axes (R, A, S) (RAS+ canonical) → world (z=A, y=S, x=L) and matching spacing."""
-    # (R, A, S) -> (A, S, R); then flip R so that +x is the subject's left
-    world = np.transpose(data, (1, 2, 0))[:, :, ::-1]
-    spacing = (zooms[1], zooms[2], zooms[0])
-    return np.ascontiguousarray(world), spacing
-
-
 def _read_nifti(path: Path):
     import nibabel as nib
 
@@ -294,30 +288,7 @@ def _read_nifti(path: Path):
     if data.ndim != 3:
         raise ValueError(f"{path}: expected a 3-D NIfTI image, got shape {data.shape}")
     zooms = tuple(float(z) for z in img.header.get_zooms()[:3])
-    return _ras_to_world(data, zooms)
-
-
-def _orient_by_directions(data: np.ndarray, directions: np.ndarray, spacing_ijk: np.ndarray, lps: bool):
-    """Reorder/flip array axes (i, j, k) given each axis' direction so they point R, A, S (then world)."""
-    directions = np.asarray(directions, dtype=np.float64)
-    if lps:  # LPS world (DICOM/ITK) -> RAS
-        directions = directions * np.array([-1.0, -1.0, 1.0])
-    order = []
-    flips = []
-    for ras_axis in range(3):
-        # the array axis whose direction is most aligned with this RAS axis
-        scores = np.abs(directions[:, ras_axis])
-        for used in order:
-            scores[used] = -1.0
-        ax = int(np.argmax(scores))
-        order.append(ax)
-        flips.append(directions[ax, ras_axis] < 0)
-    out = np.transpose(data, order)
-    for i, flip in enumerate(flips):
-        if flip:
-            out = np.flip(out, axis=i)
-    zooms = tuple(float(spacing_ijk[a]) for a in order)
-    return _ras_to_world(out, zooms)
+    return ras_to_world(data, zooms)
 
 
 def _read_nrrd(path: Path):
@@ -334,10 +305,10 @@ def _read_nrrd(path: Path):
         unit = dirs / np.where(spacing > 0, spacing, 1.0)[:, None]
         space = str(header.get("space", "left-posterior-superior")).lower()
         lps = space.startswith("left-posterior") or space == "lps"
-        return _orient_by_directions(data, unit, spacing, lps)
+        return orient_by_directions(data, unit, spacing, lps)
     spacings = header.get("spacings")
     spacing = np.asarray(spacings if spacings is not None else [1.0, 1.0, 1.0], dtype=np.float64)
-    return _orient_by_directions(data, np.eye(3), spacing, lps=False)
+    return orient_by_directions(data, np.eye(3), spacing, lps=False)
 
 
 _MET_TYPES = {
@@ -416,4 +387,4 @@ def _read_metaimage(path: Path):
     tm = header.get("TransformMatrix", header.get("Orientation", header.get("Rotation")))
     directions = np.asarray([float(v) for v in tm.split()]).reshape(3, 3) if tm else np.eye(3)
     # MetaImage stores direction cosines column-wise: column c is the world direction of array axis c
-    return _orient_by_directions(data, directions.T, spacing, lps=True)
+    return orient_by_directions(data, directions.T, spacing, lps=True)

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from lfnet.io.intensity import IntensityMapping
-from lfnet.io.tf_files import read_transfer_function
 from lfnet.transfer import TransferFunction
 
 CT = IntensityMapping.ct()
@@ -73,10 +72,10 @@ def test_diverging_and_other_colour_spaces(tmp_path):
 def test_rescale_and_preset_lists(tmp_path):
     doc = [{"Name": "no points here"}, {"Name": "grey", "RGBPoints": [0, 0, 0, 0, 1000, 1, 1, 1]}]
     p = write_json(tmp_path / "g.json", doc)
-    tf = read_transfer_function(p, rescale=True)
+    tf = TransferFunction.from_file(p, rescale=True)
     assert tf.name == "grey"
     np.testing.assert_allclose(tf(np.array([0.25]))[0], [0.25, 0.25, 0.25, 0.25], atol=1e-9)
-    tf = read_transfer_function(p, mapping=IntensityMapping("percentile", 0.0, 2000.0))  # 1000 is half way
+    tf = TransferFunction.from_file(p, mapping=IntensityMapping("percentile", 0.0, 2000.0))  # 1000 is half way
     np.testing.assert_allclose(tf(np.array([0.25, 0.75]))[:, 0], [0.5, 1.0], atol=1e-9)
 
 
@@ -124,7 +123,7 @@ def test_inviwo_relative_positions_are_normalised_intensity(tmp_path):
 def test_inviwo_absolute_positions_go_through_the_mapping(tmp_path):
     p = tmp_path / "abs.itf"
     p.write_text(ITF_V3.format(lo=-1e30, hi=1e30, type=1, p0=100, p1=500))
-    tf = read_transfer_function(p, mapping=CT)
+    tf = TransferFunction.from_file(p, mapping=CT)
     hu = np.array([0.0, 300.0, 800.0])
     np.testing.assert_allclose(tf(CT(hu))[:, 3], [0.0, 0.4, 0.8], atol=1e-5)
 
@@ -132,7 +131,7 @@ def test_inviwo_absolute_positions_go_through_the_mapping(tmp_path):
 def test_inviwo_mask_zeroes_opacity_outside(tmp_path):
     p = tmp_path / "mask.itf"
     p.write_text(ITF_V3.format(lo=0.3, hi=0.5, type=0, p0=0.0, p1=1.0))
-    tf = read_transfer_function(p)
+    tf = TransferFunction.from_file(p)
     got = tf(np.array([0.29, 0.31, 0.4, 0.49, 0.51]))
     np.testing.assert_allclose(got[:, 3], [0.0, 0.248, 0.32, 0.392, 0.0], atol=1e-9)
     np.testing.assert_allclose(got[2, :3], [0.6, 0, 0.4], atol=1e-9)  # colour unchanged inside
@@ -148,7 +147,7 @@ def test_inviwo_newer_and_older_layouts(tmp_path):
   </TFPrimitives>
 </InviwoTransferFunction>"""
     (tmp_path / "n.itf").write_text(newer)
-    np.testing.assert_allclose(read_transfer_function(tmp_path / "n.itf")(np.array([0.25]))[0], [0.25] * 4)
+    np.testing.assert_allclose(TransferFunction.from_file(tmp_path / "n.itf")(np.array([0.25]))[0], [0.25] * 4)
     older = """<?xml version="1.0" ?>
 <InviwoWorkspace version="2">
   <maskMin content="0" /><maskMax content="1" />
@@ -158,7 +157,7 @@ def test_inviwo_newer_and_older_layouts(tmp_path):
   </dataPoints>
 </InviwoWorkspace>"""
     (tmp_path / "o.itf").write_text(older)
-    np.testing.assert_allclose(read_transfer_function(tmp_path / "o.itf")(np.array([0.5]))[0], [0, 0.5, 0, 0.5])
+    np.testing.assert_allclose(TransferFunction.from_file(tmp_path / "o.itf")(np.array([0.5]))[0], [0, 0.5, 0, 0.5])
 
 
 BAD_POINT = (
@@ -181,7 +180,7 @@ BAD_POINT = (
 def test_bad_inviwo_files(tmp_path, content, match):
     (tmp_path / "bad.itf").write_text(content)
     with pytest.raises(ValueError, match=match) as err:
-        read_transfer_function(tmp_path / "bad.itf")
+        TransferFunction.from_file(tmp_path / "bad.itf")
     assert "bad.itf" in str(err.value) and "\n" not in str(err.value)
 
 

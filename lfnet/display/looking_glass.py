@@ -217,7 +217,6 @@ def quilt_metadata(display: str | LookingGlassDevice) -> dict:
     }
 
 
-
 def write_quilt(lightfield: torch.Tensor, display: str | LookingGlassDevice, out_dir, name: str | None = None) -> Path:
     """Write the device's quilt PNG (at its resolution), its sidecar JSON and EXIF metadata.
 

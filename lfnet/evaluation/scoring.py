@@ -112,6 +112,67 @@ def _finite_or_none(a: np.ndarray) -> list:
     return [float(x) if math.isfinite(x) else None for x in np.asarray(a, dtype=np.float64).reshape(-1)]
 
 
+def _timings(cfg: Mapping, splits: Mapping, default_split: str, methods, models, device, log=print) -> dict:
+    """The paper's Table 1 (:func:`lfnet.evaluation.timing.time_methods`) as ``cfg.timing`` asks, or why not.
+
+    Raises:
+        ValueError: when ``timing.split`` is not a split of the data set.
+    """
+    import hydra.utils
+
+    from lfnet.evaluation.timing import time_methods
+
+    t_cfg = cfg.get("timing") or {}
+    if not t_cfg.get("enabled", True):
+        return {"unavailable": "disabled (timing.enabled=false)"}
+    t_split = t_cfg.get("split") or default_split
+    if t_split not in splits:
+        raise ValueError(f"timing.split {t_split!r} is not a split of the data set")
+    log("timing (the paper's Table 1) ...")
+    scenes = hydra.utils.instantiate(t_cfg["scenes"]) if t_cfg.get("scenes") else None
+    return time_methods(
+        splits[t_split],
+        methods,
+        models,
+        pick_indices(len(splits[t_split]), int(t_cfg.get("samples", 1))),
+        device,
+        int(t_cfg.get("repeats", 3)),
+        t_cfg.get("cnn_repeats"),
+        t_cfg.get("size"),
+        scenes=scenes,
+        log=log,
+    )
+
+
+def _run_info(cfg: Mapping, root: Path, splits: Mapping, first, methods, evaluated, rank_by, lp, device) -> dict:
+    """``run.json``: the machine and commit (:func:`lfnet.evaluation.provenance.run_info`), the data set (described
+    by ``first``, its first evaluated split), the methods, the light fields scored and the config."""
+    from lfnet.dataset.info import summary
+    from lfnet.evaluation.provenance import run_info
+
+    return {
+        "command": "lfnet-eval",
+        **run_info(device),
+        "data": {
+            "root": str(root),
+            "summary": summary(root),
+            "family": first.manifest.get("family"),
+            "preset": first.manifest.get("preset"),
+            "grid": list(first.grid),
+            "image_size": list(first.image_size),
+            "heuristics": list(first.heuristics),
+            "splits": {s: len(d) for s, d in splits.items()},
+            "config_hash": first.manifest.get("config_hash"),
+            "config": first.manifest["config"],
+        },
+        "methods": [m.to_dict() for m in methods],
+        "evaluated": evaluated,
+        "examples_ranked_by": rank_by,
+        "lpips": {"available": lp.available, "reason": lp.reason},
+        "config": dict(cfg),
+    }
+
+
 def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     """Score ``cfg.methods`` on the splits of the data set at ``cfg.data.root`` and write the outputs to ``out``.
 
@@ -123,15 +184,12 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     """
     import json
 
-    import hydra.utils
-
-    from lfnet.dataset.info import preview, summary
+    from lfnet.dataset.info import preview
     from lfnet.dataset.reader import open_dataset
     from lfnet.evaluation.examples import save_examples
     from lfnet.evaluation.outputs import metrics_rows, write_csv
-    from lfnet.evaluation.provenance import run_info
-    from lfnet.evaluation.timing import time_methods
 
+    # check the inputs (and build the models) before scoring anything
     device = torch.device(str(cfg.get("device", "cpu")))
     methods = parse_methods(list(cfg["methods"]))
     root = Path(str(cfg["data"]["root"])).expanduser()
@@ -153,6 +211,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     if rank_by not in models:
         raise ValueError(f"examples.method {rank_by!r} is not one of the methods: {', '.join(models)}")
 
+    # score each split (metrics.json rewritten after each), then the tables of every split
     metrics, rows, evaluated = {}, [], {}
     for split in wanted:
         ds = splits[split]
@@ -177,50 +236,11 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"] + (["lpips"] if lp.available else [])
     write_csv(out / "per_lightfield.csv", rows, cols)
 
-    t_cfg = cfg.get("timing") or {}
-    if t_cfg.get("enabled", True):
-        t_split = t_cfg.get("split") or wanted[0]
-        if t_split not in splits:
-            raise ValueError(f"timing.split {t_split!r} is not a split of the data set")
-        log("timing (the paper's Table 1) ...")
-        scenes = hydra.utils.instantiate(t_cfg["scenes"]) if t_cfg.get("scenes") else None
-        timings = time_methods(
-            splits[t_split],
-            methods,
-            models,
-            pick_indices(len(splits[t_split]), int(t_cfg.get("samples", 1))),
-            device,
-            int(t_cfg.get("repeats", 3)),
-            t_cfg.get("cnn_repeats"),
-            t_cfg.get("size"),
-            scenes=scenes,
-            log=log,
-        )
-    else:
-        timings = {"unavailable": "disabled (timing.enabled=false)"}
+    # the paper's Table 1, then the provenance of everything above
+    timings = _timings(cfg, splits, wanted[0], methods, models, device, log=log)
     (out / "timings.json").write_text(json.dumps(timings, indent=2))
     preview(root, out / "preview.png", samples=int(cfg.get("preview_samples", 4)))
-    info = {
-        "command": "lfnet-eval",
-        **run_info(device),
-        "data": {
-            "root": str(root),
-            "summary": summary(root),
-            "family": first.manifest.get("family"),
-            "preset": first.manifest.get("preset"),
-            "grid": list(first.grid),
-            "image_size": list(first.image_size),
-            "heuristics": list(first.heuristics),
-            "splits": {s: len(d) for s, d in splits.items()},
-            "config_hash": first.manifest.get("config_hash"),
-            "config": first.manifest["config"],
-        },
-        "methods": [m.to_dict() for m in methods],
-        "evaluated": evaluated,
-        "examples_ranked_by": rank_by,
-        "lpips": {"available": lp.available, "reason": lp.reason},
-        "config": dict(cfg),
-    }
+    info = _run_info(cfg, root, splits, first, methods, evaluated, rank_by, lp, device)
     (out / "run.json").write_text(json.dumps(info, indent=2, default=str))
     for ds in splits.values():
         ds.close()

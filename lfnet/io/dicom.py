@@ -10,7 +10,7 @@ What the reader does (and the decisions it takes):
   (``row × column`` of ``ImageOrientationPatient``); the in-plane spacing is ``PixelSpacing`` and the
   slice spacing the *measured* distance between neighbouring positions (``SliceThickness`` and
   ``SpacingBetweenSlices`` are not trusted). Directions are LPS (DICOM's patient space), turned into lfnet's
-  world by :func:`lfnet.volume._orient_by_directions` — the helper the NRRD and MetaImage readers use.
+  world by :func:`lfnet.io.orientation.orient_by_directions` — the helper the NRRD and MetaImage readers use.
 - **Uneven spacing** (neighbour distances differing by more than 1 % and 0.001 mm): the stack is
   **resampled** linearly along the normal onto the smallest distance, with a warning; ``meta["resampled"]``
   says so. A distance that is a whole multiple (≥ 2) of the others is taken as **missing slices** and is an
@@ -313,7 +313,7 @@ def read_dicom(path: str | Path, series: str | None = None) -> DicomVolume:
             duplicate positions, inconsistent sizes/orientations/spacings, undecodable pixel data, fewer than
             two slices.
     """
-    from lfnet.volume import _orient_by_directions
+    from lfnet.io.orientation import orient_by_directions
 
     path = Path(path)
     if path.is_dir():
@@ -421,10 +421,10 @@ def read_dicom(path: str | Path, series: str | None = None) -> DicomVolume:
 
     directions = np.stack([normal, ref.col_dir, ref.row_dir])  # array axes (k, j, i) in LPS
     spacing_ijk = np.asarray([step, px_row, px_col])
-    world, spacing = _orient_by_directions(raw, directions, spacing_ijk, lps=True)
+    world, spacing = orient_by_directions(raw, directions, spacing_ijk, lps=True)
     keep_world = None
     if any_padding:
-        keep_world, _ = _orient_by_directions(keep, directions, spacing_ijk, lps=True)
+        keep_world, _ = orient_by_directions(keep, directions, spacing_ijk, lps=True)
         meta["padding_voxels"] = int((~keep_world).sum())
     return DicomVolume(np.ascontiguousarray(world, np.float32), tuple(float(s) for s in spacing), keep_world, meta)
 

@@ -27,7 +27,7 @@ def read_inv3(path: str | Path):
     Raises:
         ValueError: for a file that is not an InVesalius project, a truncated matrix or a non-axial project.
     """
-    from lfnet.volume import _orient_by_directions
+    from lfnet.io.orientation import orient_by_directions
 
     path = Path(path)
     try:
@@ -58,6 +58,6 @@ def read_inv3(path: str | Path):
     sx, sy, sz = (float(s) for s in main.get("spacing", (1.0, 1.0, 1.0)))
     # LPS directions of the array axes: k → superior, j → anterior (rows flipped), i → left
     directions = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
-    world, spacing = _orient_by_directions(data, directions, np.array([sz, sy, sx]), lps=True)
+    world, spacing = orient_by_directions(data, directions, np.array([sz, sy, sx]), lps=True)
     meta = {"modality": str(main.get("modality", "") or ""), "source": "invesalius", "project": main.get("name", "")}
     return np.ascontiguousarray(world), spacing, meta

@@ -33,6 +33,7 @@ import json
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -41,8 +42,19 @@ __all__ = ["read_inviwo_itf", "read_paraview_json", "read_transfer_function"]
 _SUBDIVISIONS = 32
 
 
-def read_transfer_function(path, mapping=None, rescale: bool = False):
-    """Read ``.json`` (ParaView) or ``.itf``/``.xml`` (Inviwo) into a :class:`~lfnet.transfer.TransferFunction`.
+class TFPoints(NamedTuple):
+    """A file's control points in data units: what :meth:`lfnet.transfer.TransferFunction.from_file` builds the
+    TF from (``TransferFunction.from_data_points(values, rgba, mapping=mapping, name=name)``). Plain data, so
+    this module does not depend on :mod:`lfnet.transfer`."""
+
+    values: np.ndarray
+    rgba: np.ndarray
+    mapping: object
+    name: str
+
+
+def read_transfer_function(path, mapping=None, rescale: bool = False) -> TFPoints:
+    """Read ``.json`` (ParaView) or ``.itf``/``.xml`` (Inviwo) into control points in data units.
 
     Args:
         path: the file.
@@ -212,7 +224,6 @@ def _interp_colours(rgb_pts: np.ndarray, space: str, path: Path) -> tuple[np.nda
 def read_paraview_json(path, mapping=None, rescale: bool = False):
     """Read a ParaView colour-map/opacity preset (see the module docstring)."""
     from lfnet.io.intensity import IntensityMapping
-    from lfnet.transfer import TransferFunction
 
     path = Path(path)
     try:
@@ -245,7 +256,7 @@ def read_paraview_json(path, mapping=None, rescale: bool = False):
     if rescale:
         lo, hi = float(xs_all[0]), float(xs_all[-1])
         mapping = IntensityMapping("minmax", lo, hi) if hi > lo else None
-    return TransferFunction.from_data_points(xs_all, rgba, mapping=mapping, name=name)
+    return TFPoints(xs_all, rgba, mapping, name)
 
 
 def _merge_steps(cx: np.ndarray, cc: np.ndarray, xs: np.ndarray):
@@ -280,7 +291,6 @@ def _content(root, tag: str, default: float, path: Path) -> float:
 
 def read_inviwo_itf(path, mapping=None):
     """Read an Inviwo transfer function (see the module docstring)."""
-    from lfnet.transfer import TransferFunction
 
     path = Path(path)
     try:
@@ -325,8 +335,8 @@ def read_inviwo_itf(path, mapping=None):
     x, c = _apply_mask(x, c, mask_lo, mask_hi)
     name = path.stem
     if absolute:
-        return TransferFunction.from_data_points(x, c, mapping=mapping, name=name)
-    return TransferFunction.from_data_points(x, c, mapping=None, name=name)
+        return TFPoints(x, c, mapping, name)
+    return TFPoints(x, c, None, name)
 
 
 def _apply_mask(x: np.ndarray, c: np.ndarray, lo: float, hi: float):

@@ -59,6 +59,7 @@ import statistics
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import torch
@@ -112,6 +113,7 @@ class VtkResult:
     vtk_version: str = ""
 
 
+# Kept here on purpose, not lfnet.metrics.psnr: the peer runs in its own process and imports only scene types
 def psnr(a, b, peak: float = 1.0) -> float:
     """Peak signal-to-noise ratio in dB of two equally shaped images (arrays or tensors); ``inf`` if equal.
 
@@ -269,6 +271,192 @@ def _read_raycast_image(mapper, width: int, height: int) -> np.ndarray:
     return np.clip(out[::-1], 0.0, 1.0)  # VTK's row 0 is the bottom
 
 
+def _check_arguments(volume, tf, camera, views, step, threads, image_source, vtk_near) -> tuple:
+    """:func:`render_vtk`'s arguments checked and resolved: ``(views, step, threads, z_start, near_vtk)``.
+
+    ``z_start`` is the eye depth where lfnet's rays start (its near or clip plane), ``near_vtk`` VTK's near
+    clipping distance.
+    """
+    if not isinstance(volume, Volume):
+        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
+    if not isinstance(tf, TransferFunction):
+        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
+    if not isinstance(camera, LightFieldCamera):
+        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
+    if image_source not in ("raycast", "framebuffer"):
+        raise ValueError(f"image_source must be 'raycast' or 'framebuffer'; got {image_source!r}")
+    idx = camera.resolve_views(views)
+    step = float(step) if step is not None else 0.5 * volume.unit_distance
+    if not (math.isfinite(step) and step > 0):
+        raise ValueError(f"step must be a positive number of world units or None; got {step}")
+    if threads is None:
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    threads = max(1, int(threads))
+    z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
+    near_vtk = float(vtk_near) if vtk_near is not None else min(step, 0.5 * z_start)
+    if not (0.0 < near_vtk <= z_start):
+        raise ValueError(f"vtk_near must lie in (0, {z_start}]; got {vtk_near}")
+    return idx, step, threads, z_start, near_vtk
+
+
+@dataclass
+class _Pipeline:
+    """The VTK objects of one :func:`render_vtk` call: built by :func:`_build_pipeline`, then used per view."""
+
+    vtk: dict
+    mapper: Any
+    near_plane: Any  # moved per view to lfnet's near/clip plane
+    renderer: Any
+    camera: Any
+    window: Any
+    window_name: str
+    grab: Any  # framebuffer read-back
+
+
+def _mapper(vtk: dict, volume: Volume, step: float, threads: int, pad: int):
+    """The fixed-point ray-cast mapper of the (padded) volume: sample distance ``step``, no automatic adjustment."""
+    mapper = vtk["volume"].vtkFixedPointVolumeRayCastMapper()
+    mapper.SetInputData(_image_data(vtk, volume, pad))
+    mapper.SetBlendModeToComposite()
+    mapper.SetAutoAdjustSampleDistances(0)
+    mapper.SetLockSampleDistanceToInputSpacing(0)
+    mapper.SetSampleDistance(step)
+    mapper.SetInteractiveSampleDistance(step)
+    mapper.SetImageSampleDistance(1.0)
+    mapper.SetMinimumImageSampleDistance(1.0)
+    mapper.SetMaximumImageSampleDistance(1.0)
+    mapper.SetIntermixIntersectingGeometry(0)  # no z-buffer: rays end at the far plane
+    mapper.SetNumberOfThreads(threads)
+    return mapper
+
+
+def _clipping_planes(vtk: dict, volume: Volume, exact_box: bool):
+    """The mapper's clipping planes: lfnet's near/clip plane (placed per view) and, for ``exact_box``, lfnet's
+    six box faces. Returns ``(planes, near_plane)``."""
+    D = vtk["data"]
+    planes = D.vtkPlaneCollection()
+    near_plane = D.vtkPlane()  # lfnet's near/clip plane: clips rays without moving VTK's sample lattice
+    planes.AddItem(near_plane)
+    if exact_box:
+        ez, ey, ex = volume.extent
+        half = np.array([ex, ey, ez]) / 2.0
+        for axis in range(3):
+            for sign in (1.0, -1.0):  # normals point into the box: VTK keeps the normal's side
+                p = D.vtkPlane()
+                origin = np.zeros(3)
+                origin[axis] = -sign * half[axis]
+                normal = np.zeros(3)
+                normal[axis] = sign
+                p.SetOrigin(*origin)
+                p.SetNormal(*normal)
+                planes.AddItem(p)
+    return planes, near_plane
+
+
+def _build_pipeline(
+    vtk: dict,
+    volume: Volume,
+    tf: TransferFunction,
+    camera: LightFieldCamera,
+    step: float,
+    threads: int,
+    exact_box: bool,
+) -> _Pipeline:
+    """Image data, transfer functions, mapper, renderer and offscreen window for ``camera``'s image size."""
+    R = vtk["rendering"]
+    pad = _face_padding(volume, camera) if exact_box else 0
+    mapper = _mapper(vtk, volume, step, threads, pad)
+    planes, near_plane = _clipping_planes(vtk, volume, exact_box)
+    mapper.SetClippingPlanes(planes)
+
+    actor = R.vtkVolume()
+    actor.SetMapper(mapper)
+    actor.SetProperty(_volume_property(vtk, tf, volume.unit_distance))
+    ren = R.vtkRenderer()
+    ren.SetBackground(0.0, 0.0, 0.0)
+    ren.AddVolume(actor)
+    cam = ren.GetActiveCamera()  # created now, so the renderer never resets it later
+
+    win, win_name = _make_window(vtk, camera.width, camera.height)
+    win.AddRenderer(ren)
+    grab = R.vtkWindowToImageFilter()
+    grab.SetInput(win)
+    grab.SetInputBufferTypeToRGB()
+    grab.ReadFrontBufferOff()  # the offscreen back buffer holds the image
+    return _Pipeline(vtk, mapper, near_plane, ren, cam, win, win_name, grab)
+
+
+def _set_view(pipe: _Pipeline, camera: LightFieldCamera, v: int, near_vtk: float, z_start: float) -> None:
+    """Point VTK's camera (and lfnet's near/clip plane) at view ``v``."""
+    fwd = camera.forward
+    pos = camera.view_position(v)
+    cam = pipe.camera
+    cam.SetPosition(*pos)
+    cam.SetFocalPoint(*(pos + fwd))
+    cam.SetViewUp(*camera.true_up)
+    cam.SetViewAngle(camera.fov_deg)
+    cam.SetWindowCenter(*_window_center(camera, v))
+    cam.SetClippingRange(near_vtk, camera.far)
+    pipe.near_plane.SetOrigin(*(pos + z_start * fwd))
+    pipe.near_plane.SetNormal(*fwd)  # keeps eye depths >= z_start
+
+
+def _read_framebuffer(pipe: _Pipeline, width: int, height: int) -> np.ndarray:
+    """The displayed 8-bit image as ``[H, W, 3]`` in [0, 1], row 0 at top."""
+    grab = pipe.grab
+    grab.Modified()
+    grab.Update()
+    out = grab.GetOutput()
+    w, h, _ = out.GetDimensions()
+    if (w, h) != (width, height):
+        raise RuntimeError(f"VTK returned a {w}×{h} image for a {width}×{height} window")
+    arr = pipe.vtk["np"].vtk_to_numpy(out.GetPointData().GetScalars()).reshape(height, width, -1)[:, :, :3]
+    return arr[::-1].astype(np.float32) / 255.0  # VTK's row 0 is the bottom
+
+
+def _render_views(
+    pipe: _Pipeline,
+    camera: LightFieldCamera,
+    idx: list[int],
+    near_vtk: float,
+    z_start: float,
+    warmup: bool,
+    source: str,
+) -> tuple[np.ndarray, list[float], float, str]:
+    """Render (after an optional warm-up pass) and read back every view of ``idx``, timing each ``Render()``.
+
+    Returns:
+        ``(images [V, H, W, 3], view_ms, ms_total, source)``; ``source`` becomes ``"framebuffer"`` when the
+        ray-cast image cannot be read.
+    """
+    W, H = camera.width, camera.height
+    if warmup:
+        for v in idx:
+            _set_view(pipe, camera, v, near_vtk, z_start)
+            pipe.window.Render()
+    images = np.empty((len(idx), H, W, 3), np.float32)
+    view_ms = []
+    t_all = time.perf_counter()
+    for i, v in enumerate(idx):
+        _set_view(pipe, camera, v, near_vtk, z_start)
+        t = time.perf_counter()
+        pipe.window.Render()
+        view_ms.append(1e3 * (time.perf_counter() - t))
+        if source == "raycast":
+            try:
+                images[i] = _read_raycast_image(pipe.mapper, W, H)
+                continue
+            except ValueError as exc:  # an unexpected wrapping: fall back to the displayed image, loudly
+                warnings.warn(f"{exc}; using the 8-bit framebuffer instead", RuntimeWarning, stacklevel=3)
+                source = "framebuffer"
+        images[i] = _read_framebuffer(pipe, W, H)
+    ms_total = 1e3 * (time.perf_counter() - t_all)
+    got = pipe.camera.GetClippingRange()
+    if abs(got[0] - near_vtk) > 1e-9 * max(1.0, near_vtk) or abs(got[1] - camera.far) > 1e-9 * camera.far:
+        raise RuntimeError(f"VTK changed the clipping range to {got}; expected {(near_vtk, camera.far)}")
+    return images, view_ms, ms_total, source
+
+
 def render_vtk(
     volume: Volume,
     tf: TransferFunction,
@@ -309,134 +497,18 @@ def render_vtk(
         OffscreenUnavailable: when no offscreen OpenGL context can be created.
         ValueError: for a bad step, ``image_source`` or ``vtk_near``.
     """
-    if not isinstance(volume, Volume):
-        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
-    if not isinstance(tf, TransferFunction):
-        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
-    if not isinstance(camera, LightFieldCamera):
-        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
-    if image_source not in ("raycast", "framebuffer"):
-        raise ValueError(f"image_source must be 'raycast' or 'framebuffer'; got {image_source!r}")
-    idx = camera.resolve_views(views)
-    step = float(step) if step is not None else 0.5 * volume.unit_distance
-    if not (math.isfinite(step) and step > 0):
-        raise ValueError(f"step must be a positive number of world units or None; got {step}")
-    if threads is None:
-        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-    threads = max(1, int(threads))
-    z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
-    near_vtk = float(vtk_near) if vtk_near is not None else min(step, 0.5 * z_start)
-    if not (0.0 < near_vtk <= z_start):
-        raise ValueError(f"vtk_near must lie in (0, {z_start}]; got {vtk_near}")
-
+    idx, step, threads, z_start, near_vtk = _check_arguments(
+        volume, tf, camera, views, step, threads, image_source, vtk_near
+    )
     t0 = time.perf_counter()
     vtk = _import_vtk()
-    R, D = vtk["rendering"], vtk["data"]
-    W, H = camera.width, camera.height
-    pad = _face_padding(volume, camera) if exact_box else 0
-
-    mapper = vtk["volume"].vtkFixedPointVolumeRayCastMapper()
-    mapper.SetInputData(_image_data(vtk, volume, pad))
-    mapper.SetBlendModeToComposite()
-    mapper.SetAutoAdjustSampleDistances(0)
-    mapper.SetLockSampleDistanceToInputSpacing(0)
-    mapper.SetSampleDistance(step)
-    mapper.SetInteractiveSampleDistance(step)
-    mapper.SetImageSampleDistance(1.0)
-    mapper.SetMinimumImageSampleDistance(1.0)
-    mapper.SetMaximumImageSampleDistance(1.0)
-    mapper.SetIntermixIntersectingGeometry(0)  # no z-buffer: rays end at the far plane
-    mapper.SetNumberOfThreads(threads)
-    planes = D.vtkPlaneCollection()
-    near_plane = D.vtkPlane()  # lfnet's near/clip plane: clips rays without moving VTK's sample lattice
-    planes.AddItem(near_plane)
-    if exact_box:
-        ez, ey, ex = volume.extent
-        half = np.array([ex, ey, ez]) / 2.0
-        for axis in range(3):
-            for sign in (1.0, -1.0):  # normals point into the box: VTK keeps the normal's side
-                p = D.vtkPlane()
-                origin = np.zeros(3)
-                origin[axis] = -sign * half[axis]
-                normal = np.zeros(3)
-                normal[axis] = sign
-                p.SetOrigin(*origin)
-                p.SetNormal(*normal)
-                planes.AddItem(p)
-    mapper.SetClippingPlanes(planes)
-
-    actor = R.vtkVolume()
-    actor.SetMapper(mapper)
-    actor.SetProperty(_volume_property(vtk, tf, volume.unit_distance))
-    ren = R.vtkRenderer()
-    ren.SetBackground(0.0, 0.0, 0.0)
-    ren.AddVolume(actor)
-    cam = ren.GetActiveCamera()  # created now, so the renderer never resets it later
-
-    win, win_name = _make_window(vtk, W, H)
-    win.AddRenderer(ren)
-    grab = R.vtkWindowToImageFilter()
-    grab.SetInput(win)
-    grab.SetInputBufferTypeToRGB()
-    grab.ReadFrontBufferOff()  # the offscreen back buffer holds the image
-
-    fwd, up = camera.forward, camera.true_up
-
-    def set_view(v: int) -> None:
-        pos = camera.view_position(v)
-        cam.SetPosition(*pos)
-        cam.SetFocalPoint(*(pos + fwd))
-        cam.SetViewUp(*up)
-        cam.SetViewAngle(camera.fov_deg)
-        cam.SetWindowCenter(*_window_center(camera, v))
-        cam.SetClippingRange(near_vtk, camera.far)
-        near_plane.SetOrigin(*(pos + z_start * fwd))
-        near_plane.SetNormal(*fwd)  # keeps eye depths >= z_start
-
-    def read_framebuffer() -> np.ndarray:
-        grab.Modified()
-        grab.Update()
-        out = grab.GetOutput()
-        w, h, _ = out.GetDimensions()
-        if (w, h) != (W, H):
-            raise RuntimeError(f"VTK returned a {w}×{h} image for a {W}×{H} window")
-        arr = vtk["np"].vtk_to_numpy(out.GetPointData().GetScalars()).reshape(H, W, -1)[:, :, :3]
-        return arr[::-1].astype(np.float32) / 255.0  # VTK's row 0 is the bottom
-
-    source = image_source
-
-    def read() -> np.ndarray:
-        nonlocal source
-        if source == "raycast":
-            try:
-                return _read_raycast_image(mapper, W, H)
-            except ValueError as exc:  # an unexpected wrapping: fall back to the displayed image, loudly
-                warnings.warn(f"{exc}; using the 8-bit framebuffer instead", RuntimeWarning, stacklevel=3)
-                source = "framebuffer"
-        return read_framebuffer()
-
+    pipe = _build_pipeline(vtk, volume, tf, camera, step, threads, exact_box)
     setup_ms = 1e3 * (time.perf_counter() - t0)
-    if warmup:
-        for v in idx:
-            set_view(v)
-            win.Render()
-    images = np.empty((len(idx), H, W, 3), np.float32)
-    view_ms = []
-    t_all = time.perf_counter()
-    for i, v in enumerate(idx):
-        set_view(v)
-        t = time.perf_counter()
-        win.Render()
-        view_ms.append(1e3 * (time.perf_counter() - t))
-        images[i] = read()
-    ms_total = 1e3 * (time.perf_counter() - t_all)
-    got = cam.GetClippingRange()
-    if abs(got[0] - near_vtk) > 1e-9 * max(1.0, near_vtk) or abs(got[1] - camera.far) > 1e-9 * camera.far:
-        raise RuntimeError(f"VTK changed the clipping range to {got}; expected {(near_vtk, camera.far)}")
+    images, view_ms, ms_total, source = _render_views(pipe, camera, idx, near_vtk, z_start, warmup, image_source)
     version = vtk["core"].vtkVersion.GetVTKVersion()
-    ren.RemoveAllViewProps()
-    win.RemoveRenderer(ren)
-    win.Finalize()
+    pipe.renderer.RemoveAllViewProps()
+    pipe.window.RemoveRenderer(pipe.renderer)
+    pipe.window.Finalize()
 
     return VtkResult(
         rgb=torch.from_numpy(images).permute(0, 3, 1, 2).contiguous(),
@@ -448,6 +520,6 @@ def render_vtk(
         threads=threads,
         step=step,
         image_source=source,
-        window=win_name,
+        window=pipe.window_name,
         vtk_version=version,
     )

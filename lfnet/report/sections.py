@@ -1,0 +1,434 @@
+"""The sections of ``lfnet-report``, one function each, returning the section's blocks (:mod:`lfnet.report.markup`).
+
+Every section reads its inputs from the evaluation folder through a :class:`ReportContext`, which notes each file
+read (the last section lists them), and writes its figures into the context's figure folder. A section whose input
+is missing says so instead of showing anything.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lfnet.report import figures as rf
+from lfnet.report.tables import residual_blocks, verdict_blocks
+
+__all__ = [
+    "SECTIONS",
+    "ReportContext",
+    "data_set_section",
+    "examples_section",
+    "files_read_section",
+    "load_examples",
+    "methods_section",
+    "per_view_section",
+    "provenance_section",
+    "residual_section",
+    "speed_accuracy_section",
+    "timing_section",
+]
+
+SECTIONS = (
+    "Provenance",
+    "Data set",
+    "Methods × splits",
+    "Does the CNN beat warping alone?",
+    "Per-view quality",
+    "Examples",
+    "CNN residual",
+    "Timing",
+    "Speed/accuracy trade",
+)
+
+
+def _f(x, fmt: str = ".2f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
+
+
+def _summary_cell(s: Mapping | None, fmt: str) -> str:
+    return "n/a" if s is None else f"{_f(s['mean'], fmt)} ± {_f(s['std'], fmt)} (n={s['n']})"
+
+
+def _slug(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def _commit(env: Mapping) -> str:
+    return f"{env.get('commit') or 'unknown'}{' (uncommitted changes)' if env.get('dirty') else ''}"
+
+
+def _find_sweep(eval_dir: Path, sweep_dir) -> Path | None:
+    cands = [Path(str(sweep_dir)).expanduser()] if sweep_dir else [eval_dir / "sweep", eval_dir]
+    return next((c / "sweep.json" for c in cands if (c / "sweep.json").is_file()), None)
+
+
+def _warp_bases(entries: list[dict]) -> dict[str, str]:
+    """Network method → the warp-only method with the same heuristic and refinement (the warp it corrects).
+
+    Args:
+        entries: ``run.json``'s ``methods``.
+    """
+    kinds = {e["name"]: e for e in entries}
+    bases = {}
+    for name in (e["name"] for e in entries):
+        k = kinds[name]
+        if k["kind"] == "warp":
+            continue
+        base = next(
+            (
+                b["name"]
+                for b in entries
+                if b["kind"] == "warp" and b["heuristic"] == k["heuristic"] and b["refine_steps"] == k["refine_steps"]
+            ),
+            None,
+        )
+        if base:
+            bases[name] = base
+    return bases
+
+
+@dataclass
+class ReportContext:
+    """What the sections share: the evaluation run, where figures go, and the list of files read.
+
+    Attributes:
+        eval_dir: the ``lfnet-eval`` output folder.
+        figs: the folder the sections write their figures to (``img`` blocks name them ``figures/NAME``).
+        run: ``run.json``.
+        metrics: ``metrics.json`` (split → method → entry).
+        read: every input file read so far, in reading order (duplicates allowed).
+        methods: the method names, in ``run.json``'s order.
+        kinds: method name → its ``run.json`` entry.
+        grid: the angular grid ``[rows, cols]``.
+        splits: the evaluated splits, in ``metrics.json``'s order.
+        diff_to: network method → the warp-only method it corrects (see :func:`_warp_bases`).
+    """
+
+    eval_dir: Path
+    figs: Path
+    run: dict
+    metrics: dict
+    read: list[Path] = field(default_factory=list)
+    methods: list[str] = field(init=False)
+    kinds: dict[str, dict] = field(init=False)
+    grid: list[int] = field(init=False)
+    splits: list[str] = field(init=False)
+    diff_to: dict[str, str] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.grid = self.run["data"]["grid"]
+        self.methods = [m["name"] for m in self.run["methods"]]
+        self.kinds = {m["name"]: m for m in self.run["methods"]}
+        self.splits = list(self.metrics)
+        self.diff_to = _warp_bases(self.run["methods"])
+
+    @classmethod
+    def load(cls, eval_dir: Path, figs: Path) -> ReportContext:
+        """Read ``metrics.json`` and ``run.json`` of ``eval_dir`` and create ``figs``.
+
+        Raises:
+            FileNotFoundError: when ``eval_dir`` holds no ``metrics.json`` / ``run.json``.
+        """
+        read: list[Path] = []
+        metrics, run = _load_json(eval_dir / "metrics.json", read), _load_json(eval_dir / "run.json", read)
+        if metrics is None or run is None:
+            raise FileNotFoundError(f"{eval_dir} is not an lfnet-eval folder: metrics.json or run.json is missing")
+        figs.mkdir(parents=True, exist_ok=True)
+        return cls(eval_dir, figs, run, metrics, read)
+
+    def mark(self, path: Path) -> Path:
+        """``path``, noted as read."""
+        self.read.append(Path(path))
+        return Path(path)
+
+    def load_json(self, path: Path):
+        """The JSON at ``path`` (noted as read), or ``None`` when there is no such file."""
+        return _load_json(path, self.read)
+
+    def read_csv(self, path: Path) -> list[dict]:
+        """The rows of the CSV at ``path`` (noted as read), or ``[]`` when there is no such file."""
+        if not path.is_file():
+            return []
+        with open(self.mark(path), newline="") as f:
+            return list(csv.DictReader(f))
+
+
+def _load_json(path: Path, read: list):
+    if not Path(path).is_file():
+        return None
+    read.append(Path(path))
+    return json.loads(Path(path).read_text())
+
+
+# ---------------------------------------------------------------------------------------------------- sections
+def provenance_section(ctx: ReportContext) -> list[tuple]:
+    """Where the numbers come from: machine, device, software, commit, data set, methods, LPIPS."""
+    env, data = ctx.run, ctx.run["data"]
+    rows = [
+        ["evaluation run", f"{env['created']} on {env['host']} ({env['platform']})"],
+        [
+            "device",
+            f"{env['device']} — CPU {env.get('cpu')}, {env.get('cpu_count')} cores, torch threads "
+            f"{env.get('threads')}, numba threads {env.get('numba_threads')}, load {env.get('load_average')}",
+        ],
+        ["software", f"torch {env.get('torch')}, Python {env.get('python')}"],
+        ["commit", _commit(env)],
+        [
+            "data set",
+            f"{data['root']} (family {data['family']}, preset {data['preset']}, "
+            f"config hash {str(data['config_hash'])[:12]})",
+        ],
+        ["methods", ", ".join(ctx.methods)],
+        ["evaluated", ", ".join(f"{s}: {len(i)}" for s, i in env["evaluated"].items())],
+        ["LPIPS", "available" if env["lpips"]["available"] else f"unavailable: {env['lpips']['reason']}"],
+    ]
+    return [
+        ("h2", "Provenance"),
+        ("table", ["item", "value"], rows),
+        ("details", "the data set's generating config", json.dumps(data["config"], indent=1)),
+    ]
+
+
+def data_set_section(ctx: ReportContext) -> list[tuple]:
+    """The data set's summary and the evaluation's preview of reference views (copied into the figures)."""
+    blocks: list[tuple] = [("h2", "Data set"), ("pre", ctx.run["data"]["summary"])]
+    src = ctx.eval_dir / "preview.png"
+    if not src.is_file():
+        return [*blocks, ("p", "No preview.png in the evaluation folder.")]
+    (ctx.figs / "preview.png").write_bytes(ctx.mark(src).read_bytes())
+    caption = "Reference views of samples of each split (cf. the paper's Fig. 2)"
+    return [*blocks, ("img", "figures/preview.png", caption)]
+
+
+def _lowest_rows(per_lf: list[dict], splits: list[str], method: str, n: int = 3) -> list[list]:
+    """The ``n`` light fields of each split on which ``method`` scores the lowest PSNR, as table rows."""
+    rows = []
+    for s in splits:
+        mine = sorted((r for r in per_lf if r["split"] == s and r["method"] == method), key=lambda r: float(r["psnr"]))
+        rows += [
+            [s, r["index"], r["volume_id"], r["tf_id"], _f(float(r["psnr"])), _f(float(r["ssim"]), ".4f")]
+            for r in mine[:n]
+        ]
+    return rows
+
+
+def methods_section(ctx: ReportContext) -> list[tuple]:
+    """Methods × splits: the summary table, the lowest-scoring light fields and whether each CNN beats its warp."""
+    metrics, splits = ctx.metrics, ctx.splits
+    has_lpips = any(metrics[s][m].get("lpips") is not None for s in metrics for m in metrics[s])
+    rows = []
+    for m in ctx.methods:
+        for key, fmt in (("psnr", ".2f"), ("ssim", ".4f"), ("lpips", ".4f"))[: 3 if has_lpips else 2]:
+            rows.append([m, key.upper(), *[_summary_cell(metrics[s][m].get(key), fmt) for s in splits]])
+    blocks: list[tuple] = [
+        ("h2", "Methods × splits"),
+        (
+            "p",
+            "Mean ± standard deviation over light fields of the mean over "
+            "views, the reference view excluded; n = light fields.",
+        ),
+        ("table", ["method", "metric", *splits], rows),
+    ]
+    reasons = {e.get("lpips_unavailable") for s in splits for e in metrics[s].values() if e.get("lpips_unavailable")}
+    blocks += [("p", f"LPIPS n/a: {r}") for r in sorted(reasons)]
+    per_lf = ctx.read_csv(ctx.eval_dir / "per_lightfield.csv")  # only this section uses the rows
+    rank_by = ctx.run.get("examples_ranked_by", ctx.methods[0])
+    blocks += [
+        ("h3", f"Lowest-scoring light fields ({rank_by}; all rows in per_lightfield.csv)"),
+        ("table", ["split", "index", "volume", "TF", "PSNR", "SSIM"], _lowest_rows(per_lf, splits, rank_by)),
+    ]
+    return blocks + verdict_blocks(splits, metrics, per_lf, ctx.diff_to)
+
+
+def per_view_section(ctx: ReportContext) -> list[tuple]:
+    """Heat maps of SSIM and PSNR per view and split, and of the change each network makes over its warp."""
+    blocks: list[tuple] = [("h2", "Per-view quality")]
+    for s in ctx.splits:
+        m = ctx.metrics[s]
+        p = rf.view_heatmaps(m, ctx.grid, ctx.figs / f"heatmap_{s}.png", title=f"{s}: mean SSIM and PSNR per view")
+        blocks.append(("img", f"figures/{p.name}", f"{s}: SSIM and PSNR per angular position (reference framed)"))
+        if ctx.diff_to:
+            change = f"{s}: the change the network makes over its warp"
+            p = rf.view_heatmaps(m, ctx.grid, ctx.figs / f"heatmap_change_{s}.png", title=change, diff_to=ctx.diff_to)
+            blocks.append(
+                ("img", f"figures/{p.name}", f"{s}: SSIM and PSNR of network − its warp per view (cf. Fig. 3)")
+            )
+    if not ctx.diff_to:
+        blocks.append(("p", "No network method with a matching warp-only method: no SSIM-change map (Fig. 3)."))
+    return blocks
+
+
+def load_examples(ctx: ReportContext) -> dict[str, dict | None]:
+    """Each split's ``examples/{split}.npz`` (``meta`` decoded), ``None`` where the file is missing."""
+    loaded: dict[str, dict | None] = {}
+    for s in ctx.splits:
+        path = ctx.eval_dir / "examples" / f"{s}.npz"
+        if not path.is_file():
+            loaded[s] = None
+            continue
+        with np.load(ctx.mark(path)) as z:
+            ex = {k: z[k] for k in z.files}
+        ex["meta"] = json.loads(str(ex["meta"]))
+        loaded[s] = ex
+    return loaded
+
+
+def examples_section(ctx: ReportContext, examples: Mapping, show=None, gain: float = 4.0) -> list[tuple]:
+    """One figure of example light fields per split.
+
+    Args:
+        ctx: the report's context.
+        examples: :func:`load_examples`'s result.
+        show: the methods to show (``None``: the method the examples are ranked by and the first warp).
+        gain: the amplification of the error images.
+    """
+    blocks: list[tuple] = [("h2", "Examples")]
+    warps = [m for m in ctx.methods if ctx.kinds[m]["kind"] == "warp"][:1]
+    for s, ex in examples.items():
+        if ex is None:
+            blocks.append(("p", f"{s}: no examples file."))
+            continue
+        meta = ex["meta"]
+        methods = list(show or dict.fromkeys([meta["rank_by"], *warps]))
+        p = rf.examples_figure(ex, ctx.figs / f"examples_{s}.png", methods, 0, gain)
+        caption = (f"{s}: {' / '.join(meta['labels'])} light fields (ranked by {meta['rank_by']}'s "
+                   f"PSNR), view {meta['views'][0]} (cf. Figs. 5–6)")  # fmt: skip
+        blocks.append(("img", f"figures/{p.name}", caption))
+    return blocks
+
+
+def residual_section(ctx: ReportContext, examples: Mapping, gain: float = 4.0) -> list[tuple]:
+    """The residual each network adds (from the examples) and ``residuals.json``'s table when it exists."""
+    blocks: list[tuple] = [("h2", "CNN residual")]
+    nets = [m for m in ctx.methods if ctx.kinds[m]["kind"] != "warp"]
+    loaded = {s: ex for s, ex in examples.items() if ex is not None}
+    for m in nets if loaded else []:
+        p = rf.residual_figure(loaded, ctx.figs / f"residual_{_slug(m)}.png", m, -1, gain)
+        blocks.append(("img", f"figures/{p.name}", f"the residual {m} adds, one light field per split (cf. Fig. 4d)"))
+    if not nets:
+        blocks.append(("p", "No network method was evaluated: there is no residual to show."))
+    return blocks + residual_blocks(ctx.load_json(ctx.eval_dir / "residuals.json"))
+
+
+def _stage_table(ctx: ReportContext, timings: Mapping) -> list[tuple]:
+    """The paper's Table 1 from ``timings.json``: median ms per stage and method, with its figure."""
+    cols = ["render_reference", "depth_heuristic", "disparity", "warp", "cnn", "total", "full_render"]
+    rows = [[m, *[_f(t[c], ".1f") for c in cols], _f(t["speedup"], ".1f") + "×"] for m, t in timings["methods"].items()]
+    sizes = sorted({tuple(x["size"]) for x in timings["samples"]})
+    p = rf.timing_figure(timings, ctx.figs / "timings.png")
+    return [
+        (
+            "p",
+            f"Median ms over {timings['repeats']} calls per stage (the paper's Table 1), mean over "
+            f"{len(timings['samples'])} re-rendered sample(s) of {timings['samples'][0]['split']} at "
+            f"{', '.join(f'{w}×{h}' for h, w in sizes)} px, {timings['grid'][0]}×{timings['grid'][1]} views, "
+            f"device {timings['device']}, render backend {timings['backend']}; full_render ray-casts every "
+            "view with the same settings in the same run; speed-up = full_render / total.",
+        ),
+        ("table", ["method", *cols, "speed-up"], rows),
+        ("img", f"figures/{p.name}", "stage times per method and the full ray-cast light field"),
+    ]
+
+
+def _bench_blocks(ctx: ReportContext, bench) -> list[tuple]:
+    """``lfnet-bench``'s ``bench.json`` (``bench``: the file or its folder) as a table; nothing when not asked."""
+    path = Path(str(bench)).expanduser() if bench else None
+    if path is not None and path.is_dir():
+        path = path / "bench.json"
+    b = ctx.load_json(path) if path else None
+    if path and b is None:
+        return [("p", f"bench.json not found at {path}.")]
+    if not b:
+        return []
+    rows = [
+        *[[f"{k} (ms)", _f(v, ".1f")] for k, v in b.get("stages_ms", {}).items()],
+        ["speed-up without CNN", _f(b.get("speedup_no_cnn"), ".1f")],
+        ["device", str(b.get("device"))],
+        ["config", json.dumps(b.get("config"))],
+        ["speed-up vs VTK", _f(b.get("speedup_vs_vtk"), ".1f")],
+    ]
+    return [("h3", f"lfnet-bench ({path})"), ("table", ["quantity", "value"], rows)]
+
+
+def timing_section(ctx: ReportContext, bench=None) -> list[tuple]:
+    """Stage times of each method (``timings.json``) and, when given, ``lfnet-bench``'s ``bench.json``."""
+    blocks: list[tuple] = [("h2", "Timing")]
+    timings = ctx.load_json(ctx.eval_dir / "timings.json")
+    if not timings or "unavailable" in timings:
+        blocks.append(("p", f"Timing unavailable: {(timings or {}).get('unavailable', 'no timings.json')}"))
+    else:
+        blocks += _stage_table(ctx, timings)
+    return blocks + _bench_blocks(ctx, bench)
+
+
+def _recommendation(rec: Mapping) -> str:
+    """The sweep's recommended default, the rule that chose it, and ray-casting points that beat it."""
+    if rec.get("index") is not None:
+        chosen = (
+            f" ({_f(rec.get('time_ms'), '.1f')} ms, {_f(rec.get('psnr'))} dB; best synthesis PSNR "
+            f"{_f(rec.get('best_psnr'))} dB)."
+        )
+    else:
+        chosen = f": {rec.get('reason')}."
+    faster = rec.get("raycast_points_faster_and_better")
+    return (
+        f"Recommended default — rule: {rec['rule']}: **{rec.get('label', 'none')}**"
+        + chosen
+        + (f" Ray-casting points faster *and* better: {', '.join(faster)}." if faster else "")
+    )
+
+
+def speed_accuracy_section(ctx: ReportContext, sweep_dir=None) -> list[tuple]:
+    """The speed/accuracy sweep (``sweep.json`` in ``sweep_dir``, else in the evaluation folder or its ``sweep/``)."""
+    blocks: list[tuple] = [("h2", "Speed/accuracy trade")]
+    sweep_json = _find_sweep(ctx.eval_dir, sweep_dir)
+    if sweep_json is None:
+        blocks.append(
+            (
+                "p",
+                "The sweep was not run (no sweep.json found): run `lfnet-eval sweep=true` or "
+                "`python scripts/sweep.py`.",
+            )
+        )
+        return blocks
+    # imported here: lfnet.evaluation.sweep loads the renderer and the synthesis pipeline, needed only for a sweep
+    from lfnet.evaluation.sweep import sweep_table
+    from lfnet.evaluation.sweep_figure import speed_accuracy_plot
+
+    sw = json.loads(ctx.mark(sweep_json).read_text())
+    p = speed_accuracy_plot(sw, ctx.figs / "speed_accuracy.png")
+    e = sw["environment"]
+    scenes = ", ".join(
+        f"{s['name']} ({s['volume']} {'×'.join(map(str, s['shape']))}, TF {s['tf']})" for s in sw["scenes"]
+    )
+    blocks += [
+        (
+            "p",
+            f"From {sweep_json} ({e['created']}, {e['host']}, device {e['device']}, "
+            f"load average {e.get('load_average')}, commit {_commit(e)}; took "
+            f"{sw['wall_s']:.0f} s). Scenes: {scenes}. Exact light field: {json.dumps(sw['exact'])}. "
+            f"Time: median of at least {sw['repeats']} calls after a warm-up (more for fast points, until "
+            f"{sw.get('min_time_s', 0):g} s; {sw['cnn_repeats']} for CNN points, {sw.get('raycast_repeats', 1)} "
+            "for ray-casting).",
+        ),
+        ("img", f"figures/{p.name}", "time (log) vs PSNR; dashed: Pareto front; star: recommended"),
+        ("raw_md", sweep_table(sw)),
+        ("p", _recommendation(sw["recommendation"])),
+        (
+            "p",
+            "CNN points without a checkpoint are untrained networks: their time is real, their PSNR "
+            "is meaningless and reported as n/a.",
+        ),
+    ]
+    return blocks
+
+
+def files_read_section(ctx: ReportContext) -> list[tuple]:
+    """Every input file the sections read, once each, with its size (call it last)."""
+    read = list(dict.fromkeys(ctx.read))
+    return [("h2", "Files read"), ("pre", "\n".join(f"{p} ({p.stat().st_size} bytes)" for p in read))]

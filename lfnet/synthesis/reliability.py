@@ -1,0 +1,225 @@
+"""Where does the backward warp go wrong? A per-pixel reliability score from what the reference pass knows.
+
+Without the truth, each target pixel ``t`` of view ``v`` (offset ``Δ = (Δcol, Δrow)`` grid steps) gets four named
+terms, each an estimate in **pixels of misplacement**, divided by its threshold (``ReliabilitySettings``) so
+that 1 means "as bad as the threshold". The score is the largest of the four; ``recast=auto`` re-casts every
+pixel whose score is ≥ 1, a budget re-casts the highest scores first.
+
+``disocclusion``
+    Forward-project every reference pixel ``s`` to ``s − d(s)·Δ`` (where the surface it shows lands in view
+    ``v``). A target pixel that no reference pixel lands on (coverage below ``min_coverage``) shows something the
+    reference never saw: its value is ``hole_px`` (a fixed, large misplacement). A target pixel where a nearer
+    surface (a larger landed disparity) lands than the disparity the backward warp reads there is an
+    occlusion conflict: value ``(d_landed_max − d(t))·|Δ|``.
+``footprint``
+    The backward warp reads the reference bilinearly at ``t + d(t)·Δ``; when its 2×2 taps straddle a disparity
+    jump, the blend mixes two surfaces that belong at different places: value ``(max − min of d over the
+    taps)·|Δ|``.
+``transparency``
+    A semi-transparent ray has no single depth. The reference cast tracks a second heuristic (``first_hit``: where
+    the ray starts to pick up opacity); where it is far from the depth the warp uses, the front of the ray is
+    warped by the wrong disparity: value ``|d_front − d|·|Δ|`` at the source, counted only where the ray's
+    accumulated opacity lies strictly between ``alpha_low`` and ``alpha_high`` (an opaque ray's colour comes
+    from its surface, a transparent one shows nothing).
+``outside``
+    The source position ``t + d(t)·Δ`` lies outside the reference image and is clamped to its border
+    (stretched): value = its distance outside, in pixels.
+
+The reference view itself is exact (score 0). Conventions: DESIGN §3 (views in index order, ``Δrow`` positive
+downwards, disparity in pixels per grid step, positive in front of the convergence plane).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+import torch
+
+from lfnet.lightfield import view_offsets
+
+__all__ = ["TERMS", "ReliabilitySettings", "reliability_score", "reliability_terms"]
+
+#: the named terms, in the order of :func:`reliability_terms`' first axis
+TERMS = ("disocclusion", "footprint", "transparency", "outside")
+
+
+@dataclass(frozen=True)
+class ReliabilitySettings:
+    """Thresholds of the reliability terms, each in pixels of misplacement (score 1 = at the threshold).
+
+    Args:
+        disocclusion_px, footprint_px, transparency_px, outside_px: the four thresholds.
+        hole_px: the misplacement given to a pixel no reference pixel lands on.
+        min_coverage: forward-splat weight below which a target pixel counts as a hole.
+        alpha_low, alpha_high: the accumulated-opacity range where a ray counts as semi-transparent.
+    """
+
+    disocclusion_px: float = 0.5
+    footprint_px: float = 0.5
+    transparency_px: float = 0.75
+    outside_px: float = 0.5
+    hole_px: float = 8.0
+    min_coverage: float = 0.6
+    alpha_low: float = 0.02
+    alpha_high: float = 0.98
+
+    def __post_init__(self) -> None:
+        for name in ("disocclusion_px", "footprint_px", "transparency_px", "outside_px", "hole_px"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"reliability.{name} must be a positive number of pixels; got {v}")
+        if not 0.0 <= self.min_coverage <= 1.0:
+            raise ValueError(f"reliability.min_coverage must be in [0, 1]; got {self.min_coverage}")
+        if not 0.0 <= self.alpha_low < self.alpha_high <= 1.0:
+            raise ValueError(
+                f"reliability alpha range must satisfy 0 <= alpha_low < alpha_high <= 1; got "
+                f"({self.alpha_low}, {self.alpha_high})"
+            )
+
+    def thresholds(self) -> np.ndarray:
+        return np.array([self.disocclusion_px, self.footprint_px, self.transparency_px, self.outside_px])
+
+
+@numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
+def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_cov, want_terms,
+                  score, terms, cov, dmax):  # fmt: skip  # pragma: no cover - compiled
+    """disp, front, alpha [H, W] float32; shifts [V, 2] float32; inv_th [4] (1 / thresholds) → score [V, H, W];
+    terms [4, V, H, W] when ``want_terms`` (else a dummy); cov, dmax [V, H, W] float32 scratch.
+
+    One job per view: its forward splat writes only its own scratch planes, so the views run in parallel
+    without write races.
+    """
+    V = shifts.shape[0]
+    H, W = disp.shape
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    wmax = np.float32(W - 1)
+    hmax = np.float32(H - 1)
+    for v in numba.prange(V):
+        dc, dr = shifts[v, 0], shifts[v, 1]
+        mag = np.float32(math.sqrt(dc * dc + dr * dr))
+        c, m, sc = cov[v], dmax[v], score[v]
+        if mag == zero:
+            sc[:] = zero
+            if want_terms:
+                terms[:, v] = zero
+            continue
+        c[:] = zero
+        m[:] = -np.inf
+        # forward splat: the reference pixel (x, y) shows a surface that lands at (x − d·Δcol, y − d·Δrow)
+        for y in range(H):
+            for x in range(W):
+                d = disp[y, x]
+                tx = np.float32(x) - d * dc
+                ty = np.float32(y) - d * dr
+                fx0 = math.floor(tx)
+                fy0 = math.floor(ty)
+                fx = tx - fx0
+                fy = ty - fy0
+                x0 = int(fx0)
+                y0 = int(fy0)
+                for j in range(2):
+                    yy = y0 + j
+                    if yy < 0 or yy >= H:
+                        continue
+                    wy = fy if j else one - fy
+                    for i in range(2):
+                        xx = x0 + i
+                        if xx < 0 or xx >= W:
+                            continue
+                        w = wy * (fx if i else one - fx)
+                        c[yy, xx] += w
+                        if w > zero and d > m[yy, xx]:
+                            m[yy, xx] = d
+        # gather: what the backward warp reads at every target pixel
+        for y in range(H):
+            for x in range(W):
+                d = disp[y, x]
+                sx = np.float32(x) + d * dc
+                sy = np.float32(y) + d * dr
+                outside = max(zero, -sx, sx - wmax, -sy, sy - hmax)
+                cx = min(max(sx, zero), wmax)
+                cy = min(max(sy, zero), hmax)
+                x0 = min(int(cx), W - 2) if W > 1 else 0
+                y0 = min(int(cy), H - 2) if H > 1 else 0
+                x1 = min(x0 + 1, W - 1)
+                y1 = min(y0 + 1, H - 1)
+                a00, a01, a10, a11 = disp[y0, x0], disp[y0, x1], disp[y1, x0], disp[y1, x1]
+                foot = (max(a00, a01, a10, a11) - min(a00, a01, a10, a11)) * mag
+                nx = int(cx + np.float32(0.5))
+                ny = int(cy + np.float32(0.5))
+                a = alpha[ny, nx]
+                tr = zero
+                if a > a_lo and a < a_hi:
+                    tr = abs(front[ny, nx] - disp[ny, nx]) * mag
+                dis = zero
+                if c[y, x] < min_cov:
+                    dis = hole_px
+                elif m[y, x] > d:
+                    dis = (m[y, x] - d) * mag
+                sc[y, x] = max(dis * inv_th[0], foot * inv_th[1], tr * inv_th[2], outside * inv_th[3])
+                if want_terms:
+                    terms[0, v, y, x] = dis
+                    terms[1, v, y, x] = foot
+                    terms[2, v, y, x] = tr
+                    terms[3, v, y, x] = outside
+
+
+def _run(disparity, grid, front_disparity, alpha, settings, want_terms):
+    s = settings or ReliabilitySettings()
+    d = disparity.detach().reshape(disparity.shape[-2:]).to("cpu", torch.float32).contiguous().numpy()
+    H, W = d.shape
+    if front_disparity is None or alpha is None:
+        f, a = d, np.zeros_like(d)
+    else:
+        f = front_disparity.detach().reshape(H, W).to("cpu", torch.float32).contiguous().numpy()
+        a = alpha.detach().reshape(H, W).to("cpu", torch.float32).contiguous().numpy()
+    shifts = view_offsets(grid, dtype=torch.float32).numpy()
+    V = shifts.shape[0]
+    score = np.empty((V, H, W), np.float32)
+    terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
+    cov = np.empty((V, H, W), np.float32)
+    dmax = np.empty((V, H, W), np.float32)
+    inv_th = (1.0 / s.thresholds()).astype(np.float32)
+    f32 = np.float32
+    _terms_kernel(d, f, a, shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
+                  want_terms, score, terms, cov, dmax)  # fmt: skip
+    return torch.from_numpy(score), torch.from_numpy(terms) if want_terms else None
+
+
+def reliability_terms(
+    disparity: torch.Tensor,
+    grid: tuple[int, int],
+    front_disparity: torch.Tensor | None = None,
+    alpha: torch.Tensor | None = None,
+    settings: ReliabilitySettings | None = None,
+) -> torch.Tensor:
+    """The four terms of the module docstring for every view, in pixels (not divided by the thresholds).
+
+    Args:
+        disparity: ``[1, H, W]`` (or ``[H, W]``) the disparity the warp uses, pixels per grid step.
+        grid: ``(rows, cols)``; the reference view is ``(rows // 2, cols // 2)``.
+        front_disparity: the same for the ray's front (e.g. the ``first_hit`` heuristic); ``None``: no
+            transparency term.
+        alpha: ``[1, H, W]`` accumulated opacity of the reference rays; ``None``: no transparency term.
+
+    Returns:
+        ``[4, V, H, W]`` float32 on the CPU, in :data:`TERMS` order.
+    """
+    return _run(disparity, grid, front_disparity, alpha, settings, True)[1]
+
+
+def reliability_score(
+    disparity: torch.Tensor,
+    grid: tuple[int, int],
+    front_disparity: torch.Tensor | None = None,
+    alpha: torch.Tensor | None = None,
+    settings: ReliabilitySettings | None = None,
+) -> torch.Tensor:
+    """``[V, H, W]`` float32 (CPU): the largest term over its threshold; ≥ 1 is as unreliable as a threshold
+    says, 0 on the reference view. Arguments as :func:`reliability_terms` (computed in the same pass, without
+    storing the terms)."""
+    return _run(disparity, grid, front_disparity, alpha, settings, False)[0]

@@ -1,0 +1,98 @@
+"""The reliability terms on disparity maps whose warp errors are known by hand, and the re-cast selection."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lfnet.synthesis.recast import oracle_pixels, parse_recast, select_pixels, write_pixels
+from lfnet.synthesis.reliability import TERMS, ReliabilitySettings, reliability_score, reliability_terms
+
+H, W = 16, 32
+
+
+def _step_disparity(near: float = 2.0, far: float = 0.5) -> torch.Tensor:
+    """A near plane on the left half (x < 16) in front of a far plane on the right half."""
+    d = torch.full((1, H, W), far)
+    d[..., : W // 2] = near
+    return d
+
+
+def test_terms_on_a_disparity_step_are_where_the_warp_fails():
+    t = reliability_terms(_step_disparity(), (1, 3))  # views Δcol = −1, 0, +1
+    assert t.shape == (4, 3, H, W)
+    dis, foot, trans, out = (t[TERMS.index(k)] for k in TERMS)
+    row = 8
+    # the reference view is exact
+    assert torch.count_nonzero(t[:, 1]) == 0
+    # Δcol = +1: the warp reads ref(x + d); the near plane moves 2 px left, the far one 0.5 px: the band the near
+    # plane uncovers (x = 14, 15) receives no reference pixel (x = 15 only half of one): holes
+    assert dis[2, row, 14] == 8.0 and dis[2, row, 15] == 8.0
+    assert torch.count_nonzero(dis[2, row, :14]) == 0 and torch.count_nonzero(dis[2, row, 16:31]) == 0
+    # Δcol = −1: the near plane moves 2 px right over the far plane (x = 16, 17): an occlusion conflict of
+    # (2 − 0.5)·1 px; at the left border nothing lands on x = 0, 1 (revealed from outside the image)
+    assert dis[0, row, 16].item() == pytest.approx(1.5) and dis[0, row, 17].item() == pytest.approx(1.5)
+    assert dis[0, row, 0] == 8.0 and dis[0, row, 1] == 8.0
+    # the footprint of the read at x = 16 (ref(15.5)) straddles the step: 1.5 px
+    assert foot[0, row, 16].item() == pytest.approx(1.5) and torch.count_nonzero(foot[0, row]) == 1
+    # the reads left of the image: 2 and 1 px outside
+    assert out[0, row, :3].tolist() == [2.0, 1.0, 0.0]
+    # no transparency without a front depth
+    assert torch.count_nonzero(trans) == 0
+
+
+def test_transparency_term_needs_partial_opacity_and_a_separate_front():
+    d = torch.full((1, H, W), 1.0)
+    front = torch.full((1, H, W), 1.0)
+    front[..., 4:8, :] = 3.0  # a semi-transparent front 2 px of disparity ahead on rows 4..7
+    alpha = torch.full((1, H, W), 0.5)
+    alpha[..., 6:8, :] = 1.0  # rows 6, 7 are opaque: their colour comes from the surface
+    t = reliability_terms(d, (1, 3), front, alpha)[TERMS.index("transparency")]
+    assert t[2, 4, 10].item() == pytest.approx(2.0) and t[2, 5, 10].item() == pytest.approx(2.0)
+    assert t[2, 6, 10] == 0 and t[2, 2, 10] == 0
+
+
+def test_score_is_the_largest_term_over_its_threshold():
+    s = ReliabilitySettings(disocclusion_px=0.5, footprint_px=3.0, outside_px=4.0)
+    d = _step_disparity()
+    score = reliability_score(d, (1, 3), settings=s)
+    terms = reliability_terms(d, (1, 3), settings=s)
+    th = torch.tensor(s.thresholds(), dtype=torch.float32).reshape(4, 1, 1, 1)
+    torch.testing.assert_close(score, (terms / th).amax(0))
+    assert score[0, 8, 16].item() == pytest.approx(3.0)  # the conflict (1.5 / 0.5) beats the footprint (1.5 / 3)
+
+
+@pytest.mark.parametrize("bad", [{"footprint_px": 0.0}, {"min_coverage": 1.5}, {"alpha_low": 0.9, "alpha_high": 0.1}])
+def test_bad_settings(bad):
+    with pytest.raises(ValueError, match="reliability"):
+        ReliabilitySettings(**bad)
+
+
+def test_parse_recast_forms():
+    assert parse_recast(0) == 0.0 and parse_recast("0") == 0.0 and parse_recast(1) == 1.0
+    assert parse_recast(0.05) == 0.05 and parse_recast("AUTO") == "auto"
+    for bad in (-0.1, 1.5, "sometimes", float("nan"), True):
+        with pytest.raises(ValueError, match=r"recast must be 0 \(off\), a fraction .* or 'auto'; got"):
+            parse_recast(bad)
+
+
+def test_select_pixels_by_budget_and_threshold_never_the_reference():
+    score = torch.zeros(3, 2, 2)
+    score[0, 0, 1], score[2, 1, 1], score[2, 0, 0] = 5.0, 3.0, 0.5
+    score[1] = 100.0  # the reference view: never re-cast
+    assert select_pixels(score, 0.0, 1).numel() == 0
+    assert select_pixels(score, 2 / 8, 1).tolist() == [1, 11]  # the two highest of the 8 candidates
+    assert select_pixels(score, "auto", 1).tolist() == [1, 11]  # score >= 1
+    all_ = select_pixels(score, 1.0, 1)
+    assert all_.tolist() == [0, 1, 2, 3, 8, 9, 10, 11]
+
+
+def test_oracle_picks_the_largest_true_errors_and_write_pixels_places_them():
+    truth = torch.zeros(3, 3, 2, 2)
+    warped = truth.clone()
+    warped[0, :, 1, 0] = 0.5
+    warped[2, 1, 0, 1] = 0.1
+    flat = oracle_pixels(warped, truth, 1 / 8, reference_view=1)
+    assert flat.tolist() == [2]  # view 0, (y, x) = (1, 0)
+    fixed = write_pixels(warped.clone(), flat, truth.reshape(3, 3, 4)[0, :, 2][None])
+    assert fixed[0, :, 1, 0].tolist() == [0.0, 0.0, 0.0] and fixed[2, 1, 0, 1].item() == pytest.approx(0.1)
