@@ -6,7 +6,7 @@
 defaults:
   - data: default
   - model: angular_edsr
-  - optim: sgd                # the paper's SGD + Nesterov + cosine warm restarts; optim=adam for Adam
+  - optim: adam               # measured to learn on a small budget (docs/training.md); optim=sgd: the paper's recipe
   - trainer: cpu              # cpu | gpu | ddp (multi-GPU / multi-node)
   - callbacks: default        # best checkpoint per validation split, last.ckpt, learning rate
   - logger: csv               # csv | tensorboard (needs the tensorboard package) | null
@@ -15,7 +15,8 @@ defaults:
   - debug: null               # fdr | overfit | cpu
 
 out: null                     # output folder (default: the Hydra run folder): checkpoints/, csv/, config.yaml
-seed: 0                       # lightning.seed_everything(seed, workers=True); null: no seeding
+seed: 0                       # lightning.seed_everything(seed, workers=True); null: no seeding. Several seeds:
+                              # seed=1 out=runs/NAME_s1 ... (docs/training.md: seeds and spread)
 ckpt_path: null               # resume from this checkpoint (a path, or "last": out/checkpoints/last.ckpt)
 resume: null                  # the same as ckpt_path
 matmul_precision: null        # e.g. high: TF32 matmuls on Ampere+ GPUs

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # The whole chain on the `small` presets, on the CPU: generate -> train AngularEDSR, Srinivasan3D and ours
-# per family -> evaluate every method per split -> residual diagnostics -> report, whose report.md and figures
-# are copied to docs/results/{family}/ (report.html stays in RUNS). Resumable: generation skips complete shards and a
-# finished training run (its train_summary.json) is not repeated.
+# per family with the paper's SGD (optim=sgd; Adam is the default since the ablation below) -> evaluate every
+# method per split -> residual diagnostics -> report, whose report.md and figures are copied to
+# docs/results/{family}/ (report.html stays in RUNS). Resumable: generation skips complete shards and a finished
+# training run (its train_summary.json) is not repeated.
 #   [BENCH=bench.json] scripts/run_small_study.sh [RUNS_DIR]          (default: runs/small)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,7 +17,7 @@ for fam in head heart; do
     exp=head_$net; [ "$net" = angular_edsr ] && exp=${fam}_$net
     dir=$RUNS/train/${fam}_$net
     if [ -f "$dir/train_summary.json" ]; then echo "done: $dir"; continue; fi
-    $BIN/lfnet-train experiment=$exp data.root=data/small/$fam out=$dir
+    $BIN/lfnet-train experiment=$exp optim=sgd data.root=data/small/$fam out=$dir   # the paper's recipe
   done
   # evaluate the final weights (last.ckpt): the best-per-split checkpoints were chosen on these very splits;
   # copied to a name that becomes the method's name in the tables (ckpt:<file stem>)

@@ -26,13 +26,22 @@ def cfg_with(*overrides: str, out: str = "/tmp/lfnet-test-configs"):
     return compose("train", ["data.root=/nonexistent", f"out={out}", *overrides])
 
 
-def test_defaults_are_the_papers_procedure():
+def test_defaults_are_the_papers_procedure_but_adam():
+    """The paper's procedure except the optimiser: Adam by default (measured, docs/training.md), optim=sgd the
+    paper's; the experiments do not pin one, so optim=sgd reproduces the paper's recipe for each of them."""
     cfg = cfg_with()
     check_targets(cfg)
     assert OmegaConf.to_container(cfg.model.optimizer) == {
+        "_target_": "torch.optim.Adam", "_partial_": True, "lr": 1.0e-3, "weight_decay": 0.0,
+    }  # fmt: skip
+    assert OmegaConf.to_container(cfg_with("optim=sgd").model.optimizer) == {
         "_target_": "torch.optim.SGD", "_partial_": True, "lr": 0.1, "momentum": 0.9, "nesterov": True,
         "weight_decay": 1.0e-4,
     }  # fmt: skip
+    for exp in options("experiment"):
+        assert cfg_with(f"experiment={exp}").model.optimizer._target_ == "torch.optim.Adam", exp
+        assert cfg_with(f"experiment={exp}", "optim=sgd").model.optimizer._target_ == "torch.optim.SGD", exp
+    assert cfg.seed == 0
     assert cfg.model.scheduler._target_ == "torch.optim.lr_scheduler.CosineAnnealingWarmRestarts"
     assert cfg.trainer.gradient_clip_val == 0.4 and cfg.trainer.gradient_clip_algorithm == "norm"
     assert cfg.data.patch_size == 128 and cfg.data.patches_per_lf == 4 and list(cfg.data.gamma) == [0.4, 1.0]

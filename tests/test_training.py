@@ -182,6 +182,15 @@ def test_every_experiment_fast_dev_run(root, tmp_path, experiment):
     assert math.isfinite(summary["metrics"]["train/loss"])
 
 
+def test_seed_repeats_a_run_and_another_seed_changes_it(root, tmp_path):
+    """``seed`` drives Lightning's seed_everything: the same seed gives the same run, another seed another one
+    (initial weights, patch positions and gammas), and the summary records which seed it was."""
+    runs = [train(run_cfg(root, tmp_path / f"r{i}", "debug=fdr", f"seed={s}")) for i, s in enumerate((3, 3, 4))]
+    assert [r["seed"] for r in runs] == [3, 3, 4]
+    assert runs[0]["metrics"] == runs[1]["metrics"]
+    assert runs[0]["metrics"]["train/loss"] != runs[2]["metrics"]["train/loss"]
+
+
 def test_cli_overfits_one_light_field(root, tmp_path):
     """``lfnet-train debug=overfit``: one fixed light field, Adam; the loss must fall by at least 10×.
 

@@ -1,5 +1,6 @@
 # @package model
-# the alternative: Adam with the same warm-restart schedule
+# the default (docs/training.md: it learns on a small budget where the paper's SGD does not); the same
+# warm-restart schedule as sgd.yaml
 optimizer:
   _target_: torch.optim.Adam
   _partial_: true

@@ -1,5 +1,5 @@
 # @package model
-# the paper's optimisation (§4.3): SGD, Nesterov momentum 0.9, lr 0.1, L2 1e-4, cosine annealing with warm
+# optim=sgd: the paper's optimisation (§4.3): SGD, Nesterov momentum 0.9, lr 0.1, L2 1e-4, cosine annealing with warm
 # restarts; gradients are clipped at norm 0.4 by the trainer (trainer.gradient_clip_val)
 optimizer:
   _target_: torch.optim.SGD

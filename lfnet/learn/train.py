@@ -168,8 +168,9 @@ def train(cfg: DictConfig) -> dict:
         cfg: the composed ``conf/train.yaml`` (e.g. from :func:`lfnet.config.hydra.compose`).
 
     Returns:
-        ``{"out", "global_step", "epoch", "best": {monitor: {"path", "score"}}, "last", "metrics"}``; the
-        same is written to ``{out}/train_summary.json``.
+        ``{"out", "seed", "global_step", "epoch", "best": {monitor: {"path", "score"}}, "last", "metrics"}``;
+        the same is written to ``{out}/train_summary.json``. ``seed`` is ``cfg.seed`` (``None``: not seeded); runs
+        that differ only in it are the repeats whose spread the report shows (``docs/training.md``).
 
     Raises:
         ValueError: bad settings (unknown ``_target_``, grid mismatch, unknown split/heuristic, …).
@@ -212,7 +213,7 @@ def train(cfg: DictConfig) -> dict:
               f"[{datamodule.heuristic}], writing to {out}", flush=True)  # fmt: skip
     trainer.fit(model, datamodule=datamodule, ckpt_path=ckpt_path)
 
-    summary = _summary(trainer, out, callbacks)
+    summary = {"seed": None if cfg.get("seed") is None else int(cfg.seed), **_summary(trainer, out, callbacks)}
     if trainer.is_global_zero:
         (out / "train_summary.json").write_text(json.dumps(summary, indent=2))
         if summary["best"]:
