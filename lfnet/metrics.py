@@ -7,25 +7,34 @@ Conventions:
       gaussian_weights=True, sigma=1.5, use_sample_covariance=False)``: an 11×11 Gaussian window (σ = 1.5,
       truncated at 3.5σ), K1 = 0.01, K2 = 0.03, the mean over the valid region, averaged over channels;
     - LPIPS uses the ``lpips`` package's AlexNet variant on inputs scaled to [−1, 1];
+    - ST-LPIPS (``st_lpips``) is the shift-tolerant AlexNet LPIPS of Ghildyal & Liu (ECCV 2022), with the
+      checkpoint shipped in the ``stlpips-pytorch`` wheel, on the same [−1, 1] inputs (:class:`StLpipsMetric`);
     - light-field means and standard deviations exclude the reference view (its error is zero by
       construction); per-view arrays are kept in view-index (grid) order.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 __all__ = [
     "LPIPS_WEIGHTS_FILE",
+    "STLPIPS_MIN_SIZE",
+    "STLPIPS_WEIGHTS",
     "LpipsMetric",
+    "StLpipsMetric",
     "lightfield_scores",
     "psnr",
     "ssim",
+    "stlpips_weights_path",
     "summarise",
 ]
 
@@ -144,6 +153,147 @@ class LpipsMetric:
 def _alex_slices(model) -> list:
     net = model.net
     return [getattr(net, f"slice{i}") for i in range(1, 6)]
+
+
+#: the AlexNet ST-LPIPS checkpoint (backbone and linear layers) inside the installed ``stlpips_pytorch`` package
+STLPIPS_WEIGHTS = ("weights", "vST0.0", "alex_shift_tolerant.pth")
+#: the smallest image side ST-LPIPS (alex) accepts: its blur-pool pads by reflection, which needs ≥ 3 pixels
+#: after the third pooling (see :meth:`StLpipsMetric.__call__`)
+STLPIPS_MIN_SIZE = 21
+
+
+class _BlurPool(nn.Module):
+    """Anti-aliased downsampling of ST-LPIPS (Zhang 2019's BlurPool as its authors configure it): reflection pad 2
+    on every side, the binomial 3×3 filter ``[1, 2, 1]ᵀ[1, 2, 1] / 16`` per channel, stride 2."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        a = torch.tensor([1.0, 2.0, 1.0])
+        filt = a[:, None] * a[None, :]
+        self.register_buffer("filt", (filt / filt.sum()).expand(channels, 1, 3, 3).clone())
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.conv2d(F.pad(x, (2, 2, 2, 2), mode="reflect"), self.filt, stride=2, groups=x.shape[1])
+
+
+class _Lin(nn.Module):
+    """LPIPS's per-layer weights: a 1×1 convolution to one channel (``model.1``: index 0 is a dropout in training)."""
+
+    def __init__(self, channels: int) -> None:
+        super().__init__()
+        self.model = nn.Sequential(nn.Identity(), nn.Conv2d(channels, 1, 1, bias=False))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model(x)
+
+
+class _StLpipsAlex(nn.Module):
+    """The shift-tolerant AlexNet LPIPS network, built from plain modules so that nothing is downloaded.
+
+    Module names follow the checkpoint (``scaling_layer.*``, ``net.slice{1..5}.{i}.*``, ``lin{0..4}.model.1.*``),
+    so its state dict loads strictly. The backbone is the authors' ``shift_tolerant`` AlexNet: the first
+    convolution at stride 1 and every stride replaced by a blur-pool after the activation.
+    """
+
+    CHANNELS = (64, 192, 384, 256, 256)
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.scaling_layer = nn.Module()
+        self.scaling_layer.register_buffer("shift", torch.tensor([-0.030, -0.088, -0.188]).view(1, 3, 1, 1))
+        self.scaling_layer.register_buffer("scale", torch.tensor([0.458, 0.448, 0.450]).view(1, 3, 1, 1))
+        layers = {
+            1: {0: nn.Conv2d(3, 64, 11, stride=1, padding=2), 1: _BlurPool(64), 2: nn.ReLU()},
+            2: {3: nn.MaxPool2d(3, stride=1), 4: _BlurPool(64), 5: nn.Conv2d(64, 192, 5, padding=2), 6: nn.ReLU()},
+            3: {7: nn.MaxPool2d(3, stride=1), 8: _BlurPool(192), 9: nn.Conv2d(192, 384, 3, padding=1), 10: nn.ReLU()},
+            4: {11: nn.Conv2d(384, 256, 3, padding=1), 12: nn.ReLU()},
+            5: {13: nn.Conv2d(256, 256, 3, padding=1), 14: nn.ReLU()},
+        }
+        self.net = nn.Module()
+        for k, mods in layers.items():
+            sl = nn.Sequential()
+            for i, m in mods.items():
+                sl.add_module(str(i), m)
+            self.net.add_module(f"slice{k}", sl)
+        for k, c in enumerate(self.CHANNELS):
+            self.add_module(f"lin{k}", _Lin(c))
+
+    def forward(self, x0: torch.Tensor, x1: torch.Tensor) -> torch.Tensor:
+        """Distance per image of ``[N, 3, H, W]`` inputs in [−1, 1] → ``[N]``."""
+        sl = self.scaling_layer
+        h0, h1 = (x0 - sl.shift) / sl.scale, (x1 - sl.shift) / sl.scale
+        total = 0.0
+        for k in range(5):
+            block = getattr(self.net, f"slice{k + 1}")
+            h0, h1 = block(h0), block(h1)
+            f0 = h0 / (h0.pow(2).sum(dim=1, keepdim=True).sqrt() + 1e-10)  # unit length over channels
+            f1 = h1 / (h1.pow(2).sum(dim=1, keepdim=True).sqrt() + 1e-10)
+            total = total + getattr(self, f"lin{k}")((f0 - f1) ** 2).mean(dim=(2, 3))
+        return total.reshape(-1)
+
+
+def stlpips_weights_path() -> Path | None:
+    """The shipped ST-LPIPS (alex) checkpoint of the installed ``stlpips_pytorch``, or ``None`` (nothing imported)."""
+    spec = importlib.util.find_spec("stlpips_pytorch")
+    if spec is None or not spec.submodule_search_locations:
+        return None
+    path = Path(next(iter(spec.submodule_search_locations))).joinpath(*STLPIPS_WEIGHTS)
+    return path if path.is_file() else None
+
+
+class StLpipsMetric:
+    """ST-LPIPS (AlexNet, Ghildyal & Liu, ECCV 2022) from the checkpoint inside the ``stlpips-pytorch`` wheel.
+
+    The network is built here (:class:`_StLpipsAlex`) and the shipped state dict loaded strictly; the package's own
+    modules are not imported (they import IPython and torchsummary) and nothing is downloaded. It is reported
+    as ``st_lpips``, next to and never instead of standard LPIPS. Use :meth:`create`; check :attr:`available` and
+    :attr:`reason` before calling.
+    """
+
+    name = "st_lpips"
+
+    def __init__(self, model: torch.nn.Module | None, reason: str | None = None) -> None:
+        self.model = model
+        self.reason = reason
+
+    @property
+    def available(self) -> bool:
+        return self.model is not None
+
+    @classmethod
+    def create(cls, device: torch.device | str = "cpu") -> StLpipsMetric:
+        """Build ST-LPIPS (alex) from the installed package's checkpoint, or say why it is unavailable."""
+        path = stlpips_weights_path()
+        if path is None:
+            return cls(None, "the stlpips-pytorch package (with its alex_shift_tolerant.pth) is not installed")
+        model = _StLpipsAlex()
+        try:
+            model.load_state_dict(torch.load(path, map_location="cpu", weights_only=True), strict=True)
+        except Exception as exc:
+            return cls(None, f"cannot load {path} ({type(exc).__name__}: {exc})")
+        model.eval().requires_grad_(False).to(device)
+        return cls(model)
+
+    @torch.no_grad()
+    def __call__(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """ST-LPIPS per image for ``[N, 3, H, W]`` tensors in [0, 1] (float64 ``[N]``; identical images: 0).
+
+        Raises:
+            RuntimeError: when unavailable.
+            ValueError: for images smaller than :data:`STLPIPS_MIN_SIZE` on a side.
+        """
+        if self.model is None:
+            raise RuntimeError(f"ST-LPIPS unavailable: {self.reason}")
+        _check_pair(a, b)
+        if a.ndim != 4 or a.shape[1] != 3:
+            raise ValueError(f"ST-LPIPS needs [N, 3, H, W] images; got shape {tuple(a.shape)}")
+        if min(a.shape[-2:]) < STLPIPS_MIN_SIZE:
+            raise ValueError(
+                f"ST-LPIPS needs images of at least {STLPIPS_MIN_SIZE}×{STLPIPS_MIN_SIZE} pixels; "
+                f"got {a.shape[-2]}×{a.shape[-1]}"
+            )
+        dev = self.model.scaling_layer.shift.device
+        return self.model(a.to(dev).float() * 2 - 1, b.to(dev).float() * 2 - 1).double().cpu()
 
 
 @dataclass

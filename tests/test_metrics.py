@@ -1,15 +1,31 @@
-"""Metrics against scikit-image and known cases; LPIPS plumbing without downloaded weights."""
+"""Metrics against scikit-image and known cases; LPIPS plumbing without downloaded weights; ST-LPIPS from the
+checkpoint its package ships, with network access made impossible."""
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import math
+import socket
+import sys
+import types
+import urllib.request
 
 import numpy as np
 import pytest
 import torch
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
-from lfnet.metrics import LpipsMetric, lightfield_scores, psnr, ssim, summarise
+from lfnet.metrics import (
+    STLPIPS_MIN_SIZE,
+    LpipsMetric,
+    StLpipsMetric,
+    lightfield_scores,
+    psnr,
+    ssim,
+    stlpips_weights_path,
+    summarise,
+)
 
 
 def pair(seed=0, shape=(3, 32, 40)):
@@ -86,3 +102,95 @@ def test_lpips_plumbing_with_a_random_backbone():
     diff = m(a, (a + 0.3).clamp(0, 1))
     assert same.shape == (2,) and torch.all(same.abs() < 1e-6)
     assert torch.all(diff > same)
+
+
+# ---------------------------------------------------------------- ST-LPIPS (the shipped checkpoint, no download)
+def _stlpips() -> StLpipsMetric:
+    m = StLpipsMetric.create()
+    if not m.available:
+        pytest.skip(m.reason)
+    return m
+
+
+def _stripes(size: int = 64) -> torch.Tensor:
+    x = torch.linspace(-1, 1, size)
+    return (0.5 + 0.45 * torch.sin(12 * x)).expand(1, 3, size, size).contiguous()
+
+
+def test_st_lpips_builds_without_any_download(tmp_path, monkeypatch):
+    """No network access: every way torch, torchvision or urllib could fetch something raises."""
+
+    def no_network(*args, **kwargs):
+        raise AssertionError("ST-LPIPS tried to fetch something")
+
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path))  # an empty cache: no torchvision weights either
+    monkeypatch.setattr(socket.socket, "connect", no_network)
+    monkeypatch.setattr(socket, "create_connection", no_network)
+    monkeypatch.setattr(urllib.request, "urlopen", no_network)
+    monkeypatch.setattr(torch.hub, "download_url_to_file", no_network)
+    monkeypatch.setattr(torch.hub, "load_state_dict_from_url", no_network)
+    m = _stlpips()
+    assert m.reason is None and not any(p.requires_grad for p in m.model.parameters())
+    a = torch.rand(2, 3, 32, 32)
+    assert m(a, a.flip(-1)).shape == (2,)
+    assert not any(tmp_path.iterdir())
+
+
+def test_st_lpips_of_identical_images_is_zero():
+    m = _stlpips()
+    a = torch.rand(3, 3, 40, 48)
+    same = m(a, a.clone())
+    assert same.dtype == torch.float64 and same.shape == (3,) and torch.all(same == 0)
+    assert torch.all(m(a, (a + 0.2).clamp(0, 1)) > 1e-3)
+
+
+def test_st_lpips_equals_the_packages_own_network(monkeypatch):
+    """The network built here gives the package's ``LPIPS(net="alex", variant="shift_tolerant")`` values (its module
+    imports IPython and torchsummary at the top, stubbed here; neither is used for the metric)."""
+    m = _stlpips()
+    monkeypatch.setitem(sys.modules, "torchsummary", types.SimpleNamespace(summary=None))
+    monkeypatch.setitem(sys.modules, "IPython", types.SimpleNamespace(embed=None))
+    for name in [k for k in sys.modules if k.startswith("stlpips_pytorch")]:
+        monkeypatch.delitem(sys.modules, name)
+    stlpips = importlib.import_module("stlpips_pytorch.stlpips")
+    ref = stlpips.LPIPS(net="alex", variant="shift_tolerant", verbose=False).eval()
+    torch.manual_seed(0)
+    a = torch.rand(3, 3, 37, 45)
+    b = (a + 0.1 * torch.randn_like(a)).clamp(0, 1)
+    with torch.no_grad():
+        want = ref(a * 2 - 1, b * 2 - 1).reshape(-1).double()
+    torch.testing.assert_close(m(a, b), want, rtol=1e-6, atol=1e-9)
+    # the blur-pool filters built here are the checkpoint's
+    state = torch.load(stlpips_weights_path(), map_location="cpu", weights_only=True)
+    torch.testing.assert_close(m.model.net.slice2[1].filt, state["net.slice2.4.filt"], rtol=0, atol=0)
+
+
+def test_st_lpips_tolerates_a_one_pixel_shift():
+    """A 1-pixel shift scores lower under ST-LPIPS than under the random-backbone LPIPS plumbing, and far lower
+    than noise of the same mean squared error."""
+    m = _stlpips()
+    img = _stripes()
+    a, b = img[..., :, 1:], img[..., :, :-1]  # the same image moved by one pixel
+    torch.manual_seed(0)
+    lp = LpipsMetric.create(random_backbone=True)
+    if not lp.available:
+        pytest.skip(lp.reason)
+    shifted = float(m(a, b)[0])
+    assert shifted < float(lp(a, b)[0])
+    noise = (a + (a - b).pow(2).mean().sqrt() * torch.randn_like(a)).clamp(0, 1)
+    assert shifted < float(m(a, noise)[0]) / 10
+
+
+def test_st_lpips_errors_and_unavailable(monkeypatch):
+    m = _stlpips()
+    lo = STLPIPS_MIN_SIZE - 1
+    with pytest.raises(ValueError, match=f"at least {STLPIPS_MIN_SIZE}×{STLPIPS_MIN_SIZE} pixels; got {lo}×{lo}"):
+        m(torch.rand(1, 3, lo, lo), torch.rand(1, 3, lo, lo))
+    assert m(torch.rand(1, 3, STLPIPS_MIN_SIZE, STLPIPS_MIN_SIZE), torch.rand(1, 3, 21, 21)).shape == (1,)
+    with pytest.raises(ValueError, match="same shape"):
+        m(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 31))
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None)
+    gone = StLpipsMetric.create()
+    assert not gone.available and "stlpips-pytorch package" in gone.reason
+    with pytest.raises(RuntimeError, match="ST-LPIPS unavailable"):
+        gone(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32))
