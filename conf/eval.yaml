@@ -23,6 +23,7 @@ methods:                      # strings (see below) or mappings {name, heuristic
   # - ckpt:PATH               # a trained network after the two_layer warp (ckpt:PATH+threshold, +refine2 ...)
   # - model:lfnet.learn.models.Identity   # a network class built untrained (Identity: the zero residual)
 lpips: true                   # needs the cached AlexNet weights; otherwise reported unavailable with the reason
+st_lpips: true                # ST-LPIPS (alex) from the checkpoint in the stlpips-pytorch wheel; views >= 21x21 px
 examples:
   method: null                # ranks light fields for the low/middling/high examples; null: the first network
                               # method, else the first method

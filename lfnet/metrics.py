@@ -218,18 +218,25 @@ class _StLpipsAlex(nn.Module):
         for k, c in enumerate(self.CHANNELS):
             self.add_module(f"lin{k}", _Lin(c))
 
+    def features(self, x: torch.Tensor) -> list[torch.Tensor]:
+        """The five unit-normalised feature maps of ``[N, 3, H, W]`` inputs in [−1, 1]."""
+        sl = self.scaling_layer
+        h, out = (x - sl.shift) / sl.scale, []
+        for k in range(5):
+            h = getattr(self.net, f"slice{k + 1}")(h)
+            out.append(h / (h.pow(2).sum(dim=1, keepdim=True).sqrt() + 1e-10))  # unit length over channels
+        return out
+
+    def distance(self, f0: list[torch.Tensor], f1: list[torch.Tensor]) -> torch.Tensor:
+        """ST-LPIPS per image from two :meth:`features` results → ``[N]``."""
+        total = 0.0
+        for k, (a, b) in enumerate(zip(f0, f1, strict=True)):
+            total = total + getattr(self, f"lin{k}")((a - b) ** 2).mean(dim=(2, 3))
+        return total.reshape(-1)
+
     def forward(self, x0: torch.Tensor, x1: torch.Tensor) -> torch.Tensor:
         """Distance per image of ``[N, 3, H, W]`` inputs in [−1, 1] → ``[N]``."""
-        sl = self.scaling_layer
-        h0, h1 = (x0 - sl.shift) / sl.scale, (x1 - sl.shift) / sl.scale
-        total = 0.0
-        for k in range(5):
-            block = getattr(self.net, f"slice{k + 1}")
-            h0, h1 = block(h0), block(h1)
-            f0 = h0 / (h0.pow(2).sum(dim=1, keepdim=True).sqrt() + 1e-10)  # unit length over channels
-            f1 = h1 / (h1.pow(2).sum(dim=1, keepdim=True).sqrt() + 1e-10)
-            total = total + getattr(self, f"lin{k}")((f0 - f1) ** 2).mean(dim=(2, 3))
-        return total.reshape(-1)
+        return self.distance(self.features(x0), self.features(x1))
 
 
 def stlpips_weights_path() -> Path | None:
@@ -274,26 +281,48 @@ class StLpipsMetric:
         model.eval().requires_grad_(False).to(device)
         return cls(model)
 
+    def _input(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise ValueError(f"ST-LPIPS needs [N, 3, H, W] images; got shape {tuple(x.shape)}")
+        if min(x.shape[-2:]) < STLPIPS_MIN_SIZE:
+            raise ValueError(
+                f"ST-LPIPS needs images of at least {STLPIPS_MIN_SIZE}×{STLPIPS_MIN_SIZE} pixels; "
+                f"got {x.shape[-2]}×{x.shape[-1]}"
+            )
+        return x.to(self.model.scaling_layer.shift.device).float() * 2 - 1
+
     @torch.no_grad()
-    def __call__(self, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    def reference(self, b: torch.Tensor) -> list[torch.Tensor]:
+        """The features of reference images ``b`` ``[N, 3, H, W]`` in [0, 1], to score several images against
+        them (``self(a, b_features=...)``) without recomputing them."""
+        if self.model is None:
+            raise RuntimeError(f"ST-LPIPS unavailable: {self.reason}")
+        return self.model.features(self._input(b))
+
+    @torch.no_grad()
+    def __call__(self, a: torch.Tensor, b: torch.Tensor | None = None, b_features=None) -> torch.Tensor:
         """ST-LPIPS per image for ``[N, 3, H, W]`` tensors in [0, 1] (float64 ``[N]``; identical images: 0).
+
+        Args:
+            a, b: the images to compare.
+            b_features: :meth:`reference` of ``b``, given instead of ``b`` (the same values, ``b``'s half of the
+                work saved).
 
         Raises:
             RuntimeError: when unavailable.
-            ValueError: for images smaller than :data:`STLPIPS_MIN_SIZE` on a side.
+            ValueError: for images smaller than :data:`STLPIPS_MIN_SIZE` on a side, or of different shapes.
         """
         if self.model is None:
             raise RuntimeError(f"ST-LPIPS unavailable: {self.reason}")
-        _check_pair(a, b)
-        if a.ndim != 4 or a.shape[1] != 3:
-            raise ValueError(f"ST-LPIPS needs [N, 3, H, W] images; got shape {tuple(a.shape)}")
-        if min(a.shape[-2:]) < STLPIPS_MIN_SIZE:
-            raise ValueError(
-                f"ST-LPIPS needs images of at least {STLPIPS_MIN_SIZE}×{STLPIPS_MIN_SIZE} pixels; "
-                f"got {a.shape[-2]}×{a.shape[-1]}"
-            )
-        dev = self.model.scaling_layer.shift.device
-        return self.model(a.to(dev).float() * 2 - 1, b.to(dev).float() * 2 - 1).double().cpu()
+        if (b is None) == (b_features is None):
+            raise ValueError("give either b or b_features")
+        if b is not None:
+            _check_pair(a, b)
+            b_features = self.model.features(self._input(b))
+        fa = self.model.features(self._input(a))
+        if [f.shape for f in fa] != [f.shape for f in b_features]:
+            raise ValueError(f"images must have the same shape as the reference features; got {tuple(a.shape)}")
+        return self.model.distance(fa, b_features).double().cpu()
 
 
 @dataclass

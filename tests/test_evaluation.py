@@ -248,6 +248,8 @@ def test_eval_outputs_follow_the_contract(eval_run, tiny_data):
             assert e["lpips"] is None or e["lpips"]["n"] == n
             if e["lpips"] is None:
                 assert e["lpips_unavailable"]
+            # ST-LPIPS under its own name; the tiny data set's 16² views are below its 21² minimum
+            assert e["st_lpips"] is None and e["st_lpips_unavailable"].startswith("ST-LPIPS failed on (16, 16) images")
             assert len(e["per_view"]["psnr"]) == len(e["per_view"]["ssim"]) == 64
         warp = per_method["warp:two_layer"]
         # the reference view is reproduced exactly by the warp: PSNR +inf -> null; SSIM 1
@@ -269,6 +271,7 @@ def test_eval_outputs_follow_the_contract(eval_run, tiny_data):
     per_lf = _csv(eval_run / "per_lightfield.csv")
     assert len(per_lf) == len(SPLITS) * 2 * len(names)
     assert list(per_lf[0])[:7] == ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"]
+    assert json.loads((eval_run / "run.json").read_text())["st_lpips"] == {"available": True, "reason": None}
 
 
 def _ckpt_name(eval_run: Path) -> str:
@@ -385,3 +388,28 @@ def test_lpips_is_filled_in_or_reported_unavailable(tiny_data):
     want = sum(v for i, v in enumerate(per_view) if i != 36) / 63
     assert e["lpips"]["n"] == 1 and e["lpips"]["mean"] == pytest.approx(want, rel=1e-9)
     assert "lpips_unavailable" not in e and res["rows"][0]["lpips"] == pytest.approx(want, rel=1e-9)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning:torchvision")
+def test_st_lpips_is_scored_under_its_own_name(tiny_data):
+    """ST-LPIPS next to (and independent of) LPIPS: the mean over views without the reference view, per light field,
+    in metrics.json's entry, the per-light-field rows and metrics.csv's rows."""
+    from lfnet.evaluation.outputs import metrics_rows
+    from lfnet.evaluation.scoring import evaluate_split
+    from lfnet.metrics import StLpipsMetric
+
+    st = StLpipsMetric.create()
+    if not st.available:
+        pytest.skip(st.reason)
+    methods = [Method("warp:two_layer")]
+    item = _upsampled_item(tiny_data)
+    res = evaluate_split(_Split([item]), methods, {}, [0], torch.device("cpu"), None, log=lambda *a: None, st_lpips=st)
+    e = res["metrics"]["warp:two_layer"]
+    out = predict(item, methods, {}, torch.device("cpu"))["warp:two_layer"]["out"]
+    per_view = st(out, item["lightfield"].float() / 255).tolist()
+    assert per_view[36] == 0.0  # the reference view is the warp's exact copy
+    want = sum(v for i, v in enumerate(per_view) if i != 36) / 63
+    assert e["st_lpips"]["n"] == 1 and e["st_lpips"]["mean"] == pytest.approx(want, rel=1e-9) and want > 0
+    assert res["rows"][0]["st_lpips"] == pytest.approx(want, rel=1e-9) and res["st_lpips_reason"] is None
+    assert e["lpips"] is None and e["lpips_unavailable"] == "not requested" and "lpips" not in res["rows"][0]
+    assert [r["metric"] for r in metrics_rows({"train": res["metrics"]})] == ["psnr", "ssim", "st_lpips"]

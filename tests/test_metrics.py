@@ -194,3 +194,14 @@ def test_st_lpips_errors_and_unavailable(monkeypatch):
     assert not gone.available and "stlpips-pytorch package" in gone.reason
     with pytest.raises(RuntimeError, match="ST-LPIPS unavailable"):
         gone(torch.rand(1, 3, 32, 32), torch.rand(1, 3, 32, 32))
+
+
+def test_st_lpips_against_cached_reference_features():
+    m = _stlpips()
+    torch.manual_seed(1)
+    a, b = torch.rand(4, 3, 33, 30), torch.rand(4, 3, 33, 30)
+    torch.testing.assert_close(m(a, b_features=m.reference(b)), m(a, b), rtol=0, atol=0)
+    with pytest.raises(ValueError, match="either b or b_features"):
+        m(a)
+    with pytest.raises(ValueError, match="same shape as the reference features"):
+        m(torch.rand(4, 3, 40, 30), b_features=m.reference(b))

@@ -76,6 +76,8 @@ def test_report_numbers_come_from_the_run(report, eval_run):  # noqa: F811
     assert "time only, PSNR n/a" in report["md"]
     if run["lpips"]["available"] is False:
         assert "LPIPS n/a: " in report["md"]
+    assert "| ST-LPIPS (alex) | available |" in report["md"]  # provenance; the 16² views are too small for it:
+    assert "ST-LPIPS n/a: ST-LPIPS failed on (16, 16) images" in report["md"]
     diag = json.loads((eval_run / "residuals.json").read_text())["splits"]
     (name, s), = diag["unseen_tf"].items()  # fmt: skip
     assert s["n"] == 2 and 0 <= s["added_abs"] and s["needed_abs"] > 0

@@ -104,3 +104,24 @@ def test_verdict_needs_the_ssim_gain_beyond_its_spread_too():
     metrics, rows = _data({f"ckpt:n_s{i}": [(-0.1, 0.001, lfs)] * 2 for i in range(2)})
     _, table = _table(verdict_blocks(SPLITS, metrics, rows, {"ckpt:n_s0": BASE, "ckpt:n_s1": BASE}))
     assert [r[-1] for r in table] == ["no", "no"]
+
+
+def test_methods_table_shows_st_lpips_and_seed_rows(tmp_path):
+    from lfnet.report.markup import render_markdown
+    from lfnet.report.sections import ReportContext, methods_section
+
+    def entry(psnr, st):
+        return {"psnr": {"mean": psnr, "std": 0.5, "n": 4}, "ssim": {"mean": 0.8, "std": 0.01, "n": 4},
+                "lpips": None, "lpips_unavailable": "AlexNet weights not found",
+                "st_lpips": {"mean": st, "std": 0.002, "n": 4}}  # fmt: skip
+
+    names = {BASE: (26.0, 0.05), "ckpt:ours_s0": (26.2, 0.04), "ckpt:ours_s1": (26.4, 0.03)}
+    metrics = {s: {n: entry(*v) for n, v in names.items()} for s in SPLITS}
+    kinds = [{"name": n, "kind": "warp" if n == BASE else "ckpt", "heuristic": "two_layer", "refine_steps": 0}
+             for n in names]  # fmt: skip
+    ctx = ReportContext(tmp_path, tmp_path, {"data": {"grid": [8, 8]}, "methods": kinds}, metrics)
+    md = render_markdown(methods_section(ctx))
+    assert "| warp:two_layer | ST-LPIPS (alex) | 0.0500 ± 0.0020 (n=4) | 0.0500 ± 0.0020 (n=4) |" in md
+    assert "| ckpt:ours_s{0,1} | PSNR | 26.30 ± 0.14 over seeds (seeds=2) |" in md
+    assert "| ckpt:ours_s{0,1} | ST-LPIPS (alex) | 0.0350 ± 0.0071 over seeds (seeds=2) |" in md
+    assert "| LPIPS |" not in md and "LPIPS n/a: AlexNet weights not found" in md

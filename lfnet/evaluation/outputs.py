@@ -17,11 +17,11 @@ def write_csv(path: Path, rows: Sequence[Mapping], columns: Sequence[str]) -> No
 
 
 def metrics_rows(metrics: Mapping) -> list[dict]:
-    """``metrics.json`` as CSV rows: split, method, metric, mean, std, n."""
+    """``metrics.json`` as CSV rows: split, method, metric, mean, std, n (``lpips``/``st_lpips`` where scored)."""
     rows = []
     for split, per_method in metrics.items():
         for method, entry in per_method.items():
-            for metric in ("psnr", "ssim", "lpips"):
+            for metric in ("psnr", "ssim", "lpips", "st_lpips"):
                 s = entry.get(metric)
                 if s is not None:
                     rows.append({"split": split, "method": method, "metric": metric, **s})

@@ -16,9 +16,9 @@ import numpy as np
 import torch
 
 from lfnet.evaluation.methods import Method, build_model, parse_methods, predict
-from lfnet.metrics import LpipsMetric, lightfield_scores, summarise
+from lfnet.metrics import STLPIPS_MIN_SIZE, LpipsMetric, StLpipsMetric, lightfield_scores, summarise
 
-__all__ = ["evaluate", "evaluate_split", "pick_indices"]
+__all__ = ["PERCEPTUAL", "evaluate", "evaluate_split", "pick_indices"]
 
 
 def pick_indices(n: int, max_samples: int | None) -> list[int]:
@@ -34,10 +34,20 @@ def pick_indices(n: int, max_samples: int | None) -> list[int]:
     return sorted({int(i) for i in np.linspace(0, n - 1, int(max_samples)).round()})
 
 
-def _lpips_views(lpips: LpipsMetric, pred: torch.Tensor, target: torch.Tensor, ref_view: int) -> list[float]:
-    vals = lpips(pred, target).tolist()
+#: the perceptual metrics scored next to PSNR and SSIM: key in every output → its name in messages
+PERCEPTUAL = {"lpips": "LPIPS", "st_lpips": "ST-LPIPS"}
+
+
+def _lpips_views(lpips, pred: torch.Tensor, target, ref_view: int) -> list[float]:
+    """Per-view scores of ``pred`` against ``target`` (or, for ST-LPIPS, the target's cached features)."""
+    vals = (lpips(pred, b_features=target) if isinstance(target, list) else lpips(pred, target)).tolist()
     vals[ref_view] = math.nan  # not computed into the means (DESIGN §4)
     return vals
+
+
+def _unavailable(metric) -> str | None:
+    """``None`` when ``metric`` can be scored, else why not."""
+    return None if metric is not None and metric.available else (metric.reason if metric else "not requested")
 
 
 def evaluate_split(
@@ -48,15 +58,21 @@ def evaluate_split(
     device: torch.device,
     lpips: LpipsMetric | None = None,
     log=print,
+    st_lpips: StLpipsMetric | None = None,
 ) -> dict:
     """Score every method on the light fields ``indices`` of one split.
 
+    PSNR and SSIM always; each perceptual metric (``lpips``, ``st_lpips``) when it is given and available. One that
+    is missing or fails (e.g. on images too small for its pooling) is reported with its reason instead.
+
     Returns:
-        ``{"rows": [per light field × method], "metrics": {method: metrics.json entry}, "lpips_reason": str|None}``.
+        ``{"rows": [per light field × method], "metrics": {method: metrics.json entry}, "lpips_reason": str|None,
+        "st_lpips_reason": str|None}``.
     """
     rows: list[dict] = []
     per_view: dict[str, dict[str, list]] = {m.name: {"psnr": [], "ssim": []} for m in methods}
-    lpips_reason = None if lpips is not None and lpips.available else (lpips.reason if lpips else "not requested")
+    scorers = {"lpips": lpips, "st_lpips": st_lpips}
+    reasons = {key: _unavailable(metric) for key, metric in scorers.items()}
     ref_view = None
     for k, i in enumerate(indices):
         item = ds[i]
@@ -64,6 +80,9 @@ def evaluate_split(
         ref_view = cam.reference_view
         target = item["lightfield"].to(device).float() / 255.0
         preds = predict(item, methods, models, device)
+        refs = {key: target for key in scorers}  # ST-LPIPS: the target's features once for every method
+        if reasons["st_lpips"] is None and min(target.shape[-2:]) >= STLPIPS_MIN_SIZE:
+            refs["st_lpips"] = st_lpips.reference(target)
         for m in methods:
             s = lightfield_scores(preds[m.name]["out"], target, ref_view)
             row = {
@@ -75,12 +94,14 @@ def evaluate_split(
                 "psnr": s["psnr"]["mean"],
                 "ssim": s["ssim"]["mean"],
             }
-            if lpips_reason is None:
+            for key, metric in scorers.items():
+                if reasons[key] is not None:
+                    continue
                 try:
-                    lp = _lpips_views(lpips, preds[m.name]["out"], target, ref_view)
-                    row["lpips"] = summarise(lp).mean
+                    row[key] = summarise(_lpips_views(metric, preds[m.name]["out"], refs[key], ref_view)).mean
                 except Exception as exc:  # e.g. images too small for AlexNet's pooling
-                    lpips_reason = f"LPIPS failed on {tuple(target.shape[-2:])} images ({type(exc).__name__}: {exc})"
+                    shape = tuple(target.shape[-2:])
+                    reasons[key] = f"{PERCEPTUAL[key]} failed on {shape} images ({type(exc).__name__}: {exc})"
             rows.append(row)
             per_view[m.name]["psnr"].append(s["psnr"]["per_view"])
             per_view[m.name]["ssim"].append(s["ssim"]["per_view"])
@@ -92,19 +113,21 @@ def evaluate_split(
     for m in methods:
         mine = [r for r in rows if r["method"] == m.name]
         entry: dict = {key: summarise([r[key] for r in mine]).to_dict() for key in ("psnr", "ssim")}
-        if lpips_reason is None:
-            entry["lpips"] = summarise([r["lpips"] for r in mine]).to_dict()
-        else:
-            entry["lpips"], entry["lpips_unavailable"] = None, lpips_reason
+        for key, reason in reasons.items():
+            if reason is None:
+                entry[key] = summarise([r[key] for r in mine]).to_dict()
+            else:
+                entry[key], entry[f"{key}_unavailable"] = None, reason
         entry["per_view"] = {
             k: _finite_or_none(np.mean(np.asarray(v, dtype=np.float64), axis=0)) for k, v in per_view[m.name].items()
         }
         entry["reference_view"] = ref_view
         metrics[m.name] = entry
-    if lpips_reason is not None:
-        for r in rows:
-            r.pop("lpips", None)
-    return {"rows": rows, "metrics": metrics, "lpips_reason": lpips_reason}
+    for key, reason in reasons.items():
+        if reason is not None:
+            for r in rows:
+                r.pop(key, None)
+    return {"rows": rows, "metrics": metrics, **{f"{key}_reason": reason for key, reason in reasons.items()}}
 
 
 def _finite_or_none(a: np.ndarray) -> list:
@@ -144,7 +167,9 @@ def _timings(cfg: Mapping, splits: Mapping, default_split: str, methods, models,
     )
 
 
-def _run_info(cfg: Mapping, root: Path, splits: Mapping, first, methods, evaluated, rank_by, lp, device) -> dict:
+def _run_info(
+    cfg: Mapping, root: Path, splits: Mapping, first, methods, evaluated, rank_by, lp, device, st=None
+) -> dict:
     """``run.json``: the machine and commit (:func:`lfnet.evaluation.provenance.run_info`), the data set (described
     by ``first``, its first evaluated split), the methods, the light fields scored and the config."""
     from lfnet.dataset.info import summary
@@ -169,6 +194,7 @@ def _run_info(cfg: Mapping, root: Path, splits: Mapping, first, methods, evaluat
         "evaluated": evaluated,
         "examples_ranked_by": rank_by,
         "lpips": {"available": lp.available, "reason": lp.reason},
+        "st_lpips": {"available": st.available, "reason": st.reason} if st is not None else None,
         "config": dict(cfg),
     }
 
@@ -206,6 +232,10 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     lp = LpipsMetric.create(device) if cfg.get("lpips", True) else LpipsMetric(None, "disabled (lpips=false)")
     if not lp.available:
         log(f"LPIPS unavailable: {lp.reason}")
+    on = cfg.get("st_lpips", True)
+    st = StLpipsMetric.create(device) if on else StLpipsMetric(None, "disabled (st_lpips=false)")
+    if not st.available:
+        log(f"ST-LPIPS unavailable: {st.reason}")
     ex_cfg = cfg.get("examples") or {}
     rank_by = ex_cfg.get("method") or next((m.name for m in methods if m.has_network), methods[0].name)
     if rank_by not in models:
@@ -218,7 +248,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
         idx = pick_indices(len(ds), cfg.get("max_samples"))
         evaluated[split] = idx
         log(f"{split}: {len(idx)} of {len(ds)} light fields, {len(methods)} methods")
-        res = evaluate_split(ds, methods, models, idx, device, lp, log=log)
+        res = evaluate_split(ds, methods, models, idx, device, lp, log=log, st_lpips=st)
         metrics[split] = res["metrics"]
         rows += res["rows"]
         save_examples(
@@ -233,14 +263,15 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
         )
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # nothing lost if interrupted
     write_csv(out / "metrics.csv", metrics_rows(metrics), ("split", "method", "metric", "mean", "std", "n"))
-    cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"] + (["lpips"] if lp.available else [])
+    cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"]
+    cols += [key for key, metric in (("lpips", lp), ("st_lpips", st)) if metric.available]
     write_csv(out / "per_lightfield.csv", rows, cols)
 
     # the paper's Table 1, then the provenance of everything above
     timings = _timings(cfg, splits, wanted[0], methods, models, device, log=log)
     (out / "timings.json").write_text(json.dumps(timings, indent=2))
     preview(root, out / "preview.png", samples=int(cfg.get("preview_samples", 4)))
-    info = _run_info(cfg, root, splits, first, methods, evaluated, rank_by, lp, device)
+    info = _run_info(cfg, root, splits, first, methods, evaluated, rank_by, lp, device, st)
     (out / "run.json").write_text(json.dumps(info, indent=2, default=str))
     for ds in splits.values():
         ds.close()

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from lfnet.report import figures as rf
-from lfnet.report.tables import residual_blocks, verdict_blocks
+from lfnet.report.tables import residual_blocks, seed_groups, seed_spread, verdict_blocks
 
 __all__ = [
     "SECTIONS",
@@ -167,7 +167,7 @@ def _load_json(path: Path, read: list):
 
 # ---------------------------------------------------------------------------------------------------- sections
 def provenance_section(ctx: ReportContext) -> list[tuple]:
-    """Where the numbers come from: machine, device, software, commit, data set, methods, LPIPS."""
+    """Where the numbers come from: machine, device, software, commit, data set, methods, LPIPS and ST-LPIPS."""
     env, data = ctx.run, ctx.run["data"]
     rows = [
         ["evaluation run", f"{env['created']} on {env['host']} ({env['platform']})"],
@@ -186,6 +186,7 @@ def provenance_section(ctx: ReportContext) -> list[tuple]:
         ["methods", ", ".join(ctx.methods)],
         ["evaluated", ", ".join(f"{s}: {len(i)}" for s, i in env["evaluated"].items())],
         ["LPIPS", "available" if env["lpips"]["available"] else f"unavailable: {env['lpips']['reason']}"],
+        ["ST-LPIPS (alex)", _availability(env.get("st_lpips"))],
     ]
     return [
         ("h2", "Provenance"),
@@ -217,25 +218,57 @@ def _lowest_rows(per_lf: list[dict], splits: list[str], method: str, n: int = 3)
     return rows
 
 
+def _availability(entry: Mapping | None) -> str:
+    """``run.json``'s note on a perceptual metric (``None``: the run predates it)."""
+    if entry is None:
+        return "not scored (run.json has no entry: an evaluation from before ST-LPIPS)"
+    return "available" if entry["available"] else f"unavailable: {entry['reason']}"
+
+
+#: the metrics of the methods table: key in metrics.json, label, format; the perceptual ones only where scored
+METRIC_ROWS = (("psnr", "PSNR", ".2f"), ("ssim", "SSIM", ".4f"), ("lpips", "LPIPS", ".4f"),
+               ("st_lpips", "ST-LPIPS (alex)", ".4f"))  # fmt: skip
+
+
+def _seed_cell(entries: list[Mapping], key: str, fmt: str) -> str:
+    """Mean ± spread over seeds of the per-seed means of ``key`` (``n/a`` when a seed lacks it)."""
+    vals = [e.get(key) for e in entries]
+    if not vals or any(v is None for v in vals):
+        return "n/a"
+    mean, spread = seed_spread([v["mean"] for v in vals])
+    return f"{_f(mean, fmt)} ± {_f(spread, fmt)} over seeds (seeds={len(vals)})"
+
+
 def methods_section(ctx: ReportContext) -> list[tuple]:
-    """Methods × splits: the summary table, the lowest-scoring light fields and whether each CNN beats its warp."""
+    """Methods × splits: the summary table, the lowest-scoring light fields and whether each CNN beats its warp.
+
+    Networks whose names differ only by a seed suffix (``_s<seed>``) also get one row per metric with the mean
+    over seeds ± the sample standard deviation over seeds of their means.
+    """
     metrics, splits = ctx.metrics, ctx.splits
-    has_lpips = any(metrics[s][m].get("lpips") is not None for s in metrics for m in metrics[s])
+    scored = {k for s in metrics for e in metrics[s].values() for k, v in e.items() if v is not None}
+    shown = [(k, label, fmt) for k, label, fmt in METRIC_ROWS if k in ("psnr", "ssim") or k in scored]
     rows = []
     for m in ctx.methods:
-        for key, fmt in (("psnr", ".2f"), ("ssim", ".4f"), ("lpips", ".4f"))[: 3 if has_lpips else 2]:
-            rows.append([m, key.upper(), *[_summary_cell(metrics[s][m].get(key), fmt) for s in splits]])
+        for key, label, fmt in shown:
+            rows.append([m, label, *[_summary_cell(metrics[s][m].get(key), fmt) for s in splits]])
+    for group, members in seed_groups(ctx.methods).items():
+        for key, label, fmt in shown:
+            cells = [_seed_cell([metrics[s][n] for n in members if n in metrics[s]], key, fmt) for s in splits]
+            rows.append([group, label, *cells])
     blocks: list[tuple] = [
         ("h2", "Methods × splits"),
         (
             "p",
             "Mean ± standard deviation over light fields of the mean over "
-            "views, the reference view excluded; n = light fields.",
+            "views, the reference view excluded; n = light fields. Rows named …_s{…} are several seeds of one "
+            "network: the mean over seeds of their means ± the sample standard deviation over seeds.",
         ),
         ("table", ["method", "metric", *splits], rows),
     ]
-    reasons = {e.get("lpips_unavailable") for s in splits for e in metrics[s].values() if e.get("lpips_unavailable")}
-    blocks += [("p", f"LPIPS n/a: {r}") for r in sorted(reasons)]
+    for key, label in (("lpips", "LPIPS"), ("st_lpips", "ST-LPIPS")):
+        why = {e.get(f"{key}_unavailable") for s in splits for e in metrics[s].values() if e.get(f"{key}_unavailable")}
+        blocks += [("p", f"{label} n/a: {r}") for r in sorted(why)]
     per_lf = ctx.read_csv(ctx.eval_dir / "per_lightfield.csv")  # only this section uses the rows
     rank_by = ctx.run.get("examples_ranked_by", ctx.methods[0])
     blocks += [
