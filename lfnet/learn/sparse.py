@@ -42,6 +42,9 @@ _HALO_ATTR = "_lfnet_receptive_halo"
 def _probe_halo(net: nn.Module, size: int, seed: int) -> int:
     """Largest view-pixel distance from the centre at which an input moves the centre pixel's output (float64)."""
     probe = copy.deepcopy(net).double().eval()
+    for m in probe.modules():  # the copy runs without the original's hooks (a counter, a logger …)
+        m._forward_hooks.clear()
+        m._forward_pre_hooks.clear()
     rows, cols = probe.grid
     with torch.random.fork_rng(devices=[]), torch.enable_grad():
         torch.manual_seed(seed)
@@ -63,7 +66,7 @@ def _probe_halo(net: nn.Module, size: int, seed: int) -> int:
     return int(torch.maximum((ys - c).abs().max(), (xs - c).abs().max()))
 
 
-def receptive_halo(net: nn.Module, max_size: int = 129, trials: int = 2) -> int | None:
+def receptive_halo(net: nn.Module, max_size: int = 65, trials: int = 2) -> int | None:
     """The receptive-field halo of a residual network in view pixels, measured by a gradient probe.
 
     Measured on a copy of ``net`` (random weights, float64; ``net`` itself is untouched), the largest of ``trials``
@@ -71,13 +74,15 @@ def receptive_halo(net: nn.Module, max_size: int = 129, trials: int = 2) -> int 
 
     Args:
         net: a :class:`~lfnet.learn.models.LightFieldNet` (``forward(warped, disparity)``, a ``grid``).
-        max_size: the largest probe size (view pixels) tried; the probe grows from 9 (9, 17, 33, …) until the
-            reach stays inside it.
+        max_size: the largest probe size (view pixels) tried; the probe grows from 9 (9, 17, 33, 65) until the
+            reach stays inside it. A reach beyond ``max_size // 2`` counts as the whole image (the tiles' crops
+            would be several times their size: dense is as cheap).
         trials: probes with different random weights (the maximum is kept).
 
     Returns:
         The halo ``h``: the residual at ``(y, x)`` depends only on inputs within ``|Δy|, |Δx| ≤ h``; ``None`` when
-        the reach extends over every probe (the output depends on the whole image).
+        the reach extends over every probe (the output depends on the whole image, or on more than
+        ``max_size // 2`` pixels around).
 
     >>> from lfnet.learn.models import AngularEDSR
     >>> receptive_halo(AngularEDSR(grid=(8, 8), n_resblocks=4, n_feats=8))
@@ -86,11 +91,14 @@ def receptive_halo(net: nn.Module, max_size: int = 129, trials: int = 2) -> int 
     if hasattr(net, _HALO_ATTR):
         return getattr(net, _HALO_ATTR)
     size, halo = 9, None
-    while size <= max_size:
-        reach = max(_probe_halo(net, size, seed) for seed in range(trials))
-        if reach < size // 2:
+    while size <= max_size and halo is None:
+        reach = 0
+        for seed in range(trials):
+            reach = max(reach, _probe_halo(net, size, seed))
+            if reach >= size // 2:  # reaches the probe's border: try a larger probe
+                break
+        else:
             halo = reach
-            break
         size = 2 * size - 1
     setattr(net, _HALO_ATTR, halo)
     return halo
