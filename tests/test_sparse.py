@@ -69,11 +69,15 @@ def test_a_network_that_sees_the_whole_image_has_no_halo():
 def test_sparse_equals_dense_on_flagged_tiles_and_is_zero_elsewhere(make, keep):
     torch.manual_seed(0)
     net = make()
-    warped, disparity = _inputs(net)
-    mask = _mask(net)
+    warped, disparity = _inputs(net, h=64, w=80)
+    mask = _mask(net, h=64, w=80)
+    halo = receptive_halo(net)
+    calls = []
     with torch.no_grad():
         dense = net(warped, disparity)
+        net.register_forward_hook(lambda mod, args, out: calls.append(tuple(args[0].shape[-2:])))
         sparse = sparse_residual(net, warped, disparity, mask, tile=TILE, keep=keep)
+    assert set(calls) == {(TILE + 2 * halo, TILE + 2 * halo)}  # tiled, not the dense shortcut
     b, v, _, h, w = dense.shape
     if keep == "mask":
         kept = mask.view(1, v, 1, h, w).expand_as(dense)
@@ -100,7 +104,8 @@ def test_a_halo_one_pixel_short_is_inexact():
 
 
 def test_cost_follows_the_flagged_tiles():
-    """One crop of (tile + 2·halo)² per flagged tile, in batches of at most max_batch; none for an empty mask."""
+    """One crop of (tile + 2·halo)² per flagged tile, in batches of max_batch (default: by CROP_PIXELS); none for an
+    empty mask."""
     torch.manual_seed(0)
     net = _paper()
     calls = []
@@ -112,6 +117,9 @@ def test_cost_follows_the_flagged_tiles():
     with torch.no_grad():
         sparse_residual(net, warped, disparity, mask, tile=TILE, max_batch=2)
         assert calls == [(2, 64, 3, 20, 20), (1, 64, 3, 20, 20)]
+        calls.clear()
+        sparse_residual(net, warped, disparity, mask, tile=TILE)  # default: CROP_PIXELS // 20² = 7 crops a call
+        assert calls == [(3, 64, 3, 20, 20)]
         calls.clear()
         out = sparse_residual(net, warped, disparity, torch.zeros(64, 64, dtype=torch.bool), tile=TILE)
     assert calls == [] and torch.all(out == 0)
@@ -167,3 +175,19 @@ def test_bad_inputs(kwargs, match):
         sparse_residual(net, **args)
     with pytest.raises(ValueError, match=r"warped must be \[B, V, 3, H, W\]"):
         sparse_residual(net, warped[0], None, torch.ones(40, 52, dtype=torch.bool))
+
+
+def test_many_flagged_tiles_take_the_dense_shortcut():
+    """When the crops would cover twice the pixels of the light field, one dense call does it (as exactly)."""
+    torch.manual_seed(0)
+    net = _paper()
+    warped, disparity = _inputs(net, b=1)
+    receptive_halo(net)
+    calls = []
+    net.register_forward_hook(lambda mod, args, out: calls.append(tuple(args[0].shape)))
+    mask = torch.rand(40, 52) > 0.5
+    with torch.no_grad():
+        out = sparse_residual(net, warped, disparity, mask, tile=8)  # 35 crops of 12² > 2 × 40·52 pixels
+        dense = net(warped, disparity)
+    assert calls == [(1, 64, 3, 40, 52)] * 2
+    torch.testing.assert_close(out, dense * mask, rtol=0, atol=0)

@@ -33,9 +33,13 @@ import copy
 import torch
 from torch import nn
 
-__all__ = ["KEEP", "flagged_tiles", "receptive_halo", "sparse_residual"]
+__all__ = ["CROP_PIXELS", "KEEP", "flagged_tiles", "receptive_halo", "sparse_residual"]
 
 KEEP = ("mask", "tile")
+#: view pixels per network call when batching crops (all views): calls this small stay in the CPU's caches. On
+#: 2 shared cores the paper's 4×8 AngularEDSR on an 8×8 grid took ~30 µs per view pixel for one 20² to two 36²
+#: crops per call, 41 µs for a 68² crop and 43 µs for a whole 256² light field (lfnet's passive OpenMP waiting)
+CROP_PIXELS = 3000
 _HALO_ATTR = "_lfnet_receptive_halo"
 
 
@@ -147,6 +151,15 @@ def _crop_start(t0: int, halo: int, crop: int, n: int) -> int:
     return min(max(t0 - halo, 0), n - crop)
 
 
+def _dense(net, warped, disparity, keep_px, tiles, tile) -> torch.Tensor:
+    """The dense residual, kept where :func:`sparse_residual` would keep it."""
+    b, _, _, h, w = warped.shape
+    res = net(warped, disparity)
+    if keep_px is None:
+        keep_px = tiles.repeat_interleave(tile, 1)[:, :h].repeat_interleave(tile, 2)[:, :, :w].view(b, 1, 1, h, w)
+    return res * keep_px.to(res.dtype)
+
+
 def sparse_residual(
     net: nn.Module,
     warped: torch.Tensor,
@@ -155,7 +168,7 @@ def sparse_residual(
     tile: int = 32,
     halo: int | None = None,
     keep: str = "mask",
-    max_batch: int = 8,
+    max_batch: int | None = None,
 ) -> torch.Tensor:
     """The residual of ``net`` on the flagged pixels only, evaluated on the flagged tiles with their halo.
 
@@ -170,18 +183,20 @@ def sparse_residual(
             network). A smaller halo than the network's makes the tile borders inexact.
         keep: ``"mask"``: the residual on the flagged pixels (per view when the mask is per view), 0 elsewhere;
             ``"tile"``: the residual on every pixel of a flagged tile, 0 on the other tiles.
-        max_batch: crops per network call (bounds the memory).
+        max_batch: crops per network call; ``None``: as many as fit in :data:`CROP_PIXELS` view pixels (at
+            least one).
 
     Returns:
         ``[B, V, 3, H, W]``: equal to ``net(warped, disparity)`` (to float rounding) where kept, 0 elsewhere.
-        A network with no finite halo is run densely and masked the same way.
+        A network with no finite halo, or flagged tiles whose crops would cover twice the pixels of the light
+        field (tiles not much larger than the halo), is run densely and masked the same way.
 
     Raises:
         ValueError: for inputs of the wrong shape, a non-bool mask, a bad ``tile``, ``halo`` or ``keep``.
     """
     if keep not in KEEP:
         raise ValueError(f"keep must be one of {KEEP}; got {keep!r}")
-    if int(tile) < 1 or int(max_batch) < 1:
+    if int(tile) < 1 or (max_batch is not None and int(max_batch) < 1):
         raise ValueError(f"tile and max_batch must be >= 1; got {tile}, {max_batch}")
     mask4 = _check(warped, disparity, mask)
     b, v, c, h, w = warped.shape
@@ -191,11 +206,7 @@ def sparse_residual(
     if halo is None:
         halo = receptive_halo(net)
         if halo is None:  # the output depends on the whole image: no tiling is exact
-            res = net(warped, disparity)
-            if keep_px is None:
-                keep_px = tiles.repeat_interleave(tile, 1)[:, :h].repeat_interleave(tile, 2)[:, :, :w]
-                keep_px = keep_px.view(b, 1, 1, h, w)
-            return res * keep_px.to(res.dtype)
+            return _dense(net, warped, disparity, keep_px, tiles, tile)
     if int(halo) < 0:
         raise ValueError(f"halo must be >= 0 or None; got {halo}")
     halo = int(halo)
@@ -204,8 +215,11 @@ def sparse_residual(
     if not todo:
         return out
     ch, cw = min(h, tile + 2 * halo), min(w, tile + 2 * halo)
-    for k in range(0, len(todo), int(max_batch)):
-        chunk = todo[k : k + int(max_batch)]
+    if len(todo) * ch * cw >= 2 * b * h * w:  # crops twice the image (tiny tiles): dense is cheaper, as exact
+        return _dense(net, warped, disparity, keep_px, tiles, tile)
+    per_call = int(max_batch) if max_batch is not None else max(1, CROP_PIXELS // (ch * cw))
+    for k in range(0, len(todo), per_call):
+        chunk = todo[k : k + per_call]
         starts = [
             (bi, _crop_start(ty * tile, halo, ch, h), _crop_start(tx * tile, halo, cw, w)) for bi, ty, tx in chunk
         ]
