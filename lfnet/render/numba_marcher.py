@@ -2,10 +2,16 @@
 
 It generates each ray from the camera parameters inside the kernel (no per-ray arrays to build), clips it
 to the near/far planes and to the box of visible bricks, then marches the fixed sample lattice
-``t_k = k·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
+``t_k = (k + j)·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
 accumulated opacity reaches the termination threshold. Every depth heuristic is tracked in the same loop.
+With pre-integration each sample's slab reads the value at its back end too (carried over as the next
+slab's front when the next sample is marched) and looks the pair up in the segment table.
 The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same semantics and is the
 reference this kernel is tested against.
+
+The kernel is deliberately one long loop rather than the torch backend's sampler → volume query →
+compositor split: numba does not inline closures over per-ray state reliably, and passing that state
+between small functions per sample cost speed in this kernel. The parts are marked by comments.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ import numpy as np
 
 from lfnet.camera import LightFieldCamera
 
-from .prepare import MarchInputs
+from .preintegration import SAME_VALUE
+from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
 
 __all__ = ["march_numba"]
@@ -78,13 +85,31 @@ def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_mi
     return t_exit
 
 
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _bilerp(table, i0, j0, fi, fj, ch):
+    """Channel ``ch`` of ``table [N, N, C]`` between nodes ``(i0, j0)`` and ``(i0 + 1, j0 + 1)``."""
+    lo = table[i0, j0, ch] * (1.0 - fj) + table[i0, j0 + 1, ch] * fj
+    hi = table[i0 + 1, j0, ch] * (1.0 - fj) + table[i0 + 1, j0 + 1, ch] * fj
+    return lo * (1.0 - fi) + hi * fi
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _crossing(z, t, step, zpt, level, acc_before, w, use_preint):
+    """Eye depth where the accumulated opacity reaches ``level``: the sample's own depth ``z`` for point
+    samples; inside a slab ``[t, t + Δs]``, linearly interpolated between its front and back opacities."""
+    if not use_preint:
+        return z
+    frac = min(max((level - acc_before) / w, 0.0), 1.0)
+    return (t + frac * step) * zpt
+
+
 @numba.njit(
     parallel=True, cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", boundscheck=False
 )
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, empty_dist, brick, use_ess,
+    vol, lut, grad, empty_dist, brick, use_ess, preint, use_preint, jit, use_jit,
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, bg,
     out_rgb, out_alpha, out_depth, out_samples,
@@ -92,6 +117,8 @@ def _march_kernel(
     V = origins.shape[0]
     D, H, W = vol.shape
     L = lut.shape[0]
+    NP = preint.shape[0]
+    same = SAME_VALUE
     nbz, nby, nbx = empty_dist.shape
     inv_brick = 1.0 / brick
     inv_step = 1.0 / step
@@ -139,11 +166,18 @@ def _march_kernel(
         swz = 0.0
         n_samples = 0
         t_check = -math.inf
+        jr = jit[r] if use_jit else 0.0  # the ray's lattice offset, a fraction of a step
+        k_known = -(2**62)  # lattice index whose value (and gradient) the previous slab's back end left
+        v_known = 0.0
+        k_gknown = -(2**62)
+        gkx = 0.0
+        gky = 0.0
+        gkz = 0.0
         if t1 >= t0:
-            k = int(math.ceil(t0 / step))
-            k_end = int(math.floor(t1 / step))
+            k = int(math.ceil(t0 / step - jr))
+            k_end = int(math.floor(t1 / step - jr))
             while k <= k_end:
-                t = k * step
+                t = (k + jr) * step
                 ux = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
                 uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
                 uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
@@ -155,24 +189,69 @@ def _march_kernel(
                     # where the ray leaves the cube of bricks within max(lk, 1) − 1 of this one
                     t_exit = _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, max(lk, 1), bw, box_min)
                     if lk > 0:  # all of that cube is empty: leap to the first lattice sample beyond it
-                        k_next = int(math.ceil(t_exit * inv_step)) if t_exit < math.inf else k_end + 1
+                        k_next = int(math.ceil(t_exit * inv_step - jr)) if t_exit < math.inf else k_end + 1
                         k = max(k + 1, k_next)
                         continue
                     t_check = t_exit  # a visible brick: no further checks until the ray leaves it
                 n_samples += 1
-                val = _trilinear(vol, ux, uy, uz)
-                xl = val * (L - 1)
-                il = min(max(int(xl), 0), L - 2)
-                fl = xl - il
-                a = lut[il, 3] * (1.0 - fl) + lut[il + 1, 3] * fl
+                # ---- volume query: the sample's value (and the slab's back value) → opacity and colour
+                val = v_known if k == k_known else _trilinear(vol, ux, uy, uz)
+                vb = val
+                vx = ux
+                vy = uy
+                vz = uz
+                sr = 0.0
+                sg = 0.0
+                sb = 0.0
+                if use_preint:
+                    vx = min(max((ox + (t + step) * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+                    vy = min(max((oy + (t + step) * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+                    vz = min(max((oz + (t + step) * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+                    vb = _trilinear(vol, vx, vy, vz)
+                    k_known = k + 1
+                    v_known = vb
+                if abs(vb - val) <= same:  # point sample, or a slab of constant value: the 1-D table
+                    xl = val * (L - 1)
+                    il = min(max(int(xl), 0), L - 2)
+                    fl = xl - il
+                    a = lut[il, 3] * (1.0 - fl) + lut[il + 1, 3] * fl
+                    if a > 0.0:
+                        sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
+                        sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
+                        sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
+                else:  # pre-integrated slab: bilinear in the (front, back) table, colour premultiplied
+                    xf = val * (NP - 1)
+                    i0 = min(max(int(xf), 0), NP - 2)
+                    fi = xf - i0
+                    xb = vb * (NP - 1)
+                    j0 = min(max(int(xb), 0), NP - 2)
+                    fj = xb - j0
+                    a = _bilerp(preint, i0, j0, fi, fj, 3)
+                    if a > 0.0:
+                        ia = 1.0 / a  # the slab's mean colour, so that shading and compositing are shared
+                        sr = ia * _bilerp(preint, i0, j0, fi, fj, 0)
+                        sg = ia * _bilerp(preint, i0, j0, fi, fj, 1)
+                        sb = ia * _bilerp(preint, i0, j0, fi, fj, 2)
                 if a > 0.0:
-                    sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
-                    sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
-                    sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
                     if shade:
-                        gx = _trilinear(grad[0], ux, uy, uz)
-                        gy = _trilinear(grad[1], ux, uy, uz)
-                        gz = _trilinear(grad[2], ux, uy, uz)
+                        if use_preint:  # the slab's normal: the mean of the gradients at its two ends
+                            if k == k_gknown:
+                                gx, gy, gz = gkx, gky, gkz
+                            else:
+                                gx = _trilinear(grad[0], ux, uy, uz)
+                                gy = _trilinear(grad[1], ux, uy, uz)
+                                gz = _trilinear(grad[2], ux, uy, uz)
+                            gkx = _trilinear(grad[0], vx, vy, vz)
+                            gky = _trilinear(grad[1], vx, vy, vz)
+                            gkz = _trilinear(grad[2], vx, vy, vz)
+                            k_gknown = k + 1
+                            gx = 0.5 * (gx + gkx)
+                            gy = 0.5 * (gy + gky)
+                            gz = 0.5 * (gz + gkz)
+                        else:
+                            gx = _trilinear(grad[0], ux, uy, uz)
+                            gy = _trilinear(grad[1], ux, uy, uz)
+                            gz = _trilinear(grad[2], ux, uy, uz)
                         gl = math.sqrt(gx * gx + gy * gy + gz * gz)
                         if gl > 1e-6:
                             nx, ny, nz = -gx / gl, -gy / gl, -gz / gl
@@ -189,31 +268,36 @@ def _march_kernel(
                             sr = min(sr * diff + spec, 1.0)
                             sg = min(sg * diff + spec, 1.0)
                             sb = min(sb * diff + spec, 1.0)
+                    # ---- compositor: front to back
                     z = t * zpt
                     w = (1.0 - acc) * a
+                    acc_before = acc
                     cr += w * sr
                     cg += w * sg
                     cb += w * sb
                     acc += w
+                    # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
+                    # itself by linear interpolation of the accumulated opacity, and stands at its midpoint
                     if want:  # the requested heuristics: a few comparisons per sample
+                        zm = (t + 0.5 * step) * zpt if use_preint else z
                         if want & 1 and z_first == math.inf and a > fh_alpha:
-                            z_first = z
+                            z_first = (t + step * (fh_alpha / a)) * zpt if use_preint else z
                         if want & 2 and z_thr == math.inf and acc >= thr:
-                            z_thr = z
+                            z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint)
                         if want & 4:
                             if z_low == math.inf and acc >= low:
-                                z_low = z
+                                z_low = _crossing(z, t, step, zpt, low, acc_before, w, use_preint)
                             if z_high == math.inf and acc >= high:
-                                z_high = z
+                                z_high = _crossing(z, t, step, zpt, high, acc_before, w, use_preint)
                         if want & 8 and a > a_peak:
                             a_peak = a
-                            z_peak = z
+                            z_peak = zm
                         if want & 16 and w > w_max:
                             w_max = w
-                            z_grad = z
+                            z_grad = zm
                         if want & 32:
                             sw += w
-                            swz += w * z
+                            swz += w * zm
                     if acc >= term:
                         break
                 k += 1
@@ -281,6 +365,8 @@ def march_numba(
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
     shifts = view_shifts(camera, views)
+    preint = inputs.preint if inputs.preint is not None else np.zeros((2, 2, 4), np.float32)
+    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else np.zeros(1)
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:
@@ -293,7 +379,8 @@ def march_numba(
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
                 inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-                bool(settings.empty_space_skipping),
+                bool(settings.empty_space_skipping), preint, inputs.preint is not None,
+                jit[r0:r1] if settings.jitter else jit, bool(settings.jitter),
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),

@@ -1,14 +1,27 @@
-"""What every marcher backend needs before marching: the volume's box, the opacity-corrected TF table,
-the occupancy grid for empty-space skipping and (for shading) the gradient volume.
+"""What every marcher backend needs before marching: the volume's box, the opacity-corrected TF table (and
+the pre-integrated segment table), the occupancy grid for empty-space skipping, (for shading) the gradient
+volume and (for jitter) the per-ray lattice offsets.
 
 Sampling convention (identical in every backend, so their images agree):
-    sample ``k`` of a ray sits at distance ``t_k = k·Δs`` from the ray's origin (the view's eye), for every
-    integer ``k`` with ``t_entry ≤ t_k ≤ t_exit``. Samples sit on this fixed lattice — not relative to the
+    sample ``k`` of a ray sits at distance ``t_k = (k + j)·Δs`` from the ray's origin (the view's eye), for
+    every integer ``k`` with ``t_entry ≤ t_k ≤ t_exit``; ``j = 0`` unless ``jitter`` is on, then ``j ∈ [0, 1)``
+    is the ray's offset (:func:`jitter_offsets`). Samples sit on this fixed lattice — not relative to the
     entry point — so tightening the entry (clipping, empty-space skipping) never moves a sample.
+    Sample ``k`` stands for the slab ``[t_k, t_k + Δs]``: plain sampling charges it the TF at ``t_k``
+    (opacity corrected for ``Δs``); pre-integration integrates the TF along it, with the scalar linear from
+    the value at ``t_k`` to the value at ``t_k + Δs`` (read even beyond the exit, where positions clamp to
+    the box). Either way a ray takes the same samples and the same number of slabs.
+
+Empty-space skipping: a brick is empty when no slab whose *front* sample lies in it can have opacity. For
+plain sampling that is the TF over the intensities its samples can interpolate; with pre-integration the
+slab's back end reaches up to ``Δs`` further, so the brick's intensity range is taken over its footprint
+grown by ``ceil(Δs)`` voxels along each axis, and the brick is visible when the segment table has a
+non-zero entry for any pair of values in that range (:func:`~lfnet.render.preintegration.square_has_opacity`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -18,9 +31,10 @@ import torch.nn.functional as F
 from lfnet.transfer import TransferFunction, correct_opacity
 from lfnet.volume import Volume
 
+from .preintegration import preintegration_table, square_has_opacity
 from .settings import RenderSettings
 
-__all__ = ["MarchInputs", "brick_ranges", "occupancy_grid", "prepare"]
+__all__ = ["MarchInputs", "brick_ranges", "jitter_offsets", "occupancy_grid", "prepare"]
 
 
 @dataclass
@@ -44,6 +58,8 @@ class MarchInputs:
         visible_min, visible_max: world AABB of the visible bricks (empty: min > max).
         first_hit_alpha: the corrected-opacity threshold equivalent to ``first_hit_eps`` on TF opacity.
         gradient: ``[3, D, H, W]`` intensity gradient (world units, components x, y, z) or ``None``.
+        preint: ``[N, N, 4]`` pre-integrated segment table (``[front, back] → premultiplied RGB, α``) for
+            this step, or ``None`` for plain sampling.
     """
 
     volume: np.ndarray
@@ -61,6 +77,7 @@ class MarchInputs:
     visible_max: np.ndarray
     first_hit_alpha: float
     gradient: np.ndarray | None
+    preint: np.ndarray | None = None
 
 
 def default_step(volume: Volume) -> float:
@@ -68,26 +85,30 @@ def default_step(volume: Volume) -> float:
     return 0.5 * volume.unit_distance
 
 
-def brick_ranges(data: torch.Tensor, brick: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per-brick min and max intensity over the voxels its samples can interpolate from.
+def brick_ranges(data: torch.Tensor, brick: int, reach: tuple[int, int, int] = (0, 0, 0)):
+    """Per-brick min and max intensity over the voxels its samples (and slabs) can interpolate from.
 
     Brick ``b`` along an axis holds voxel coordinates ``[b·brick, (b+1)·brick)``; a trilinear sample there
-    reads voxels ``b·brick … (b+1)·brick`` inclusive, so neighbouring bricks share one voxel plane.
+    reads voxels ``b·brick … (b+1)·brick`` inclusive, so neighbouring bricks share one voxel plane. ``reach``
+    grows that footprint by whole voxels on both sides (pre-integrated slabs end up to ``Δs`` beyond their
+    front sample); the volume is edge-replicated outside, as positions are clamped to the box.
 
     Args:
         data: ``[D, H, W]``.
+        reach: voxels added on each side along ``(z, y, x)``.
 
     Returns:
         ``(lo, hi)``, each ``[ceil((D−1)/brick), ceil((H−1)/brick), ceil((W−1)/brick)]``.
     """
     D, H, W = data.shape
     nb = [max(1, -(-(n - 1) // brick)) for n in (D, H, W)]
-    pad = [nb[i] * brick + 1 - n for i, n in enumerate((D, H, W))]
+    pad = [nb[i] * brick + 1 + reach[i] - n for i, n in enumerate((D, H, W))]
     x = data[None, None].float()
     # F.pad orders pads from the last axis: (W_lo, W_hi, H_lo, H_hi, D_lo, D_hi)
-    x = F.pad(x, (0, pad[2], 0, pad[1], 0, pad[0]), mode="replicate")
-    hi = F.max_pool3d(x, kernel_size=brick + 1, stride=brick)[0, 0]
-    lo = -F.max_pool3d(-x, kernel_size=brick + 1, stride=brick)[0, 0]
+    x = F.pad(x, (reach[2], pad[2], reach[1], pad[1], reach[0], pad[0]), mode="replicate")
+    kernel = tuple(brick + 1 + 2 * r for r in reach)
+    hi = F.max_pool3d(x, kernel_size=kernel, stride=brick)[0, 0]
+    lo = -F.max_pool3d(-x, kernel_size=kernel, stride=brick)[0, 0]
     return lo, hi
 
 
@@ -128,6 +149,23 @@ def empty_distance(occupancy: np.ndarray, cap: int = 255) -> np.ndarray:
     return dist.numpy()
 
 
+def jitter_offsets(seed: int, views: list[int], n_pixels: int) -> np.ndarray:
+    """Per-ray lattice offsets in ``[0, 1)`` (fractions of a step), ``[len(views)·n_pixels]`` float64 in ray order.
+
+    Drawn on the host from ``(seed, view index)``, so a view gets the same offsets whichever other views are
+    rendered with it, and every backend marches the same lattice.
+
+    >>> a = jitter_offsets(3, [0, 5], 4); b = jitter_offsets(3, [5], 4)
+    >>> bool(np.array_equal(a[4:], b)) and bool((a >= 0).all() and (a < 1).all())
+    True
+    """
+    out = np.empty(len(views) * n_pixels)
+    for i, v in enumerate(views):
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), int(v), 0x117]))
+        out[i * n_pixels : (i + 1) * n_pixels] = rng.random(n_pixels)
+    return out
+
+
 def _gradient_world(data: torch.Tensor, voxel_world: tuple[float, float, float]) -> np.ndarray:
     """Central-difference gradient (one-sided at the borders), components ``(x, y, z)``, world units."""
     d = data.float()
@@ -153,7 +191,8 @@ def prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> M
     field are built once per (TF, settings) instead of per frame. TFs are immutable, so identity is a safe key
     (the cache holds the TF, so its id cannot be reused while cached).
     """
-    fields = ("step", "lut_size", "empty_space_skipping", "brick_size", "first_hit_eps", "shading")
+    fields = ("step", "lut_size", "empty_space_skipping", "brick_size", "first_hit_eps", "shading", "preintegrated",
+              "preintegration_size")  # fmt: skip
     key = ("prepared", id(tf), *(getattr(settings, f) for f in fields))
     cache = volume.__dict__.setdefault("_render_cache", {})
     if key in cache:
@@ -180,12 +219,20 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     lut[:, 3] = correct_opacity(lut[:, 3], step, unit)
     lut = lut.astype(np.float32)
 
+    preint = None
+    reach = (0, 0, 0)
+    if settings.preintegrated:
+        preint = preintegration_table(tf, step / unit, settings.preintegration_size)
+        # a slab's back end lies within Δs of its front: whole voxels along (z, y, x)
+        reach = tuple(int(math.ceil(step * vpw - 1e-9)) for vpw in voxel_per_world[::-1])
     lo, hi = _cached(
         volume,
-        ("bricks", settings.brick_size),
-        lambda: tuple(t.numpy() for t in brick_ranges(data, settings.brick_size)),
+        ("bricks", settings.brick_size, reach),
+        lambda: tuple(t.numpy() for t in brick_ranges(data, settings.brick_size, reach)),
     )
     occ = occupancy_grid(lo, hi, lut[:, 3])
+    if preint is not None:  # exactly equal end values use the 1-D table, all others the 2-D one
+        occ |= square_has_opacity(preint[..., 3], lo, hi).astype(np.uint8)
     if not settings.empty_space_skipping:
         occ = np.ones_like(occ)
     b = settings.brick_size
@@ -218,4 +265,5 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
         visible_max=visible_max,
         first_hit_alpha=first_hit_alpha,
         gradient=gradient,
+        preint=preint,
     )

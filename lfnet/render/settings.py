@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+import numpy as np
 
 __all__ = ["HEURISTICS", "RenderSettings", "Shading"]
 
@@ -48,6 +50,13 @@ class RenderSettings:
             ``"float64"``); accumulation is float32 or better.
         memory_budget_mb: the torch backend's working-set budget; rays are processed in chunks within it.
         samples_per_block: samples fetched per ray and iteration by the torch backend.
+        preintegrated: integrate the TF along each segment between two samples (the scalar assumed linear
+            in between) instead of applying it to single samples; see :mod:`lfnet.render.preintegration`.
+            ``False`` keeps the paper's (and VTK's) point-sampling semantics.
+        preintegration_size: nodes per axis of the 2-D segment table (``N × N`` entries).
+        jitter: offset every ray's sample lattice by a random fraction of a step (per view and pixel,
+            uniform in ``[0, Δs)``), trading the wood-grain rings of a fixed lattice for noise.
+        jitter_seed: seed of those offsets (the same seed gives the same offsets on every backend).
     """
 
     step: float | None = None
@@ -64,7 +73,10 @@ class RenderSettings:
     dtype: str = "float32"
     memory_budget_mb: float = 512.0
     samples_per_block: int = 64
-    extra: dict = field(default_factory=dict)
+    preintegrated: bool = False
+    preintegration_size: int = 256
+    jitter: bool = False
+    jitter_seed: int = 0
 
     def __post_init__(self) -> None:
         if self.step is not None and not (math.isfinite(self.step) and self.step > 0):
@@ -87,6 +99,15 @@ class RenderSettings:
             raise ValueError(f"dtype must be float32, float16, bfloat16 or float64; got {self.dtype!r}")
         if self.lut_size < 2:
             raise ValueError(f"lut_size must be >= 2; got {self.lut_size}")
+        for name in ("preintegrated", "jitter"):
+            if not isinstance(getattr(self, name), (bool, np.bool_)):
+                raise ValueError(f"{name} must be true or false; got {getattr(self, name)!r}")
+        size = self.preintegration_size
+        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or not (2 <= size <= 1024):
+            raise ValueError(f"preintegration_size must be an integer in [2, 1024]; got {size!r}")
+        seed = self.jitter_seed
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"jitter_seed must be a non-negative integer; got {seed!r}")
 
     @property
     def termination(self) -> float:

@@ -1,15 +1,23 @@
 """The torch marcher: ``grid_sample`` over blocks of samples for all rays at once (CPU or CUDA).
 
 Same semantics as the compiled kernel (:mod:`lfnet.render.numba_marcher`): the fixed sample lattice
-``t_k = k·Δs``, opacity-corrected TF lookup, front-to-back compositing, every heuristic in the same pass.
-Rays are processed in chunks sized to a memory budget; within a chunk, each iteration fetches
-``samples_per_block`` samples of every live ray, and rays that are done (opacity reached the termination
-threshold or the lattice ran out) are compacted away before the next iteration.
+``t_k = (k + j)·Δs``, opacity-corrected TF lookup (or the pre-integrated segment table), front-to-back
+compositing, every heuristic in the same pass. Rays are processed in chunks sized to a memory budget; within
+a chunk, each iteration fetches ``samples_per_block`` samples of every live ray, and rays that are done
+(opacity reached the termination threshold or the lattice ran out) are compacted away before the next
+iteration.
+
+One iteration is three functions joined by :class:`RaySamples` (STYLE §4):
+
+    :func:`sample_block` (lattice → positions) → :func:`query_volume` (positions → opacity and colour per
+    sample or slab) → :func:`composite_block` (front to back, early termination) + :class:`HeuristicTracker`
+    (the depth heuristics).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch
@@ -17,10 +25,11 @@ import torch.nn.functional as F
 
 from lfnet.camera import LightFieldCamera
 
-from .prepare import MarchInputs
-from .settings import RenderSettings
+from .preintegration import SAME_VALUE
+from .prepare import MarchInputs, jitter_offsets
+from .settings import RenderSettings, Shading
 
-__all__ = ["march_torch"]
+__all__ = ["HeuristicTracker", "RaySamples", "composite_block", "march_torch", "query_volume", "sample_block"]
 
 _DTYPES = {
     "float32": torch.float32,
@@ -54,6 +63,313 @@ def _first_true(mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return any_, idx
 
 
+# ---------------------------------------------------------------------------------------------- containers
+@dataclass
+class LiveRays:
+    """The rays of one chunk still being marched (``m`` of them); compacted as rays finish.
+
+    Attributes:
+        idx: ``[m]`` long, each ray's index in the output (view-major ray order).
+        origins, directions: ``[m, 3]`` world ``(x, y, z)``; directions unit length.
+        z_per_t: ``[m]`` eye depth per unit distance along the ray.
+        k_cur: ``[m]`` lattice index of the next sample to fetch.
+        k_last: ``[m]`` lattice index of the ray's last sample.
+        offset: ``[m]`` the ray's lattice offset ``j`` (fraction of a step; 0 without jitter).
+    """
+
+    idx: torch.Tensor
+    origins: torch.Tensor
+    directions: torch.Tensor
+    z_per_t: torch.Tensor
+    k_cur: torch.Tensor
+    k_last: torch.Tensor
+    offset: torch.Tensor
+
+    def select(self, keep: torch.Tensor) -> LiveRays:
+        """The rays where ``keep [m]`` is true."""
+        return LiveRays(*(getattr(self, f.name)[keep] for f in fields(self)))
+
+
+@dataclass
+class RaySamples:
+    """One block of ``S`` lattice samples on each of ``m`` rays: the sampler's output, the volume query's input.
+
+    Attributes:
+        t: ``[m, S]`` distance of each sample from the ray's origin, ``(k + j)·Δs``.
+        valid: ``[m, S]`` bool, the sample lies on the ray's lattice range (``k ≤ k_last``).
+        points: ``[m, P, 3]`` world positions ``(x, y, z)`` of the samples; with pre-integration
+            ``P = S + 1`` and ``points[:, s + 1]`` is the back end of sample ``s``'s slab, otherwise ``P = S``.
+        directions: ``[m, 3]`` the rays' unit directions (for shading).
+        z_per_t: ``[m]`` eye depth per unit distance (``z = t·z_per_t``).
+        step: ``Δs`` in world units.
+    """
+
+    t: torch.Tensor
+    valid: torch.Tensor
+    points: torch.Tensor
+    directions: torch.Tensor
+    z_per_t: torch.Tensor
+    step: float
+
+    @property
+    def slabs(self) -> bool:
+        """Whether the points include each slab's back end (pre-integration)."""
+        return self.points.shape[1] == self.t.shape[1] + 1
+
+    @property
+    def z(self) -> torch.Tensor:
+        """``[m, S]`` eye depth of each sample."""
+        return self.t * self.z_per_t[:, None]
+
+
+@dataclass
+class VolumeFields:
+    """What :func:`query_volume` reads, on the marching device.
+
+    Attributes:
+        volume: ``[1, 1, D, H, W]`` intensities (sampling dtype).
+        gradient: ``[1, 3, D, H, W]`` world gradient ``(x, y, z)`` or ``None`` (no shading).
+        lut: ``[L, 4]`` opacity-corrected RGBA table (accumulation dtype).
+        preint: ``[N·N, 4]`` pre-integrated segment table, row ``i_front·N + j_back``, premultiplied colour;
+            ``None`` for point sampling.
+        box_min: ``[3]`` world position of voxel ``(0, 0, 0)``.
+        to_norm: ``[3]`` world → ``grid_sample`` scale (``align_corners=True``).
+        shading: :class:`Shading` or ``None``; light: ``[3]`` unit direction towards a fixed light or ``None``.
+    """
+
+    volume: torch.Tensor
+    gradient: torch.Tensor | None
+    lut: torch.Tensor
+    preint: torch.Tensor | None
+    box_min: torch.Tensor
+    to_norm: torch.Tensor
+    shading: Shading | None
+    light: torch.Tensor | None
+
+
+@dataclass
+class Composited:
+    """What :func:`composite_block` returns for one block (``[m, S]`` unless noted).
+
+    Attributes:
+        weight: each sample's contribution ``T_before·α`` (0 for dropped samples).
+        acc_before, acc_after: accumulated opacity before and after each sample.
+        keep: bool, the sample is valid and not past early termination.
+        colour: ``[m, 3]`` the block's premultiplied colour.
+        acc: ``[m]`` accumulated opacity after the block.
+        terminated: ``[m]`` bool, the ray reached the termination opacity in this block.
+    """
+
+    weight: torch.Tensor
+    acc_before: torch.Tensor
+    acc_after: torch.Tensor
+    keep: torch.Tensor
+    colour: torch.Tensor
+    acc: torch.Tensor
+    terminated: torch.Tensor
+
+
+# ---------------------------------------------------------------------------------------------- the parts
+def sample_block(rays: LiveRays, n: int, step: float, slabs: bool) -> RaySamples:
+    """The next ``n`` lattice samples of every live ray (and, for ``slabs``, the back end of the last slab)."""
+    offs = torch.arange(n + 1 if slabs else n, device=rays.k_cur.device, dtype=rays.k_cur.dtype)
+    ks = rays.k_cur[:, None] + offs  # [m, P]
+    t_all = (ks + rays.offset[:, None]) * step
+    points = rays.origins[:, None, :] + t_all[..., None] * rays.directions[:, None, :]
+    return RaySamples(
+        t=t_all[:, :n],
+        valid=ks[:, :n] <= rays.k_last[:, None],
+        points=points,
+        directions=rays.directions,
+        z_per_t=rays.z_per_t,
+        step=step,
+    )
+
+
+def _lerp_lut(lut: torch.Tensor, val: torch.Tensor) -> torch.Tensor:
+    """``lut [L, C]`` linearly interpolated at intensities ``val [...]`` → ``[..., C]``."""
+    L = lut.shape[0]
+    xl = val * (L - 1)
+    il = xl.long().clamp(0, L - 2)
+    fl = (xl - il.to(val.dtype))[..., None]
+    return lut[il] * (1.0 - fl) + lut[il + 1] * fl
+
+
+def _bilerp_table(table: torch.Tensor, front: torch.Tensor, back: torch.Tensor) -> torch.Tensor:
+    """``table [N·N, C]`` bilinearly interpolated at ``(front, back) [...]`` → ``[..., C]``."""
+    N = math.isqrt(table.shape[0])
+    xf = front * (N - 1)
+    i0 = xf.long().clamp(0, N - 2)
+    fi = (xf - i0.to(front.dtype))[..., None]
+    xb = back * (N - 1)
+    j0 = xb.long().clamp(0, N - 2)
+    fj = (xb - j0.to(back.dtype))[..., None]
+    r0 = i0 * N + j0
+    lo = table[r0] * (1.0 - fj) + table[r0 + 1] * fj
+    hi = table[r0 + N] * (1.0 - fj) + table[r0 + N + 1] * fj
+    return lo * (1.0 - fi) + hi * fi
+
+
+def query_volume(samples: RaySamples, fields: VolumeFields, cdtype: torch.dtype) -> tuple[torch.Tensor, torch.Tensor]:
+    """Opacity and (not premultiplied) colour of each sample, or of each slab with pre-integration.
+
+    A slab's colour is its pre-integrated colour divided by its opacity (its mean colour), so that shading
+    and compositing treat samples and slabs alike; slabs whose end values differ by at most ``SAME_VALUE``
+    use the 1-D table at their front value. Shading uses the gradient at the sample, or for a slab the mean
+    of the gradients at its two ends.
+
+    Returns:
+        ``(alpha [m, S], colour [m, S, 3])``, zero opacity for invalid samples.
+    """
+    m, S = samples.t.shape
+    P = samples.points.shape[1]
+    g = ((samples.points - fields.box_min) * fields.to_norm - 1.0).clamp(-1.0, 1.0).to(fields.volume.dtype)
+    grid = g.view(1, -1, 1, 1, 3)
+    val = F.grid_sample(fields.volume, grid, mode="bilinear", padding_mode="border", align_corners=True)
+    val = val.view(m, P).to(cdtype)
+    front = val[:, :S]
+    rgba = _lerp_lut(fields.lut, front)  # [m, S, 4]
+    if samples.slabs:
+        back = val[:, 1:]
+        seg = _bilerp_table(fields.preint, front, back)
+        mean = seg[..., :3] / seg[..., 3:].clamp_min(torch.finfo(cdtype).tiny)
+        seg = torch.cat([mean, seg[..., 3:]], dim=-1)
+        rgba = torch.where(((back - front).abs() <= SAME_VALUE)[..., None], rgba, seg)
+    a = torch.where(samples.valid, rgba[..., 3], torch.zeros_like(front))
+    c = rgba[..., :3]
+    if fields.shading is not None:
+        gv = F.grid_sample(fields.gradient, grid, mode="bilinear", padding_mode="border", align_corners=True)
+        gv = gv.view(3, m, P).permute(1, 2, 0).to(cdtype)  # [m, P, 3]
+        if samples.slabs:
+            gv = 0.5 * (gv[:, :S] + gv[:, 1:])
+        c = _shade(c, gv, samples.directions, fields.shading, fields.light)
+    return a, c
+
+
+def composite_block(acc: torch.Tensor, alpha: torch.Tensor, colour: torch.Tensor, valid: torch.Tensor,
+                    term: float) -> Composited:  # fmt: skip
+    """Front-to-back compositing of one block onto rays with accumulated opacity ``acc [m]``.
+
+    Samples after the first one whose accumulated opacity reaches ``term`` are dropped (early termination).
+    """
+    one_minus = 1.0 - alpha
+    trans_excl = torch.cumprod(torch.cat([torch.ones_like(alpha[:, :1]), one_minus[:, :-1]], 1), 1)
+    trans_before = (1.0 - acc)[:, None] * trans_excl  # transmittance before each sample
+    w = trans_before * alpha
+    acc_after = 1.0 - trans_before * one_minus
+    reached = (acc_after >= term) & (alpha > 0)
+    before_reach = (torch.cumsum(reached.to(torch.int32), 1) - reached.to(torch.int32)) == 0
+    keep = before_reach & valid
+    w = torch.where(keep, w, torch.zeros_like(w))
+    last_keep = torch.where(keep, acc_after, torch.zeros_like(acc_after)).amax(1)
+    return Composited(
+        weight=w,
+        acc_before=1.0 - trans_before,
+        acc_after=acc_after,
+        keep=keep,
+        colour=(w[..., None] * colour).sum(1),
+        acc=torch.maximum(acc, last_keep),
+        terminated=reached.any(1),
+    )
+
+
+class HeuristicTracker:
+    """The depth heuristics of ``m`` rays, updated block by block (definitions: :data:`HEURISTICS`).
+
+    Point samples report their own depth. A slab ``[t, t + Δs]`` locates an opacity crossing (``first_hit``
+    on its own opacity, ``threshold`` and ``two_layer`` on the accumulated one) inside itself by linear
+    interpolation of the accumulated opacity, and stands at its midpoint for ``peak``, ``gradient`` and
+    ``expected``.
+    """
+
+    _SLOTS = ("first_hit", "threshold", "low", "high", "peak", "gradient")
+
+    def __init__(self, m: int, dtype: torch.dtype, device: torch.device, settings: RenderSettings, fh_alpha: float):
+        self.depth = torch.full((6, m), math.inf, dtype=dtype, device=device)  # in _SLOTS order
+        self.a_peak = torch.zeros(m, dtype=dtype, device=device)
+        self.w_max = torch.zeros(m, dtype=dtype, device=device)
+        self.sw = torch.zeros(m, dtype=dtype, device=device)
+        self.swz = torch.zeros(m, dtype=dtype, device=device)
+        self.levels = (settings.threshold, *settings.two_layer)
+        self.fh_alpha = fh_alpha
+
+    def update(self, samples: RaySamples, comp: Composited, alpha: torch.Tensor) -> None:
+        z = samples.z
+        zpt = samples.z_per_t[:, None]
+        a = torch.where(comp.keep, alpha, torch.zeros_like(alpha))
+        w = comp.weight
+        crossed = comp.keep & (a > 0)
+        if samples.slabs:
+            step = samples.step
+            z_mid = (samples.t + 0.5 * step) * zpt
+            z_first = (samples.t + step * (self.fh_alpha / a.clamp_min(torch.finfo(a.dtype).tiny)).clamp(max=1.0)) * zpt
+        else:
+            z_mid = z_first = z
+        for slot, cond, level in (
+            (0, a > self.fh_alpha, None),
+            (1, comp.acc_after >= self.levels[0], self.levels[0]),
+            (2, comp.acc_after >= self.levels[1], self.levels[1]),
+            (3, comp.acc_after >= self.levels[2], self.levels[2]),
+        ):
+            anyc, first = _first_true(crossed & cond)
+            upd = anyc & torch.isinf(self.depth[slot])
+            if not upd.any():
+                continue
+            if level is None:
+                zc = z_first
+            elif samples.slabs:
+                frac = ((level - comp.acc_before) / w.clamp_min(torch.finfo(w.dtype).tiny)).clamp(0.0, 1.0)
+                zc = (samples.t + frac * samples.step) * zpt
+            else:
+                zc = z
+            self.depth[slot] = torch.where(upd, zc.gather(1, first[:, None])[:, 0], self.depth[slot])
+        bmax, barg = a.max(dim=1)
+        upd = bmax > self.a_peak
+        self.depth[4] = torch.where(upd, z_mid.gather(1, barg[:, None])[:, 0], self.depth[4])
+        self.a_peak = torch.where(upd, bmax, self.a_peak)
+        wmax_b, warg = w.max(dim=1)
+        upd = wmax_b > self.w_max
+        self.depth[5] = torch.where(upd, z_mid.gather(1, warg[:, None])[:, 0], self.depth[5])
+        self.w_max = torch.where(upd, wmax_b, self.w_max)
+        self.sw = self.sw + w.sum(1)
+        self.swz = self.swz + (w * z_mid).sum(1)
+
+    def result(self, rows: torch.Tensor) -> torch.Tensor:
+        """``[6, len(rows)]`` eye depths in :data:`HEURISTICS` order for the rays ``rows`` (+inf: unmet)."""
+        d = self.depth[:, rows]
+        sw = self.sw[rows]
+        two = torch.where(torch.isinf(d[3]), d[2], d[3])
+        expected = torch.where(sw > 0, self.swz[rows] / sw.clamp_min(torch.finfo(sw.dtype).tiny), math.inf)
+        return torch.stack([d[0], d[1], two, d[4], d[5], expected])
+
+    def select(self, keep: torch.Tensor) -> None:
+        self.depth = self.depth[:, keep]
+        self.a_peak, self.w_max, self.sw, self.swz = (x[keep] for x in (self.a_peak, self.w_max, self.sw, self.swz))
+
+
+# ---------------------------------------------------------------------------------------------- the marcher
+def _volume_fields(inputs: MarchInputs, settings: RenderSettings, device, sdtype, cdtype) -> VolumeFields:
+    shading = settings.shading
+    light = None
+    if shading is not None and shading.light is not None:
+        light = torch.as_tensor(np.asarray(shading.light) / np.linalg.norm(shading.light), dtype=cdtype,
+                                device=device)  # fmt: skip
+    preint = None
+    if inputs.preint is not None:
+        preint = torch.as_tensor(inputs.preint, device=device).to(cdtype).reshape(-1, 4)
+    return VolumeFields(
+        volume=torch.as_tensor(inputs.volume, device=device).to(sdtype)[None, None],
+        gradient=None if shading is None else torch.as_tensor(inputs.gradient, device=device).to(sdtype)[None],
+        lut=torch.as_tensor(inputs.lut, device=device).to(cdtype),
+        preint=preint,
+        box_min=torch.as_tensor(inputs.box_min, dtype=cdtype, device=device),
+        # world → grid_sample's normalised coordinates (align_corners=True: -1 and 1 are the end voxel centres)
+        to_norm=torch.as_tensor(2.0 / (inputs.box_max - inputs.box_min), dtype=cdtype, device=device),
+        shading=shading,
+        light=light,
+    )
+
+
 def march_torch(
     inputs: MarchInputs,
     camera: LightFieldCamera,
@@ -73,127 +389,55 @@ def march_torch(
     rays = camera.rays(views, device=device, dtype=cdtype)
     n = len(rays)
     step = inputs.step
+    slabs = inputs.preint is not None
+    offset = torch.zeros(n, dtype=cdtype, device=device)
+    if settings.jitter:
+        jit = jitter_offsets(settings.jitter_seed, views, camera.height * camera.width)
+        offset = torch.as_tensor(jit, dtype=cdtype, device=device)
     vis_lo = torch.as_tensor(inputs.visible_min, dtype=cdtype, device=device)
     vis_hi = torch.as_tensor(inputs.visible_max, dtype=cdtype, device=device)
     t0, t1 = rays.t_min.clone(), rays.t_max.clone()
     for ax in range(3):
         t0, t1 = _slab(rays.origins[:, ax], rays.directions[:, ax], vis_lo[ax], vis_hi[ax], t0, t1)
-    k_start = torch.ceil(t0 / step)
-    k_end = torch.floor(t1 / step)
+    k_start = torch.ceil(t0 / step - offset)
+    k_end = torch.floor(t1 / step - offset)
     hit = (t1 >= t0) & (k_end >= k_start)
-
-    vol = torch.as_tensor(inputs.volume, device=device).to(sdtype)[None, None]  # [1, 1, D, H, W]
-    grad = None
-    if settings.shading is not None:
-        grad = torch.as_tensor(inputs.gradient, device=device).to(sdtype)[None]  # [1, 3, D, H, W]
-    lut = torch.as_tensor(inputs.lut, device=device).to(cdtype)  # [L, 4]
-    L = lut.shape[0]
-    box_min = torch.as_tensor(inputs.box_min, dtype=cdtype, device=device)
-    # world → grid_sample's normalised coordinates (align_corners=True: -1 and 1 are the end voxel centres)
-    to_norm = torch.as_tensor(2.0 / (inputs.box_max - inputs.box_min), dtype=cdtype, device=device)
-    lo2, hi2 = settings.two_layer
+    fields_ = _volume_fields(inputs, settings, device, sdtype, cdtype)
     term = settings.termination
-    shading = settings.shading
-    light = None
-    if shading is not None and shading.light is not None:
-        light = torch.as_tensor(np.asarray(shading.light) / np.linalg.norm(shading.light), dtype=cdtype,
-                                device=device)  # fmt: skip
 
     out_rgba = torch.zeros(n, 4, dtype=cdtype, device=device)
     out_depth = torch.full((6, n), math.inf, dtype=cdtype, device=device)
     S = int(settings.samples_per_block)
-    bytes_per_ray = S * (8 * 4 + 4 * 16 + (24 if grad is not None else 0))
+    bytes_per_ray = S * (8 * 4 + 4 * 16 + (24 if fields_.gradient is not None else 0) + (64 if slabs else 0))
     chunk = max(1024, int(settings.memory_budget_mb * 2**20 / bytes_per_ray))
-    offs = torch.arange(S, device=device, dtype=cdtype)
 
     live_all = torch.nonzero(hit).flatten()
     for c0 in range(0, live_all.numel(), chunk):
         idx = live_all[c0 : c0 + chunk]
-        o = rays.origins[idx]
-        d = rays.directions[idx]
-        zpt = rays.z_per_t[idx]
-        k_cur = k_start[idx]
-        k_last = k_end[idx]
+        live = LiveRays(idx, rays.origins[idx], rays.directions[idx], rays.z_per_t[idx], k_start[idx], k_end[idx],
+                        offset[idx])  # fmt: skip
         m = idx.numel()
         acc = torch.zeros(m, dtype=cdtype, device=device)
         col = torch.zeros(m, 3, dtype=cdtype, device=device)
-        depth = torch.full((6, m), math.inf, dtype=cdtype, device=device)  # first, thr, low, high, peak, grad
-        a_peak = torch.zeros(m, dtype=cdtype, device=device)
-        w_max = torch.zeros(m, dtype=cdtype, device=device)
-        sw = torch.zeros(m, dtype=cdtype, device=device)
-        swz = torch.zeros(m, dtype=cdtype, device=device)
-        while idx.numel() > 0:
-            ks = k_cur[:, None] + offs  # [m, S]
-            valid = ks <= k_last[:, None]
-            t = ks * step
-            pos = o[:, None, :] + t[..., None] * d[:, None, :]  # [m, S, 3] world (x, y, z)
-            g = ((pos - box_min) * to_norm - 1.0).clamp(-1.0, 1.0).to(sdtype)
-            grid = g.view(1, -1, 1, 1, 3)
-            val = F.grid_sample(vol, grid, mode="bilinear", padding_mode="border", align_corners=True)
-            val = val.view(-1, S).to(cdtype)
-            xl = val * (L - 1)
-            il = xl.long().clamp(0, L - 2)
-            fl = (xl - il.to(cdtype))[..., None]
-            rgba = lut[il] * (1.0 - fl) + lut[il + 1] * fl  # [m, S, 4]
-            a = torch.where(valid, rgba[..., 3], torch.zeros_like(val))
-            c = rgba[..., :3]
-            if shading is not None:
-                gv = F.grid_sample(grad, grid, mode="bilinear", padding_mode="border", align_corners=True)
-                gv = gv.view(3, -1, S).permute(1, 2, 0).to(cdtype)  # [m, S, 3]
-                c = _shade(c, gv, d, shading, light)
-            # front-to-back within the block: transmittance before each sample
-            one_minus = 1.0 - a
-            trans_excl = torch.cumprod(torch.cat([torch.ones_like(a[:, :1]), one_minus[:, :-1]], 1), 1)
-            trans_before = (1.0 - acc)[:, None] * trans_excl
-            w = trans_before * a
-            acc_after = 1.0 - trans_before * one_minus
-            # early termination: drop samples after the first one that reaches the threshold
-            reached = (acc_after >= term) & (a > 0)
-            before_reach = (torch.cumsum(reached.to(torch.int32), 1) - reached.to(torch.int32)) == 0
-            keep = before_reach & valid
-            w = torch.where(keep, w, torch.zeros_like(w))
-            a = torch.where(keep, a, torch.zeros_like(a))
-            z = t * zpt[:, None]
-            crossed = keep & (a > 0)
-            for slot, cond in (
-                (0, a > inputs.first_hit_alpha),
-                (1, acc_after >= settings.threshold),
-                (2, acc_after >= lo2),
-                (3, acc_after >= hi2),
-            ):
-                anyc, first = _first_true(crossed & cond)
-                upd = anyc & torch.isinf(depth[slot])
-                depth[slot] = torch.where(upd, z.gather(1, first[:, None])[:, 0], depth[slot])
-            bmax, barg = a.max(dim=1)
-            upd = bmax > a_peak
-            depth[4] = torch.where(upd, z.gather(1, barg[:, None])[:, 0], depth[4])
-            a_peak = torch.where(upd, bmax, a_peak)
-            wmax_b, warg = w.max(dim=1)
-            upd = wmax_b > w_max
-            depth[5] = torch.where(upd, z.gather(1, warg[:, None])[:, 0], depth[5])
-            w_max = torch.where(upd, wmax_b, w_max)
-            sw = sw + w.sum(1)
-            swz = swz + (w * z).sum(1)
-            col = col + (w[..., None] * c).sum(1)
-            # accumulated opacity after the last kept sample
-            last_keep = torch.where(keep, acc_after, torch.zeros_like(acc_after)).amax(1)
-            acc = torch.maximum(acc, last_keep)
-            k_cur = k_cur + S
-            done = (k_cur > k_last) | reached.any(1)
+        tracker = HeuristicTracker(m, cdtype, device, settings, inputs.first_hit_alpha)
+        while live.idx.numel() > 0:
+            samples = sample_block(live, S, step, slabs)
+            alpha, colour = query_volume(samples, fields_, cdtype)
+            comp = composite_block(acc, alpha, colour, samples.valid, term)
+            tracker.update(samples, comp, alpha)
+            col = col + comp.colour
+            acc = comp.acc
+            live.k_cur = live.k_cur + S
+            done = (live.k_cur > live.k_last) | comp.terminated
             if done.any():
-                fin = idx[done]
+                fin = live.idx[done]
                 out_rgba[fin, :3] = col[done]
                 out_rgba[fin, 3] = acc[done]
-                out_depth[0, fin] = depth[0, done]
-                out_depth[1, fin] = depth[1, done]
-                out_depth[2, fin] = torch.where(torch.isinf(depth[3, done]), depth[2, done], depth[3, done])
-                out_depth[3, fin] = depth[4, done]
-                out_depth[4, fin] = depth[5, done]
-                out_depth[5, fin] = torch.where(sw[done] > 0, swz[done] / sw[done].clamp_min(1e-300), math.inf)
-                keep_rays = ~done
-                idx, o, d, zpt, k_cur, k_last = (x[keep_rays] for x in (idx, o, d, zpt, k_cur, k_last))
-                acc, col, a_peak, w_max, sw, swz = (x[keep_rays] for x in (acc, col, a_peak, w_max, sw, swz))
-                depth = depth[:, keep_rays]
+                out_depth[:, fin] = tracker.result(done)
+                keep = ~done
+                live = live.select(keep)
+                acc, col = acc[keep], col[keep]
+                tracker.select(keep)
     V, H, W = len(views), camera.height, camera.width
     bg = torch.as_tensor(settings.background, dtype=cdtype, device=device)
     acc = out_rgba[:, 3:4]
