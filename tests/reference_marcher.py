@@ -2,7 +2,9 @@
 
 It shares nothing with lfnet.render but the camera's rays: its own box intersection (the whole volume
 box, no empty-space skipping), its own trilinear interpolation, the *exact* piecewise-linear TF and the
-opacity correction formula evaluated per sample.
+opacity correction formula evaluated per sample. With ``preintegrated=True`` each sample's slab
+``[t − Δs/2, t + Δs/2]`` is integrated by direct quadrature of the emission–absorption model along the
+straight line between its two end values (no table).
 """
 
 from __future__ import annotations
@@ -28,8 +30,25 @@ def trilinear(vol: np.ndarray, u: np.ndarray) -> float:
     return out
 
 
-def reference_render(volume, tf, camera, view: int, step: float, termination: float = 2.0, thresholds=(0.35, 0.8)):
-    """Returns ``rgb [H, W, 3]`` (no background), ``alpha [H, W]``, ``two_layer eye depth [H, W]`` (inf: none)."""
+def slab_integral(tf, front: float, back: float, length: float, n: int = 256) -> tuple[np.ndarray, float]:
+    """Premultiplied colour and opacity of a slab ``length`` opacity units long over which the scalar runs
+    linearly from ``front`` to ``back``: midpoint quadrature in ``n`` pieces, each absorbing exactly."""
+    s = front + (np.arange(n) + 0.5) / n * (back - front)
+    rgba = tf(s)
+    with np.errstate(divide="ignore"):
+        depth = -np.log1p(-np.minimum(rgba[:, 3], 1.0)) * length / n  # optical depth of each piece
+    depth = np.minimum(depth, 1e300)
+    before = np.exp(-(np.cumsum(depth) - depth))
+    w = before * -np.expm1(-depth)
+    return (w[:, None] * rgba[:, :3]).sum(0), float(1.0 - np.exp(-depth.sum()))
+
+
+def reference_render(volume, tf, camera, view: int, step: float, termination: float = 2.0, thresholds=(0.35, 0.8),
+                     preintegrated: bool = False, offsets=None):  # fmt: skip
+    """Returns ``rgb [H, W, 3]`` (no background), ``alpha [H, W]``, ``two_layer eye depth [H, W]`` (inf: none).
+
+    ``offsets`` (``[H·W]``, fractions of a step) shift each ray's lattice to ``t_k = (k + j)·Δs``.
+    """
     vol = volume.numpy().astype(np.float64)
     D, H, W = vol.shape
     ez, ey, ex = volume.extent
@@ -46,6 +65,7 @@ def reference_render(volume, tf, camera, view: int, step: float, termination: fl
     for r in range(len(o_all)):
         o, d = o_all[r], d_all[r]
         t0, t1 = tmin_all[r], tmax_all[r]
+        j = 0.0 if offsets is None else float(offsets[r])
         for ax in range(3):
             if abs(d[ax]) < 1e-15:
                 if not box_min[ax] <= o[ax] <= box_max[ax]:
@@ -57,19 +77,29 @@ def reference_render(volume, tf, camera, view: int, step: float, termination: fl
             continue
         acc, col = 0.0, np.zeros(3)
         z_low = z_high = math.inf
-        for k in range(math.ceil(t0 / step), math.floor(t1 / step) + 1):
-            t = k * step
-            v = trilinear(vol, (o + t * d - box_min) * vpw)
-            rgba = tf(np.array(v))
-            a = 1.0 - (1.0 - rgba[3]) ** (step / unit)
+        for k in range(math.ceil(t0 / step - j), math.floor(t1 / step - j) + 1):
+            t = (k + j) * step
+            if preintegrated:
+                front = trilinear(vol, (o + (t - step / 2) * d - box_min) * vpw)
+                back = trilinear(vol, (o + (t + step / 2) * d - box_min) * vpw)
+                c, a = slab_integral(tf, front, back, step / unit)
+                c = c / a if a > 0 else c
+            else:
+                rgba = tf(np.array(trilinear(vol, (o + t * d - box_min) * vpw)))
+                c, a = rgba[:3], 1.0 - (1.0 - rgba[3]) ** (step / unit)
             w = (1.0 - acc) * a
-            col += w * rgba[:3]
+            acc_before = acc
+            col += w * c
             acc += w
             if a > 0:
-                if z_low == math.inf and acc >= thresholds[0]:
-                    z_low = t * zpt_all[r]
-                if z_high == math.inf and acc >= thresholds[1]:
-                    z_high = t * zpt_all[r]
+                for level in thresholds:
+                    if acc >= level and (z_low if level == thresholds[0] else z_high) == math.inf:
+                        # a point sample reports its own depth; a slab interpolates the crossing inside itself
+                        tz = t + ((level - acc_before) / w - 0.5) * step if preintegrated else t
+                        if level == thresholds[0]:
+                            z_low = tz * zpt_all[r]
+                        else:
+                            z_high = tz * zpt_all[r]
             if acc >= termination:
                 break
         rgb[r], alpha[r] = col, acc

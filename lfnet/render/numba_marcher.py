@@ -96,11 +96,12 @@ def _bilerp(table, i0, j0, fi, fj, ch):
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
 def _crossing(z, t, step, zpt, level, acc_before, w, use_preint):
     """Eye depth where the accumulated opacity reaches ``level``: the sample's own depth ``z`` for point
-    samples; inside a slab ``[t, t + Δs]``, linearly interpolated between its front and back opacities."""
+    samples; inside a slab ``[t − Δs/2, t + Δs/2]``, linearly interpolated between its front and back
+    opacities."""
     if not use_preint:
         return z
     frac = min(max((level - acc_before) / w, 0.0), 1.0)
-    return (t + frac * step) * zpt
+    return (t + (frac - 0.5) * step) * zpt
 
 
 @numba.njit(
@@ -194,22 +195,32 @@ def _march_kernel(
                         continue
                     t_check = t_exit  # a visible brick: no further checks until the ray leaves it
                 n_samples += 1
-                # ---- volume query: the sample's value (and the slab's back value) → opacity and colour
-                val = v_known if k == k_known else _trilinear(vol, ux, uy, uz)
-                vb = val
-                vx = ux
-                vy = uy
-                vz = uz
+                # ---- volume query: the sample's value, or its slab's two end values → opacity and colour
                 sr = 0.0
                 sg = 0.0
                 sb = 0.0
-                if use_preint:
-                    vx = min(max((ox + (t + step) * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-                    vy = min(max((oy + (t + step) * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-                    vz = min(max((oz + (t + step) * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+                fx = ux
+                fy = uy
+                fz = uz
+                vx = ux
+                vy = uy
+                vz = uz
+                if use_preint:  # the slab [t − Δs/2, t + Δs/2]; its front is the previous slab's back
+                    tfront = (k + jr - 0.5) * step  # (same rounding as the torch backend's slab ends)
+                    tback = (k + 1 + jr - 0.5) * step
+                    fx = min(max((ox + tfront * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+                    fy = min(max((oy + tfront * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+                    fz = min(max((oz + tfront * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+                    val = v_known if k == k_known else _trilinear(vol, fx, fy, fz)
+                    vx = min(max((ox + tback * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+                    vy = min(max((oy + tback * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+                    vz = min(max((oz + tback * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
                     vb = _trilinear(vol, vx, vy, vz)
                     k_known = k + 1
                     v_known = vb
+                else:
+                    val = _trilinear(vol, ux, uy, uz)
+                    vb = val
                 if abs(vb - val) <= same:  # point sample, or a slab of constant value: the 1-D table
                     xl = val * (L - 1)
                     il = min(max(int(xl), 0), L - 2)
@@ -238,9 +249,9 @@ def _march_kernel(
                             if k == k_gknown:
                                 gx, gy, gz = gkx, gky, gkz
                             else:
-                                gx = _trilinear(grad[0], ux, uy, uz)
-                                gy = _trilinear(grad[1], ux, uy, uz)
-                                gz = _trilinear(grad[2], ux, uy, uz)
+                                gx = _trilinear(grad[0], fx, fy, fz)
+                                gy = _trilinear(grad[1], fx, fy, fz)
+                                gz = _trilinear(grad[2], fx, fy, fz)
                             gkx = _trilinear(grad[0], vx, vy, vz)
                             gky = _trilinear(grad[1], vx, vy, vz)
                             gkz = _trilinear(grad[2], vx, vy, vz)
@@ -277,11 +288,12 @@ def _march_kernel(
                     cb += w * sb
                     acc += w
                     # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
-                    # itself by linear interpolation of the accumulated opacity, and stands at its midpoint
+                    # itself by linear interpolation of the accumulated opacity, and otherwise stands at its
+                    # midpoint (its sample)
                     if want:  # the requested heuristics: a few comparisons per sample
-                        zm = (t + 0.5 * step) * zpt if use_preint else z
+                        zm = z  # a slab's midpoint is its sample
                         if want & 1 and z_first == math.inf and a > fh_alpha:
-                            z_first = (t + step * (fh_alpha / a)) * zpt if use_preint else z
+                            z_first = (t + step * (fh_alpha / a - 0.5)) * zpt if use_preint else z
                         if want & 2 and z_thr == math.inf and acc >= thr:
                             z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint)
                         if want & 4:

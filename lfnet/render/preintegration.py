@@ -7,10 +7,11 @@ along that segment exactly; the result depends only on the front value ``s_f``, 
 segment length, and is looked up in a 2-D table.
 
 Convention (``docs/conventions.md``):
-    Segment ``k`` of a ray runs from its sample ``t_k`` to ``t_k + Δs`` (the slab the plain marcher charges
-    to sample ``k``). The TF's alpha is the opacity of a slab one *unit* thick, so its extinction per unit
-    length is ``τ(s) = −ln(1 − α_tf(s))`` (capped at :data:`TAU_CAP` where ``α_tf = 1``) and its colour
-    ``c(s)`` is not premultiplied. With ``s(u) = s_f + u·(s_b − s_f)``, ``u ∈ [0, 1]``, and ``ℓ = Δs / unit``:
+    Segment (slab) ``k`` of a ray runs from ``t_k − Δs/2`` to ``t_k + Δs/2`` around its sample ``t_k`` (the
+    slab the plain marcher charges to sample ``k``), so consecutive slabs share their end values. The TF's
+    alpha is the opacity of a slab one *unit* thick, so its extinction per unit length is
+    ``τ(s) = −ln(1 − α_tf(s))`` (capped at :data:`TAU_CAP` where ``α_tf = 1``) and its colour ``c(s)`` is
+    not premultiplied. With ``s(u) = s_f + u·(s_b − s_f)``, ``u ∈ [0, 1]``, and ``ℓ = Δs / unit``:
 
         α = 1 − exp(−ℓ ∫₀¹ τ(s(u)) du)
         C = ℓ ∫₀¹ c(s(u)) τ(s(u)) exp(−ℓ ∫₀ᵘ τ(s(u')) du') du        (premultiplied colour)
@@ -19,6 +20,16 @@ Convention (``docs/conventions.md``):
     ``C = c·α``; both marchers use the plain 1-D table when the end values differ by at most
     :data:`SAME_VALUE` (interpolating a constant volume can change its value in the last bit), so a constant
     volume renders identically with and without pre-integration.
+
+    Shading uses the mean of the gradients at a slab's two ends (≈ the gradient at its sample) on the slab's
+    mean colour ``C / α``. Depth heuristics: a crossing of an opacity level inside a slab is located by
+    linear interpolation of the accumulated opacity between the slab's ends; ``peak``, ``gradient`` and
+    ``expected`` put a slab at its sample.
+
+What it does not fix: the scalar between two samples of trilinearly interpolated data is not linear (it
+bends at every voxel face). For a smooth TF, point sampling is the midpoint rule and the linear segment is
+the trapezoid rule *in the scalar*, whose error on curved data is about twice as large; pre-integration pays
+off where the TF, not the data, varies faster than the step (``docs/benchmarks.md``).
 
 Table build (vectorised, float64): the intensity axis is cut into the ``N − 1`` table cells, each cell into
 ``q`` sub-cells on which ``τ`` and ``c`` are taken at the sub-cell midpoint. All segments of one table diagonal
@@ -45,7 +56,7 @@ __all__ = ["SAME_VALUE", "TAU_CAP", "preintegration_table", "square_has_opacity"
 TAU_CAP = 2000.0
 #: End values closer than this make a constant slab (looked up in the 1-D table at its front value).
 SAME_VALUE = 1e-6
-_FINE = 2048  # sub-cells across [0, 1]: q = ceil(_FINE / (N − 1)) per table cell
+_FINE = 4096  # sub-cells across [0, 1]: q = ceil(_FINE / (N − 1)) per table cell
 _CHUNK = 128  # diagonals composited at once (bounds the working set)
 
 

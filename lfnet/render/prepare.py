@@ -7,16 +7,16 @@ Sampling convention (identical in every backend, so their images agree):
     every integer ``k`` with ``t_entry ≤ t_k ≤ t_exit``; ``j = 0`` unless ``jitter`` is on, then ``j ∈ [0, 1)``
     is the ray's offset (:func:`jitter_offsets`). Samples sit on this fixed lattice — not relative to the
     entry point — so tightening the entry (clipping, empty-space skipping) never moves a sample.
-    Sample ``k`` stands for the slab ``[t_k, t_k + Δs]``: plain sampling charges it the TF at ``t_k``
-    (opacity corrected for ``Δs``); pre-integration integrates the TF along it, with the scalar linear from
-    the value at ``t_k`` to the value at ``t_k + Δs`` (read even beyond the exit, where positions clamp to
-    the box). Either way a ray takes the same samples and the same number of slabs.
+    Sample ``k`` stands for the slab ``[t_k − Δs/2, t_k + Δs/2]``: plain sampling charges it the TF at
+    ``t_k`` (opacity corrected for ``Δs``, i.e. the midpoint rule); pre-integration integrates the TF along it,
+    with the scalar linear between the values at its two ends (read up to ``Δs/2`` outside the box at the
+    entry and the exit, where positions clamp to the box). Either way a ray takes the same slabs.
 
-Empty-space skipping: a brick is empty when no slab whose *front* sample lies in it can have opacity. For
-plain sampling that is the TF over the intensities its samples can interpolate; with pre-integration the
-slab's back end reaches up to ``Δs`` further, so the brick's intensity range is taken over its footprint
-grown by ``ceil(Δs)`` voxels along each axis, and the brick is visible when the segment table has a
-non-zero entry for any pair of values in that range (:func:`~lfnet.render.preintegration.square_has_opacity`).
+Empty-space skipping: a brick is empty when no slab whose *sample* (midpoint) lies in it can have opacity.
+For plain sampling that is the TF over the intensities its samples can interpolate; with pre-integration a
+slab's ends reach up to ``Δs/2`` further, so the brick's intensity range is taken over its footprint grown
+by ``ceil(Δs/2)`` voxels along each axis, and the brick is visible when the segment table has a non-zero
+entry for any pair of values in that range (:func:`~lfnet.render.preintegration.square_has_opacity`).
 """
 
 from __future__ import annotations
@@ -90,8 +90,8 @@ def brick_ranges(data: torch.Tensor, brick: int, reach: tuple[int, int, int] = (
 
     Brick ``b`` along an axis holds voxel coordinates ``[b·brick, (b+1)·brick)``; a trilinear sample there
     reads voxels ``b·brick … (b+1)·brick`` inclusive, so neighbouring bricks share one voxel plane. ``reach``
-    grows that footprint by whole voxels on both sides (pre-integrated slabs end up to ``Δs`` beyond their
-    front sample); the volume is edge-replicated outside, as positions are clamped to the box.
+    grows that footprint by whole voxels on both sides (a pre-integrated slab ends up to ``Δs/2`` from its
+    sample); the volume is edge-replicated outside, as positions are clamped to the box.
 
     Args:
         data: ``[D, H, W]``.
@@ -223,8 +223,8 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     reach = (0, 0, 0)
     if settings.preintegrated:
         preint = preintegration_table(tf, step / unit, settings.preintegration_size)
-        # a slab's back end lies within Δs of its front: whole voxels along (z, y, x)
-        reach = tuple(int(math.ceil(step * vpw - 1e-9)) for vpw in voxel_per_world[::-1])
+        # a slab's ends lie within Δs/2 of its sample: whole voxels along (z, y, x)
+        reach = tuple(int(math.ceil(0.5 * step * vpw - 1e-9)) for vpw in voxel_per_world[::-1])
     lo, hi = _cached(
         volume,
         ("bricks", settings.brick_size, reach),

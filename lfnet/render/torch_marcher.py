@@ -97,8 +97,9 @@ class RaySamples:
     Attributes:
         t: ``[m, S]`` distance of each sample from the ray's origin, ``(k + j)·Δs``.
         valid: ``[m, S]`` bool, the sample lies on the ray's lattice range (``k ≤ k_last``).
-        points: ``[m, P, 3]`` world positions ``(x, y, z)`` of the samples; with pre-integration
-            ``P = S + 1`` and ``points[:, s + 1]`` is the back end of sample ``s``'s slab, otherwise ``P = S``.
+        points: ``[m, P, 3]`` world positions ``(x, y, z)``: of the samples (``P = S``), or with
+            pre-integration of the ends of their slabs ``[t − Δs/2, t + Δs/2]`` (``P = S + 1``: sample ``s``'s
+            slab runs from ``points[:, s]`` to ``points[:, s + 1]``).
         directions: ``[m, 3]`` the rays' unit directions (for shading).
         z_per_t: ``[m]`` eye depth per unit distance (``z = t·z_per_t``).
         step: ``Δs`` in world units.
@@ -174,10 +175,12 @@ def sample_block(rays: LiveRays, n: int, step: float, slabs: bool) -> RaySamples
     """The next ``n`` lattice samples of every live ray (and, for ``slabs``, the back end of the last slab)."""
     offs = torch.arange(n + 1 if slabs else n, device=rays.k_cur.device, dtype=rays.k_cur.dtype)
     ks = rays.k_cur[:, None] + offs  # [m, P]
-    t_all = (ks + rays.offset[:, None]) * step
-    points = rays.origins[:, None, :] + t_all[..., None] * rays.directions[:, None, :]
+    t = (ks[:, :n] + rays.offset[:, None]) * step
+    # slab ends at (k + j − ½)·Δs (the numba kernel rounds them the same way)
+    t_pts = (ks + rays.offset[:, None] - 0.5) * step if slabs else t
+    points = rays.origins[:, None, :] + t_pts[..., None] * rays.directions[:, None, :]
     return RaySamples(
-        t=t_all[:, :n],
+        t=t,
         valid=ks[:, :n] <= rays.k_last[:, None],
         points=points,
         directions=rays.directions,
@@ -276,10 +279,10 @@ def composite_block(acc: torch.Tensor, alpha: torch.Tensor, colour: torch.Tensor
 class HeuristicTracker:
     """The depth heuristics of ``m`` rays, updated block by block (definitions: :data:`HEURISTICS`).
 
-    Point samples report their own depth. A slab ``[t, t + Δs]`` locates an opacity crossing (``first_hit``
-    on its own opacity, ``threshold`` and ``two_layer`` on the accumulated one) inside itself by linear
-    interpolation of the accumulated opacity, and stands at its midpoint for ``peak``, ``gradient`` and
-    ``expected``.
+    Point samples report their own depth. A slab ``[t − Δs/2, t + Δs/2]`` locates an opacity crossing
+    (``first_hit`` on its own opacity, ``threshold`` and ``two_layer`` on the accumulated one) inside itself
+    by linear interpolation of the accumulated opacity, and stands at its midpoint ``t`` (its sample) for
+    ``peak``, ``gradient`` and ``expected``.
     """
 
     _SLOTS = ("first_hit", "threshold", "low", "high", "peak", "gradient")
@@ -299,12 +302,11 @@ class HeuristicTracker:
         a = torch.where(comp.keep, alpha, torch.zeros_like(alpha))
         w = comp.weight
         crossed = comp.keep & (a > 0)
-        if samples.slabs:
-            step = samples.step
-            z_mid = (samples.t + 0.5 * step) * zpt
-            z_first = (samples.t + step * (self.fh_alpha / a.clamp_min(torch.finfo(a.dtype).tiny)).clamp(max=1.0)) * zpt
+        if samples.slabs:  # a slab's midpoint is its sample; its front is half a step before
+            frac = (self.fh_alpha / a.clamp_min(torch.finfo(a.dtype).tiny)).clamp(max=1.0)
+            z_first = (samples.t + (frac - 0.5) * samples.step) * zpt
         else:
-            z_mid = z_first = z
+            z_first = z
         for slot, cond, level in (
             (0, a > self.fh_alpha, None),
             (1, comp.acc_after >= self.levels[0], self.levels[0]),
@@ -319,20 +321,20 @@ class HeuristicTracker:
                 zc = z_first
             elif samples.slabs:
                 frac = ((level - comp.acc_before) / w.clamp_min(torch.finfo(w.dtype).tiny)).clamp(0.0, 1.0)
-                zc = (samples.t + frac * samples.step) * zpt
+                zc = (samples.t + (frac - 0.5) * samples.step) * zpt
             else:
                 zc = z
             self.depth[slot] = torch.where(upd, zc.gather(1, first[:, None])[:, 0], self.depth[slot])
         bmax, barg = a.max(dim=1)
         upd = bmax > self.a_peak
-        self.depth[4] = torch.where(upd, z_mid.gather(1, barg[:, None])[:, 0], self.depth[4])
+        self.depth[4] = torch.where(upd, z.gather(1, barg[:, None])[:, 0], self.depth[4])
         self.a_peak = torch.where(upd, bmax, self.a_peak)
         wmax_b, warg = w.max(dim=1)
         upd = wmax_b > self.w_max
-        self.depth[5] = torch.where(upd, z_mid.gather(1, warg[:, None])[:, 0], self.depth[5])
+        self.depth[5] = torch.where(upd, z.gather(1, warg[:, None])[:, 0], self.depth[5])
         self.w_max = torch.where(upd, wmax_b, self.w_max)
         self.sw = self.sw + w.sum(1)
-        self.swz = self.swz + (w * z_mid).sum(1)
+        self.swz = self.swz + (w * z).sum(1)
 
     def result(self, rows: torch.Tensor) -> torch.Tensor:
         """``[6, len(rows)]`` eye depths in :data:`HEURISTICS` order for the rays ``rows`` (+inf: unmet)."""

@@ -1,0 +1,286 @@
+"""Pre-integration vs plain sampling vs jitter: quality against a fine reference, and time, per scene and step.
+
+One run, medians. For every scene, one 256² view (the reference view of ``conf/camera/default.yaml``: 1.9 from
+the centre, 30° vertical FOV), shading off, black background, the numba CPU marcher with its defaults
+(early termination at 0.99, empty-space skipping on 8³ bricks):
+
+* the reference: plain sampling at ⅛ voxel without early termination (the issue's reference), and a
+  "converged" one at 1/32 voxel (to show how far the ⅛-voxel reference itself is from the integral);
+* at ½, 1 and 2 voxels: ``plain``, ``preint`` (pre-integrated), ``jitter`` (plain with jittered lattices)
+  and ``preint_jitter``: PSNR and SSIM (``lfnet.metrics``) against both references, ms per view (median of
+  ``--repeats`` calls after a warm-up; the pre-integration table is built in the warm-up and cached), and
+  samples evaluated per ray;
+* VTK's ``vtkFixedPointVolumeRayCastMapper`` at the same steps (when vtk is installed), in a separate process
+  run *before* lfnet's kernels start (their idle OpenMP threads would steal VTK's cores).
+
+Scenes: an opaque textured sphere with a step boundary (64³, TF red at 0.35 → blue at 0.8, opaque from 0.35
+on: the issue's scene), the head phantom with ``head_skin`` and ``head_bone``, the heart phantom with every
+``heart_*`` preset, and the MNI152 T1 template shipped with nimare (``head_skin``) when it is installed.
+
+Usage: ``python scripts/bench_preintegration.py --out bench_preintegration.json [--shape 128] [--size 256]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
+from lfnet.bench import median_ms
+from lfnet.camera import LightFieldCamera
+from lfnet.metrics import psnr, ssim
+from lfnet.render import render
+from lfnet.render.preintegration import preintegration_table
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume, load_volume
+
+STEPS = (0.5, 1.0, 2.0)  # voxels
+METHODS = {
+    "plain": {},
+    "preint": {"preintegrated": True},
+    "jitter": {"jitter": True},
+    "preint_jitter": {"preintegrated": True, "jitter": True},
+}
+MNI_T1 = "nimare/resources/templates/tpl-MNI152NLin6Asym_res-02_T1w.nii.gz"
+
+
+# ---------------------------------------------------------------------------------------------- scenes
+def sphere_volume(n: int = 64) -> Volume:
+    """A sphere of radius 0.38 (world) whose inside is a smooth texture in [0.35, 0.8] and outside 0: the
+    value steps from 0 to the texture across one voxel."""
+    z, y, x = np.meshgrid(*[np.linspace(-0.5, 0.5, n)] * 3, indexing="ij")
+    r = np.sqrt(x**2 + y**2 + z**2)
+    tex = 0.575 + 0.225 * np.sin(14 * x) * np.sin(14 * y + 1) * np.sin(14 * z + 2)
+    return Volume(np.where(r < 0.38, tex, 0.0).astype(np.float32), name="sphere")
+
+
+def sphere_tf() -> TransferFunction:
+    """Transparent below 0.35, opaque (α = 1 per voxel) above; colour red at 0.35 → blue at 0.8."""
+    return TransferFunction.from_points(
+        [0.0, 0.35, 0.35, 0.8, 1.0],
+        [(1, 0, 0, 0), (1, 0, 0, 0), (1, 0, 0, 1), (0, 0, 1, 1), (0, 0, 1, 1)],
+        name="sphere_red_blue",
+    )
+
+
+def mni_path() -> Path | None:
+    for p in map(Path, sys.path):
+        if (p / MNI_T1).exists():
+            return p / MNI_T1
+    return None
+
+
+def scenes(shape: int) -> list[tuple[str, callable, callable]]:
+    """``(name, volume factory, tf factory)``; factories so the VTK worker can rebuild them."""
+    from data_gen.phantoms import head, heart
+
+    out = [("sphere 64³", sphere_volume, sphere_tf)]
+    for preset in ("head_skin", "head_bone"):
+        out.append((f"head {shape}³ {preset}", lambda: head(seed=0, shape=(shape,) * 3),
+                    lambda p=preset: TransferFunction.preset(p)))  # fmt: skip
+    for preset in [p for p in TransferFunction.presets() if p.startswith("heart")]:
+        hs = (int(round(shape * 0.75)), shape, shape)
+        out.append((f"heart {hs[0]}×{shape}² {preset}", lambda hs=hs: heart(seed=0, shape=hs),
+                    lambda p=preset: TransferFunction.preset(p)))  # fmt: skip
+    path = mni_path()
+    if path is not None:
+        out.append(
+            ("MNI152 T1 2 mm head_skin", lambda: load_volume(path), lambda: TransferFunction.preset("head_skin"))
+        )
+    return out
+
+
+def camera(size: int) -> LightFieldCamera:
+    return LightFieldCamera.looking_at_volume(distance=1.9, rows=1, cols=1, width=size, height=size, fov_deg=30.0)
+
+
+# ---------------------------------------------------------------------------------------------- VTK
+def _vtk_worker(shape: int, size: int, repeats: int, queue) -> None:
+    """In a fresh process: VTK's view of every scene at every step (images as uint16, median ms)."""
+    try:
+        from lfnet.peer.vtk_renderer import render_vtk
+    except ImportError as exc:
+        queue.put({"error": str(exc)})
+        return
+    out = {}
+    cam = camera(size)
+    vols: dict = {}
+    for name, make_vol, make_tf in scenes(shape):
+        vol = vols[name.split()[0]] = vols.get(name.split()[0]) or make_vol()
+        tf = make_tf()
+        for sv in STEPS:
+            try:
+                ms = []
+                for _ in range(max(1, repeats)):
+                    r = render_vtk(vol, tf, cam, views="reference", step=sv * vol.unit_distance)
+                    ms.append(r.ms_per_view)
+                rgb = (r.rgb.clamp(0, 1) * 65535).round().to(torch.int32).numpy().astype(np.uint16)
+                out[(name, sv)] = {"ms": statistics.median(ms), "rgb16": rgb, "version": r.vtk_version,
+                                   "threads": r.threads}  # fmt: skip
+            except Exception as exc:  # reported per scene, not raised
+                out[(name, sv)] = {"error": f"{type(exc).__name__}: {exc}"}
+    queue.put(out)
+
+
+def run_vtk(shape: int, size: int, repeats: int, timeout_s: float = 900) -> dict:
+    ctx = mp.get_context("spawn")
+    queue = ctx.Queue()
+    proc = ctx.Process(target=_vtk_worker, args=(shape, size, repeats, queue))
+    proc.start()
+    try:
+        out = queue.get(timeout=timeout_s)
+    except Exception as exc:
+        out = {"error": f"VTK worker gave no result ({type(exc).__name__})"}
+    proc.join(timeout=30)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------- lfnet
+def quality(img: torch.Tensor, ref: torch.Tensor) -> tuple[float, float]:
+    return float(psnr(img, ref)), float(ssim(img, ref))
+
+
+def bench_scene(name, vol, tf, cam, repeats: int, vtk: dict) -> dict:
+    u = vol.unit_distance
+    t0 = time.perf_counter()
+    ref = render(vol, tf, cam, views="reference", step=u / 8, early_termination=None)
+    t_ref = 1e3 * (time.perf_counter() - t0)
+    conv = render(vol, tf, cam, views="reference", step=u / 32, early_termination=None)
+    row = {
+        "shape": list(vol.shape),
+        "tf": tf.name,
+        "reference_ms": t_ref,
+        "coverage": float((ref.alpha > 0.5).float().mean()),
+        "reference_vs_converged": quality(ref.rgb, conv.rgb),
+        "steps": {},
+    }
+    for sv in STEPS:
+        step = sv * u
+        entry = {}
+        for method, kw in METHODS.items():
+            if kw.get("preintegrated"):
+                tb = time.perf_counter()
+                preintegration_table.__wrapped__(tf, step / u, 256)
+                table_ms = 1e3 * (time.perf_counter() - tb)
+            res = render(vol, tf, cam, views="reference", step=step, **kw)
+            ms = median_ms(lambda kw=kw, step=step: render(vol, tf, cam, views="reference", step=step, **kw), repeats)
+            p, s = quality(res.rgb, ref.rgb)
+            pc, sc = quality(res.rgb, conv.rgb)
+            entry[method] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc, "ms": ms,
+                             "samples_per_ray": res.samples}  # fmt: skip
+            if kw.get("preintegrated"):
+                entry[method]["table_build_ms"] = table_ms
+        v = vtk.get((name, sv))
+        if v and "rgb16" in v:
+            img = torch.from_numpy(v["rgb16"].astype(np.float32) / 65535.0)
+            p, s = quality(img, ref.rgb)
+            pc, sc = quality(img, conv.rgb)
+            entry["vtk"] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc, "ms": v["ms"]}
+        elif v:
+            entry["vtk"] = {"error": v.get("error")}
+        row["steps"][str(sv)] = entry
+        print(f"  {name} {sv} voxel: " + ", ".join(f"{m} {e['psnr']:.1f} dB {e['ms']:.0f} ms"
+                                                   for m, e in entry.items() if "psnr" in e), flush=True)  # fmt: skip
+    return row
+
+
+def targets(rows: dict) -> dict:
+    """The issue's targets, evaluated on this run."""
+    out = {}
+    sph = rows.get("sphere 64³")
+    if sph:
+        out["sphere_preint_half_voxel_psnr"] = sph["steps"]["0.5"]["preint"]["psnr"]
+        out["sphere_preint_half_voxel_ge_35dB"] = out["sphere_preint_half_voxel_psnr"] >= 35.0
+        out["sphere_preint_2_voxels_psnr"] = sph["steps"]["2.0"]["preint"]["psnr"]
+        out["sphere_preint_2_voxels_ge_30dB"] = out["sphere_preint_2_voxels_psnr"] >= 30.0
+    out["preint_2_voxels_ge_plain_half_voxel"] = {
+        n: r["steps"]["2.0"]["preint"]["psnr"] >= r["steps"]["0.5"]["plain"]["psnr"] for n, r in rows.items()
+    }
+    ratios = {}
+    for n, r in rows.items():
+        for sv, e in r["steps"].items():
+            pl, pr = e["plain"], e["preint"]
+            if pl["samples_per_ray"] and pr["samples_per_ray"]:
+                ratios[f"{n} @ {sv}"] = (pr["ms"] / pr["samples_per_ray"]) / (pl["ms"] / pl["samples_per_ray"])
+    out["per_sample_cost_ratio"] = ratios
+    out["per_sample_cost_median"] = statistics.median(ratios.values()) if ratios else None
+    # equal quality: for each VTK point, the fastest lfnet configuration at least as close to the reference
+    vs_vtk = {}
+    for n, r in rows.items():
+        cands = [(e[m]["ms"], m, sv, e[m]["psnr"]) for sv, e in r["steps"].items() for m in METHODS]
+        for sv, e in r["steps"].items():
+            v = e.get("vtk")
+            if not v or "psnr" not in v:
+                continue
+            ok = sorted(c for c in cands if c[3] >= v["psnr"])
+            if ok:
+                ms, m, s2, p = ok[0]
+                vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v["ms"], "vtk_psnr": v["psnr"], "lfnet": f"{m} @ {s2}",
+                                         "lfnet_ms": ms, "lfnet_psnr": p, "ratio": ms / v["ms"]}  # fmt: skip
+            else:
+                vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v["ms"], "vtk_psnr": v["psnr"], "lfnet": None}
+    out["equal_quality_vs_vtk"] = vs_vtk
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--out", required=True, help="JSON file to write")
+    ap.add_argument("--shape", type=int, default=128, help="phantom edge in voxels (heart: 0.75× in depth)")
+    ap.add_argument("--size", type=int, default=256, help="view width and height in pixels")
+    ap.add_argument("--repeats", type=int, default=5, help="timed calls per configuration (median)")
+    ap.add_argument("--no-vtk", action="store_true", help="skip VTK")
+    args = ap.parse_args(argv)
+    t_start = time.perf_counter()
+    vtk: dict = {}
+    vtk_info: dict = {"available": False}
+    if not args.no_vtk:
+        print("VTK (separate process) ...", flush=True)
+        vtk = run_vtk(args.shape, args.size, args.repeats)
+        if "error" in vtk:
+            vtk_info = {"available": False, "error": vtk.pop("error")}
+        else:
+            some = next((v for v in vtk.values() if "version" in v), {})
+            vtk_info = {"available": bool(some), "version": some.get("version"), "threads": some.get("threads")}
+    cam = camera(args.size)
+    rows = {}
+    vols: dict = {}
+    for name, make_vol, make_tf in scenes(args.shape):
+        vol = vols[name.split()[0]] = vols.get(name.split()[0]) or make_vol()
+        rows[name] = bench_scene(name, vol, make_tf(), cam, args.repeats, vtk)
+    result = {
+        "command": "python scripts/bench_preintegration.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor(),
+            "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "load_average": os.getloadavg(),
+        },
+        "size": args.size,
+        "repeats": args.repeats,
+        "steps_voxels": list(STEPS),
+        "vtk": vtk_info,
+        "real_volume": str(mni_path()) if mni_path() else "absent (nimare not installed)",
+        "scenes": rows,
+        "targets": targets(rows),
+        "wall_s": time.perf_counter() - t_start,
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+    print(f"wrote {args.out} ({result['wall_s']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
