@@ -3,8 +3,8 @@
 It shares nothing with lfnet.render but the camera's rays: its own box intersection (the whole volume
 box, no empty-space skipping), its own trilinear interpolation, the *exact* piecewise-linear TF and the
 opacity correction formula evaluated per sample. With ``preintegrated=True`` each sample's slab
-``[t − Δs/2, t + Δs/2]`` is integrated by direct quadrature of the emission–absorption model along the
-straight line between its two end values (no table).
+``[t − Δs/2, t + Δs/2]`` (ends kept inside the box and the camera's range) is integrated by direct quadrature
+of the emission–absorption model along the straight line between its two end values (no table).
 """
 
 from __future__ import annotations
@@ -80,8 +80,9 @@ def reference_render(volume, tf, camera, view: int, step: float, termination: fl
         for k in range(math.ceil(t0 / step - j), math.floor(t1 / step - j) + 1):
             t = (k + j) * step
             if preintegrated:
-                front = trilinear(vol, (o + (t - step / 2) * d - box_min) * vpw)
-                back = trilinear(vol, (o + (t + step / 2) * d - box_min) * vpw)
+                # the slab's ends, kept inside the box and the camera's range
+                front = trilinear(vol, (o + max(t - step / 2, t0) * d - box_min) * vpw)
+                back = trilinear(vol, (o + min(t + step / 2, t1) * d - box_min) * vpw)
                 c, a = slab_integral(tf, front, back, step / unit)
                 c = c / a if a > 0 else c
             else:
@@ -96,6 +97,7 @@ def reference_render(volume, tf, camera, view: int, step: float, termination: fl
                     if acc >= level and (z_low if level == thresholds[0] else z_high) == math.inf:
                         # a point sample reports its own depth; a slab interpolates the crossing inside itself
                         tz = t + ((level - acc_before) / w - 0.5) * step if preintegrated else t
+                        tz = min(max(tz, t0), t1)
                         if level == thresholds[0]:
                             z_low = tz * zpt_all[r]
                         else:

@@ -86,6 +86,15 @@ def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_mi
 
 
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D):
+    """Voxel coordinates ``(x, y, z)`` of the ray point at ``t``, clamped to the grid."""
+    x = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+    y = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+    z = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+    return x, y, z
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
 def _bilerp(table, i0, j0, fi, fj, ch):
     """Channel ``ch`` of ``table [N, N, C]`` between nodes ``(i0, j0)`` and ``(i0 + 1, j0 + 1)``."""
     lo = table[i0, j0, ch] * (1.0 - fj) + table[i0, j0 + 1, ch] * fj
@@ -94,14 +103,14 @@ def _bilerp(table, i0, j0, fi, fj, ch):
 
 
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _crossing(z, t, step, zpt, level, acc_before, w, use_preint):
+def _crossing(z, t, step, zpt, level, acc_before, w, use_preint, t_lo, t_hi):
     """Eye depth where the accumulated opacity reaches ``level``: the sample's own depth ``z`` for point
     samples; inside a slab ``[t − Δs/2, t + Δs/2]``, linearly interpolated between its front and back
-    opacities."""
+    opacities (and kept inside the ray's range ``[t_lo, t_hi]``)."""
     if not use_preint:
         return z
     frac = min(max((level - acc_before) / w, 0.0), 1.0)
-    return (t + (frac - 0.5) * step) * zpt
+    return min(max(t + (frac - 0.5) * step, t_lo), t_hi) * zpt
 
 
 @numba.njit(
@@ -148,6 +157,12 @@ def _march_kernel(
         ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
         t0 = z_start / zpt
         t1 = z_far / zpt
+        if use_preint:  # slab ends are read inside the box and the near (clip) / far range only
+            t0, t1 = _slab(ox, dx, box_min[0], box_min[0] + (W - 1) / vpw[0], t0, t1)
+            t0, t1 = _slab(oy, dy, box_min[1], box_min[1] + (H - 1) / vpw[1], t0, t1)
+            t0, t1 = _slab(oz, dz, box_min[2], box_min[2] + (D - 1) / vpw[2], t0, t1)
+        t_lo = t0
+        t_hi = t1
         t0, t1 = _slab(ox, dx, vis_min[0], vis_max[0], t0, t1)
         t0, t1 = _slab(oy, dy, vis_min[1], vis_max[1], t0, t1)
         t0, t1 = _slab(oz, dz, vis_min[2], vis_max[2], t0, t1)
@@ -199,23 +214,22 @@ def _march_kernel(
                 sr = 0.0
                 sg = 0.0
                 sb = 0.0
-                fx = ux
-                fy = uy
-                fz = uz
                 vx = ux
                 vy = uy
                 vz = uz
                 if use_preint:  # the slab [t − Δs/2, t + Δs/2]; its front is the previous slab's back
-                    tfront = (k + jr - 0.5) * step  # (same rounding as the torch backend's slab ends)
-                    tback = (k + 1 + jr - 0.5) * step
-                    fx = min(max((ox + tfront * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-                    fy = min(max((oy + tfront * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-                    fz = min(max((oz + tfront * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
-                    val = v_known if k == k_known else _trilinear(vol, fx, fy, fz)
-                    vx = min(max((ox + tback * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-                    vy = min(max((oy + tback * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-                    vz = min(max((oz + tback * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+                    # slab ends at (k + j − ½)·Δs, rounded as the torch backend rounds them
+                    vx, vy, vz = _voxel(
+                        ox, oy, oz, dx, dy, dz, min((k + 1 + jr - 0.5) * step, t_hi), box_min, vpw, W, H, D
+                    )
                     vb = _trilinear(vol, vx, vy, vz)
+                    if k == k_known:
+                        val = v_known
+                    else:
+                        fx, fy, fz = _voxel(
+                            ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
+                        )
+                        val = _trilinear(vol, fx, fy, fz)
                     k_known = k + 1
                     v_known = vb
                 else:
@@ -249,6 +263,9 @@ def _march_kernel(
                             if k == k_gknown:
                                 gx, gy, gz = gkx, gky, gkz
                             else:
+                                fx, fy, fz = _voxel(
+                                    ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
+                                )
                                 gx = _trilinear(grad[0], fx, fy, fz)
                                 gy = _trilinear(grad[1], fx, fy, fz)
                                 gz = _trilinear(grad[2], fx, fy, fz)
@@ -293,14 +310,14 @@ def _march_kernel(
                     if want:  # the requested heuristics: a few comparisons per sample
                         zm = z  # a slab's midpoint is its sample
                         if want & 1 and z_first == math.inf and a > fh_alpha:
-                            z_first = (t + step * (fh_alpha / a - 0.5)) * zpt if use_preint else z
+                            z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt if use_preint else z
                         if want & 2 and z_thr == math.inf and acc >= thr:
-                            z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint)
+                            z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint, t_lo, t_hi)
                         if want & 4:
                             if z_low == math.inf and acc >= low:
-                                z_low = _crossing(z, t, step, zpt, low, acc_before, w, use_preint)
+                                z_low = _crossing(z, t, step, zpt, low, acc_before, w, use_preint, t_lo, t_hi)
                             if z_high == math.inf and acc >= high:
-                                z_high = _crossing(z, t, step, zpt, high, acc_before, w, use_preint)
+                                z_high = _crossing(z, t, step, zpt, high, acc_before, w, use_preint, t_lo, t_hi)
                         if want & 8 and a > a_peak:
                             a_peak = a
                             z_peak = zm

@@ -9,8 +9,9 @@ Sampling convention (identical in every backend, so their images agree):
     entry point — so tightening the entry (clipping, empty-space skipping) never moves a sample.
     Sample ``k`` stands for the slab ``[t_k − Δs/2, t_k + Δs/2]``: plain sampling charges it the TF at
     ``t_k`` (opacity corrected for ``Δs``, i.e. the midpoint rule); pre-integration integrates the TF along it,
-    with the scalar linear between the values at its two ends (read up to ``Δs/2`` outside the box at the
-    entry and the exit, where positions clamp to the box). Either way a ray takes the same slabs.
+    with the scalar linear between the values at its two ends. The ends are read inside the ray's range in
+    the box and between the near (or clip) and far planes, so nothing in front of a clipping plane leaks into
+    the first slab. Either way a ray takes the same slabs, each of opacity length ``Δs``.
 
 Empty-space skipping: a brick is empty when no slab whose *sample* (midpoint) lies in it can have opacity.
 For plain sampling that is the TF over the intensities its samples can interpolate; with pre-integration a

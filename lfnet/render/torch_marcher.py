@@ -75,6 +75,8 @@ class LiveRays:
         k_cur: ``[m]`` lattice index of the next sample to fetch.
         k_last: ``[m]`` lattice index of the ray's last sample.
         offset: ``[m]`` the ray's lattice offset ``j`` (fraction of a step; 0 without jitter).
+        t_lo, t_hi: ``[m]`` the ray's range inside the box and the near (clip) / far planes, where slab ends
+            are read (pre-integration).
     """
 
     idx: torch.Tensor
@@ -84,6 +86,8 @@ class LiveRays:
     k_cur: torch.Tensor
     k_last: torch.Tensor
     offset: torch.Tensor
+    t_lo: torch.Tensor
+    t_hi: torch.Tensor
 
     def select(self, keep: torch.Tensor) -> LiveRays:
         """The rays where ``keep [m]`` is true."""
@@ -103,6 +107,7 @@ class RaySamples:
         directions: ``[m, 3]`` the rays' unit directions (for shading).
         z_per_t: ``[m]`` eye depth per unit distance (``z = t·z_per_t``).
         step: ``Δs`` in world units.
+        t_lo, t_hi: ``[m]`` the range slab ends (and depths located inside slabs) are kept in.
     """
 
     t: torch.Tensor
@@ -111,6 +116,8 @@ class RaySamples:
     directions: torch.Tensor
     z_per_t: torch.Tensor
     step: float
+    t_lo: torch.Tensor
+    t_hi: torch.Tensor
 
     @property
     def slabs(self) -> bool:
@@ -177,7 +184,10 @@ def sample_block(rays: LiveRays, n: int, step: float, slabs: bool) -> RaySamples
     ks = rays.k_cur[:, None] + offs  # [m, P]
     t = (ks[:, :n] + rays.offset[:, None]) * step
     # slab ends at (k + j − ½)·Δs (the numba kernel rounds them the same way)
-    t_pts = (ks + rays.offset[:, None] - 0.5) * step if slabs else t
+    t_pts = t
+    if slabs:
+        t_pts = torch.minimum(torch.maximum((ks + rays.offset[:, None] - 0.5) * step, rays.t_lo[:, None]),
+                              rays.t_hi[:, None])  # fmt: skip
     points = rays.origins[:, None, :] + t_pts[..., None] * rays.directions[:, None, :]
     return RaySamples(
         t=t,
@@ -186,6 +196,8 @@ def sample_block(rays: LiveRays, n: int, step: float, slabs: bool) -> RaySamples
         directions=rays.directions,
         z_per_t=rays.z_per_t,
         step=step,
+        t_lo=rays.t_lo,
+        t_hi=rays.t_hi,
     )
 
 
@@ -304,7 +316,7 @@ class HeuristicTracker:
         crossed = comp.keep & (a > 0)
         if samples.slabs:  # a slab's midpoint is its sample; its front is half a step before
             frac = (self.fh_alpha / a.clamp_min(torch.finfo(a.dtype).tiny)).clamp(max=1.0)
-            z_first = (samples.t + (frac - 0.5) * samples.step) * zpt
+            z_first = self._inside(samples.t + (frac - 0.5) * samples.step, samples) * zpt
         else:
             z_first = z
         for slot, cond, level in (
@@ -321,7 +333,7 @@ class HeuristicTracker:
                 zc = z_first
             elif samples.slabs:
                 frac = ((level - comp.acc_before) / w.clamp_min(torch.finfo(w.dtype).tiny)).clamp(0.0, 1.0)
-                zc = (samples.t + (frac - 0.5) * samples.step) * zpt
+                zc = self._inside(samples.t + (frac - 0.5) * samples.step, samples) * zpt
             else:
                 zc = z
             self.depth[slot] = torch.where(upd, zc.gather(1, first[:, None])[:, 0], self.depth[slot])
@@ -335,6 +347,10 @@ class HeuristicTracker:
         self.w_max = torch.where(upd, wmax_b, self.w_max)
         self.sw = self.sw + w.sum(1)
         self.swz = self.swz + (w * z).sum(1)
+
+    @staticmethod
+    def _inside(t: torch.Tensor, samples: RaySamples) -> torch.Tensor:
+        return torch.minimum(torch.maximum(t, samples.t_lo[:, None]), samples.t_hi[:, None])
 
     def result(self, rows: torch.Tensor) -> torch.Tensor:
         """``[6, len(rows)]`` eye depths in :data:`HEURISTICS` order for the rays ``rows`` (+inf: unmet)."""
@@ -399,6 +415,12 @@ def march_torch(
     vis_lo = torch.as_tensor(inputs.visible_min, dtype=cdtype, device=device)
     vis_hi = torch.as_tensor(inputs.visible_max, dtype=cdtype, device=device)
     t0, t1 = rays.t_min.clone(), rays.t_max.clone()
+    if slabs:  # slab ends are read inside the box and the near (clip) / far range only
+        box_lo = torch.as_tensor(inputs.box_min, dtype=cdtype, device=device)
+        box_hi = torch.as_tensor(inputs.box_max, dtype=cdtype, device=device)
+        for ax in range(3):
+            t0, t1 = _slab(rays.origins[:, ax], rays.directions[:, ax], box_lo[ax], box_hi[ax], t0, t1)
+    t_lo, t_hi = t0, t1
     for ax in range(3):
         t0, t1 = _slab(rays.origins[:, ax], rays.directions[:, ax], vis_lo[ax], vis_hi[ax], t0, t1)
     k_start = torch.ceil(t0 / step - offset)
@@ -417,7 +439,7 @@ def march_torch(
     for c0 in range(0, live_all.numel(), chunk):
         idx = live_all[c0 : c0 + chunk]
         live = LiveRays(idx, rays.origins[idx], rays.directions[idx], rays.z_per_t[idx], k_start[idx], k_end[idx],
-                        offset[idx])  # fmt: skip
+                        offset[idx], t_lo[idx], t_hi[idx])  # fmt: skip
         m = idx.numel()
         acc = torch.zeros(m, dtype=cdtype, device=device)
         col = torch.zeros(m, 3, dtype=cdtype, device=device)
