@@ -8,14 +8,16 @@ the centre, 30° vertical FOV), shading off, black background, the numba CPU mar
   "converged" one at 1/32 voxel (to show how far the ⅛-voxel reference itself is from the integral);
 * at ½, 1 and 2 voxels: ``plain``, ``preint`` (pre-integrated), ``jitter`` (plain with jittered lattices)
   and ``preint_jitter``: PSNR and SSIM (``lfnet.metrics``) against both references, ms per view (median of
-  ``--repeats`` calls after a warm-up; the pre-integration table is built in the warm-up and cached), and
-  samples evaluated per ray;
+  ``--repeats`` rounds after a warm-up, one call of each method per round; the pre-integration table is built
+  in the warm-up and cached, its build time is recorded apart), and samples evaluated per ray;
 * VTK's ``vtkFixedPointVolumeRayCastMapper`` at the same steps (when vtk is installed), in a separate process
-  run *before* lfnet's kernels start (their idle OpenMP threads would steal VTK's cores).
+  asked scene by scene just before lfnet renders that scene, so both are timed in the same minute (the VM's
+  speed drifts); only one of the two works at a time.
 
 Scenes: an opaque textured sphere with a step boundary (64³, TF red at 0.35 → blue at 0.8, opaque from 0.35
-on: the issue's scene), the head phantom with ``head_skin`` and ``head_bone``, the heart phantom with every
-``heart_*`` preset, and the MNI152 T1 template shipped with nimare (``head_skin``) when it is installed.
+on: the issue's scene), the head phantom with ``head_skin``, ``head_bone`` and three random TFs
+(``TransferFunction.random(0…2)``, the kind data generation draws), the heart phantom with every ``heart_*``
+preset, and the MNI152 T1 template shipped with nimare (``head_skin``) when it is installed.
 
 Usage: ``python scripts/bench_preintegration.py --out bench_preintegration.json [--shape 128] [--size 256]``
 """
@@ -36,7 +38,6 @@ import numpy as np
 import torch
 
 import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
-from lfnet.bench import median_ms
 from lfnet.camera import LightFieldCamera
 from lfnet.metrics import psnr, ssim
 from lfnet.render import render
@@ -46,11 +47,12 @@ from lfnet.volume import Volume, load_volume
 
 STEPS = (0.5, 1.0, 2.0)  # voxels
 METHODS = {
-    "plain": {},
+    "plain": {"preintegrated": False},
     "preint": {"preintegrated": True},
-    "jitter": {"jitter": True},
+    "jitter": {"preintegrated": False, "jitter": True},
     "preint_jitter": {"preintegrated": True, "jitter": True},
 }
+PLAIN = {"preintegrated": False}
 MNI_T1 = "nimare/resources/templates/tpl-MNI152NLin6Asym_res-02_T1w.nii.gz"
 
 
@@ -88,6 +90,9 @@ def scenes(shape: int) -> list[tuple[str, callable, callable]]:
     for preset in ("head_skin", "head_bone"):
         out.append((f"head {shape}³ {preset}", lambda: head(seed=0, shape=(shape,) * 3),
                     lambda p=preset: TransferFunction.preset(p)))  # fmt: skip
+    for seed in range(3):  # the kind of TF data generation draws (tent-shaped peaks)
+        out.append((f"head {shape}³ random_{seed}", lambda: head(seed=0, shape=(shape,) * 3),
+                    lambda s=seed: TransferFunction.random(s)))  # fmt: skip
     for preset in [p for p in TransferFunction.presets() if p.startswith("heart")]:
         hs = (int(round(shape * 0.75)), shape, shape)
         out.append((f"heart {hs[0]}×{shape}² {preset}", lambda hs=hs: heart(seed=0, shape=hs),
@@ -105,19 +110,23 @@ def camera(size: int) -> LightFieldCamera:
 
 
 # ---------------------------------------------------------------------------------------------- VTK
-def _vtk_worker(shape: int, size: int, repeats: int, queue) -> None:
-    """In a fresh process: VTK's view of every scene at every step (images as uint16, median ms)."""
+def _vtk_worker(shape: int, size: int, repeats: int, requests, replies) -> None:
+    """In a fresh process: on request ``i``, VTK's view of scene ``i`` at every step (uint16 images, median ms
+    of ``repeats`` renders after VTK's own warm-up); ``None`` ends it."""
     try:
         from lfnet.peer.vtk_renderer import render_vtk
     except ImportError as exc:
-        queue.put({"error": str(exc)})
+        replies.put({"error": str(exc)})
         return
-    out = {}
+    replies.put({"ready": True})
     cam = camera(size)
+    todo = scenes(shape)
     vols: dict = {}
-    for name, make_vol, make_tf in scenes(shape):
+    while (i := requests.get()) is not None:
+        name, make_vol, make_tf = todo[i]
         vol = vols[name.split()[0]] = vols.get(name.split()[0]) or make_vol()
         tf = make_tf()
+        out = {}
         for sv in STEPS:
             try:
                 ms = []
@@ -125,24 +134,45 @@ def _vtk_worker(shape: int, size: int, repeats: int, queue) -> None:
                     r = render_vtk(vol, tf, cam, views="reference", step=sv * vol.unit_distance)
                     ms.append(r.ms_per_view)
                 rgb = (r.rgb.clamp(0, 1) * 65535).round().to(torch.int32).numpy().astype(np.uint16)
-                out[(name, sv)] = {"ms": statistics.median(ms), "rgb16": rgb, "version": r.vtk_version,
-                                   "threads": r.threads}  # fmt: skip
+                out[sv] = {"ms": statistics.median(ms), "rgb16": rgb, "version": r.vtk_version, "threads": r.threads}
             except Exception as exc:  # reported per scene, not raised
-                out[(name, sv)] = {"error": f"{type(exc).__name__}: {exc}"}
-    queue.put(out)
+                out[sv] = {"error": f"{type(exc).__name__}: {exc}"}
+        replies.put(out)
 
 
-def run_vtk(shape: int, size: int, repeats: int, timeout_s: float = 900) -> dict:
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_vtk_worker, args=(shape, size, repeats, queue))
-    proc.start()
-    try:
-        out = queue.get(timeout=timeout_s)
-    except Exception as exc:
-        out = {"error": f"VTK worker gave no result ({type(exc).__name__})"}
-    proc.join(timeout=30)
-    return out
+class VtkPeer:
+    """VTK in a separate (spawned) process, asked scene by scene so that its timings and lfnet's are taken
+    minutes apart at most; lfnet is idle (passive OpenMP waiting) while VTK renders, and vice versa."""
+
+    def __init__(self, shape: int, size: int, repeats: int, timeout_s: float = 600):
+        ctx = mp.get_context("spawn")
+        self.requests, self.replies = ctx.Queue(), ctx.Queue()
+        self.proc = ctx.Process(target=_vtk_worker, args=(shape, size, repeats, self.requests, self.replies))
+        self.proc.start()
+        self.timeout_s = timeout_s
+        first = self._get()
+        self.error = first.get("error")
+
+    def _get(self) -> dict:
+        try:
+            return self.replies.get(timeout=self.timeout_s)
+        except Exception as exc:
+            return {"error": f"VTK worker gave no result ({type(exc).__name__})"}
+
+    def scene(self, i: int) -> dict:
+        if self.error:
+            return {}
+        self.requests.put(i)
+        out = self._get()
+        if "error" in out:
+            self.error = out["error"]
+            return {}
+        return out
+
+    def close(self) -> None:
+        if self.proc.is_alive():
+            self.requests.put(None)
+        self.proc.join(timeout=30)
 
 
 # ---------------------------------------------------------------------------------------------- lfnet
@@ -153,9 +183,9 @@ def quality(img: torch.Tensor, ref: torch.Tensor) -> tuple[float, float]:
 def bench_scene(name, vol, tf, cam, repeats: int, vtk: dict) -> dict:
     u = vol.unit_distance
     t0 = time.perf_counter()
-    ref = render(vol, tf, cam, views="reference", step=u / 8, early_termination=None)
+    ref = render(vol, tf, cam, views="reference", step=u / 8, early_termination=None, **PLAIN)
     t_ref = 1e3 * (time.perf_counter() - t0)
-    conv = render(vol, tf, cam, views="reference", step=u / 32, early_termination=None)
+    conv = render(vol, tf, cam, views="reference", step=u / 32, early_termination=None, **PLAIN)
     row = {
         "shape": list(vol.shape),
         "tf": tf.name,
@@ -168,19 +198,25 @@ def bench_scene(name, vol, tf, cam, repeats: int, vtk: dict) -> dict:
         step = sv * u
         entry = {}
         for method, kw in METHODS.items():
+            res = render(vol, tf, cam, views="reference", step=step, **kw)  # warm-up (builds the table)
+            p, s = quality(res.rgb, ref.rgb)
+            pc, sc = quality(res.rgb, conv.rgb)
+            entry[method] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc,
+                             "samples_per_ray": res.samples}  # fmt: skip
             if kw.get("preintegrated"):
                 tb = time.perf_counter()
                 preintegration_table.__wrapped__(tf, step / u, 256)
-                table_ms = 1e3 * (time.perf_counter() - tb)
-            res = render(vol, tf, cam, views="reference", step=step, **kw)
-            ms = median_ms(lambda kw=kw, step=step: render(vol, tf, cam, views="reference", step=step, **kw), repeats)
-            p, s = quality(res.rgb, ref.rgb)
-            pc, sc = quality(res.rgb, conv.rgb)
-            entry[method] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc, "ms": ms,
-                             "samples_per_ray": res.samples}  # fmt: skip
-            if kw.get("preintegrated"):
-                entry[method]["table_build_ms"] = table_ms
-        v = vtk.get((name, sv))
+                entry[method]["table_build_ms"] = 1e3 * (time.perf_counter() - tb)
+        # timed interleaved (one call of each method per round), so that the machine's drift hits all alike
+        times: dict = {m: [] for m in METHODS}
+        for _ in range(max(1, repeats)):
+            for method, kw in METHODS.items():
+                t0 = time.perf_counter()
+                render(vol, tf, cam, views="reference", step=step, **kw)
+                times[method].append(1e3 * (time.perf_counter() - t0))
+        for method in METHODS:
+            entry[method]["ms"] = statistics.median(times[method])
+        v = vtk.get(sv)
         if v and "rgb16" in v:
             img = torch.from_numpy(v["rgb16"].astype(np.float32) / 65535.0)
             p, s = quality(img, ref.rgb)
@@ -242,24 +278,28 @@ def main(argv=None) -> int:
     ap.add_argument("--no-vtk", action="store_true", help="skip VTK")
     args = ap.parse_args(argv)
     t_start = time.perf_counter()
-    vtk: dict = {}
+    load_start = os.getloadavg()
     vtk_info: dict = {"available": False}
-    if not args.no_vtk:
-        print("VTK (separate process) ...", flush=True)
-        vtk = run_vtk(args.shape, args.size, args.repeats)
-        if "error" in vtk:
-            vtk_info = {"available": False, "error": vtk.pop("error")}
-        else:
-            some = next((v for v in vtk.values() if "version" in v), {})
-            vtk_info = {"available": bool(some), "version": some.get("version"), "threads": some.get("threads")}
+    peer = None if args.no_vtk else VtkPeer(args.shape, args.size, args.repeats)
     cam = camera(args.size)
     rows = {}
     vols: dict = {}
-    for name, make_vol, make_tf in scenes(args.shape):
-        vol = vols[name.split()[0]] = vols.get(name.split()[0]) or make_vol()
-        rows[name] = bench_scene(name, vol, make_tf(), cam, args.repeats, vtk)
+    try:
+        for i, (name, make_vol, make_tf) in enumerate(scenes(args.shape)):
+            vtk = peer.scene(i) if peer is not None else {}  # first VTK, then lfnet, scene by scene
+            some = next((v for v in vtk.values() if "version" in v), None)
+            if some:
+                vtk_info = {"available": True, "version": some["version"], "threads": some["threads"]}
+            vol = vols[name.split()[0]] = vols.get(name.split()[0]) or make_vol()
+            rows[name] = bench_scene(name, vol, make_tf(), cam, args.repeats, vtk)
+    finally:
+        if peer is not None:
+            peer.close()
+            if peer.error:
+                vtk_info["error"] = peer.error
     result = {
         "command": "python scripts/bench_preintegration.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "load_average_at_start": load_start,
         "machine": {
             "platform": platform.platform(),
             "processor": platform.processor(),

@@ -181,7 +181,7 @@ def test_linear_ramp_matches_the_analytic_integral(backend, n_slabs, eye_z):
     step = 1.0 / n_slabs
     res = render(vol, tf, cam, step=step, backend=backend, early_termination=None, preintegrated=True,
                  dtype="float64" if backend == "torch" else "float32")  # fmt: skip
-    plain = render(vol, tf, cam, step=step, backend=backend, early_termination=None)
+    plain = render(vol, tf, cam, step=step, backend=backend, early_termination=None, preintegrated=False)
 
     def s_of_t(t):
         z = np.sign(eye_z) * (abs(eye_z) - t)
@@ -295,7 +295,7 @@ def test_preintegrated_marcher_equals_slow_loop_reference(random_volume, peaked_
     "kw",
     [
         dict(preintegrated=True),
-        dict(jitter=True, jitter_seed=3),
+        dict(preintegrated=False, jitter=True, jitter_seed=3),
         dict(preintegrated=True, jitter=True, shading=Shading()),
         dict(preintegrated=True, shading=Shading(light=(0.3, 1.0, 0.5)), early_termination=0.9),
     ],
@@ -353,13 +353,15 @@ def test_empty_space_skipping_leaves_preintegrated_image_unchanged(backend, peak
 
 # ---------------------------------------------------------------------- jitter
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_jittered_homogeneous_slab_has_the_opacity_of_its_own_lattice(backend):
+@pytest.mark.parametrize("preintegrated", [False, True])
+def test_jittered_homogeneous_slab_has_the_opacity_of_its_own_lattice(backend, preintegrated):
     alpha_tf = 0.2
     vol = Volume(np.full((17, 9, 9), 0.5, np.float32))  # z-extent 1, x/y 0.5
     tf = TransferFunction.from_points([0.0, 1.0], [(0.2, 0.6, 1.0, alpha_tf)] * 2)
     cam = axis_camera(2.0, size=5, fov_deg=4.0)
     step = 0.77 * vol.unit_distance  # 20.8 steps across the slab: 20 or 21 samples, by the offset
     res = render(vol, tf, cam, step=step, backend=backend, early_termination=None, jitter=True, jitter_seed=11,
+                 preintegrated=preintegrated,
                  dtype="float64" if backend == "torch" else "float32")  # fmt: skip
     j = jitter_offsets(11, [0], 25)
     zpt = cam.rays("all", dtype=torch.float64).z_per_t.numpy()
@@ -376,14 +378,15 @@ def test_jitter_is_seeded_per_view_and_off_by_default(random_volume, peaked_tf, 
     again = render(random_volume, peaked_tf, small_camera, **kw)
     one = render(random_volume, peaked_tf, small_camera, views=[5], **kw)
     other = render(random_volume, peaked_tf, small_camera, backend="numba", jitter=True, jitter_seed=8)
-    plain = render(random_volume, peaked_tf, small_camera, backend="numba")
+    unjittered = render(random_volume, peaked_tf, small_camera, backend="numba")
     default = render(random_volume, peaked_tf, small_camera, backend="numba", jitter=False, jitter_seed=99)
     torch.testing.assert_close(whole.rgb, again.rgb, atol=0, rtol=0)
     torch.testing.assert_close(whole.rgb[5:6], one.rgb, atol=0, rtol=0)  # a view's offsets are its own
     assert (whole.rgb - other.rgb).abs().max() > 1e-3
-    assert (whole.rgb - plain.rgb).abs().max() > 1e-3
-    torch.testing.assert_close(default.rgb, plain.rgb, atol=0, rtol=0)  # the seed means nothing without jitter
+    assert (whole.rgb - unjittered.rgb).abs().max() > 1e-3
+    torch.testing.assert_close(default.rgb, unjittered.rgb, atol=0, rtol=0)  # the seed means nothing without jitter
     assert RenderSettings().jitter is False
+    assert RenderSettings().preintegrated is True  # the default since the benchmark in docs/benchmarks.md
     offs = jitter_offsets(7, list(range(9)), 80)
     assert offs.min() >= 0.0 and offs.max() < 1.0 and abs(offs.mean() - 0.5) < 0.05
 

@@ -1,4 +1,8 @@
-"""The ray marcher against analytic answers, a slow loop reference, and itself across options."""
+"""The ray marcher against analytic answers, a slow loop reference, and itself across options.
+
+Tests of the paper's point-sampling semantics (sample depths, the plain slow-loop reference) pass
+``preintegrated=False`` explicitly; pre-integration has its own tests in ``test_preintegration.py``.
+"""
 
 from __future__ import annotations
 
@@ -72,7 +76,7 @@ def test_opaque_half_space_depth_for_every_heuristic(backend):
     )
     cam = LightFieldCamera(rows=1, cols=1, width=5, height=5, fov_deg=10, eye=(0, 0, 2.0), near=1.0, far=3.0)
     step = 0.013
-    res = render(vol, tf, cam, step=step, heuristics=HEURISTICS, backend=backend, lut_size=4097)
+    res = render(vol, tf, cam, step=step, heuristics=HEURISTICS, backend=backend, lut_size=4097, preintegrated=False)
     z_face = -0.5 + 12.5 / (D - 1)  # world z of the 0.5 crossing
     rays = cam.rays("all", dtype=torch.float64)
     zpt = rays.z_per_t.numpy()
@@ -95,7 +99,8 @@ def test_marcher_equals_slow_loop_reference(backend, random_volume, peaked_tf, s
     step = 0.7 * random_volume.unit_distance
     view = 2  # an off-centre view of the sheared grid
     res = render(random_volume, peaked_tf, cam, views=[view], step=step, backend=backend, dtype="float64",
-                 early_termination=0.95, lut_size=4097, heuristics=("two_layer",), return_eye_depth=True)  # fmt: skip
+                 early_termination=0.95, lut_size=4097, heuristics=("two_layer",), return_eye_depth=True,
+                 preintegrated=False)  # fmt: skip
     rgb, alpha, depth = reference_render(random_volume, peaked_tf, cam, view, step, termination=0.95)
     assert alpha.max() > 0.3 and alpha.min() < 0.9  # the test data has structure
     np.testing.assert_allclose(res.alpha[0, 0].numpy(), alpha, atol=2e-6)
@@ -106,7 +111,7 @@ def test_marcher_equals_slow_loop_reference(backend, random_volume, peaked_tf, s
 
 @pytest.mark.parametrize("shading", [None, Shading(), Shading(light=(0.3, 1.0, 0.5))])
 def test_numba_kernel_equals_torch_path(random_volume, peaked_tf, small_camera, shading):
-    kw = dict(heuristics=HEURISTICS, shading=shading, step=0.45 * random_volume.unit_distance)
+    kw = dict(heuristics=HEURISTICS, shading=shading, step=0.45 * random_volume.unit_distance, preintegrated=False)
     a = render(random_volume, peaked_tf, small_camera, backend="numba", **kw)
     b = render(random_volume, peaked_tf, small_camera, backend="torch", dtype="float64", **kw)
     c = render(random_volume, peaked_tf, small_camera, backend="torch", dtype="float32", **kw)
@@ -120,10 +125,11 @@ def test_numba_kernel_equals_torch_path(random_volume, peaked_tf, small_camera, 
 
 # ---------------------------------------------------------------------- what the options may change
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_empty_space_skipping_leaves_image_unchanged(backend, peaked_tf):
+@pytest.mark.parametrize("preintegrated", [False, True])
+def test_empty_space_skipping_leaves_image_unchanged(backend, preintegrated, peaked_tf):
     vol = blob_volume()
     cam = LightFieldCamera(rows=2, cols=2, width=16, height=16, baseline=0.05, eye=(0.2, 0.1, 2.0), near=1.0, far=3.0)
-    kw = dict(heuristics=HEURISTICS, early_termination=None, backend=backend)
+    kw = dict(heuristics=HEURISTICS, early_termination=None, backend=backend, preintegrated=preintegrated)
     on = render(vol, peaked_tf, cam, empty_space_skipping=True, brick_size=4, **kw)
     off = render(vol, peaked_tf, cam, empty_space_skipping=False, **kw)
     torch.testing.assert_close(on.rgb, off.rgb, atol=1e-6, rtol=0)
@@ -175,7 +181,7 @@ def test_empty_volume_gives_background_and_far_depth(backend, random_volume, sma
 def test_fully_opaque_volume(backend, random_volume):
     tf = TransferFunction.from_points([0, 1], [(0.5, 0.5, 0.5, 1), (0.5, 0.5, 0.5, 1)])
     cam = axis_camera(distance=2.0, size=3, fov_deg=5.0)
-    res = render(random_volume, tf, cam, heuristics=HEURISTICS, backend=backend)
+    res = render(random_volume, tf, cam, heuristics=HEURISTICS, backend=backend, preintegrated=False)
     assert torch.all(res.alpha == 1.0)
     torch.testing.assert_close(res.rgb, torch.full_like(res.rgb, 0.5))
     z_front = 2.0 - random_volume.extent[0] / 2  # eye depth of the box's front face
@@ -219,11 +225,22 @@ def test_half_precision_sampling_close_to_float32(random_volume, peaked_tf, smal
     assert (a.rgb - b.rgb).abs().mean() < 0.02
 
 
-def test_clip_plane_removes_the_front(random_volume, peaked_tf):
-    cam = LightFieldCamera(rows=1, cols=1, width=8, height=8, eye=(0, 0, 2.0), near=1.0, far=3.0)
-    clipped = render(random_volume, peaked_tf, cam.with_(clip_depth=2.0), heuristics=("first_hit",))
-    ze = zbuffer_to_eye(clipped.depth["first_hit"].double(), cam.near, cam.far)
-    assert ze.min() >= 2.0 - 1e-6
+@pytest.mark.parametrize("preintegrated", [False, True])
+def test_clip_plane_removes_the_front(random_volume, peaked_tf, preintegrated):
+    vol = random_volume
+    k0 = 11  # the clipping plane lies on the voxel plane z index 11: in front of it only voxels 12… are read
+    z0 = -0.5 * vol.extent[0] + k0 * vol.voxel_size_world[0]
+    cam = LightFieldCamera(rows=1, cols=1, width=8, height=8, eye=(0, 0, 2.0), near=1.0, far=3.0, clip_depth=2.0 - z0)
+    clipped = render(vol, peaked_tf, cam, heuristics=HEURISTICS, preintegrated=preintegrated)
+    assert clipped.alpha.max() > 0.3
+    for h in HEURISTICS:
+        ze = zbuffer_to_eye(clipped.depth[h].double(), cam.near, cam.far)
+        assert ze.min() >= 2.0 - z0 - 1e-6, h
+    # what lies in front of the plane does not leak in: changing it changes nothing
+    data = vol.numpy().copy()
+    data[k0 + 1 :] = 1.0
+    again = render(Volume(data, spacing=vol.spacing), peaked_tf, cam, preintegrated=preintegrated)
+    torch.testing.assert_close(again.rgb, clipped.rgb, atol=1e-6, rtol=0)
 
 
 def test_bricks_cover_their_interpolation_footprint():

@@ -60,7 +60,7 @@ def test_vtk_agrees_with_lfnet_and_view_order():
         distance=2.2, rows=1, cols=3, baseline=0.15, fov_deg=30.0, width=32, height=32
     )
     tf = _tf()
-    ref = render(vol, tf, cam, views="all", early_termination=0.99)
+    ref = render(vol, tf, cam, views="all", early_termination=0.99, preintegrated=False)  # VTK point-samples
     out = render_vtk(vol, tf, cam, views="all", threads=1, warmup=False)
 
     assert out.rgb.shape == ref.rgb.shape == (3, 3, 32, 32)

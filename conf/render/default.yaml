@@ -6,3 +6,7 @@ brick_size: 8
 shading: false             # Blinn-Phong from the gradient
 background: [0.0, 0.0, 0.0]
 dtype: float32
+preintegrated: true        # pre-integrated TF over each slab (docs/benchmarks.md); false = the paper's / VTK's point sampling
+preintegration_size: 256   # nodes per axis of the (front, back) segment table
+jitter: false              # random per-pixel lattice offset in [0, step), seeded
+jitter_seed: 0

@@ -194,10 +194,13 @@ def _march_kernel(
             k_end = int(math.floor(t1 / step - jr))
             while k <= k_end:
                 t = (k + jr) * step
-                ux = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-                uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-                uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
-                if use_ess and t >= t_check:
+                check = use_ess and t >= t_check
+                ux = 0.0
+                uy = 0.0
+                uz = 0.0
+                if check or not use_preint:  # (a slab reads its ends, not its sample)
+                    ux, uy, uz = _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D)
+                if check:
                     bx = min(int(ux * inv_brick), nbx - 1)
                     by = min(int(uy * inv_brick), nby - 1)
                     bz = min(int(uz * inv_brick), nbz - 1)
@@ -214,6 +217,7 @@ def _march_kernel(
                 sr = 0.0
                 sg = 0.0
                 sb = 0.0
+                premult = False
                 vx = ux
                 vy = uy
                 vz = uz
@@ -253,7 +257,9 @@ def _march_kernel(
                     fj = xb - j0
                     a = _bilerp(preint, i0, j0, fi, fj, 3)
                     if a > 0.0:
-                        ia = 1.0 / a  # the slab's mean colour, so that shading and compositing are shared
+                        # shading needs the slab's mean colour C / α; unshaded, C is composited as it is
+                        ia = 1.0 / a if shade else 1.0
+                        premult = not shade
                         sr = ia * _bilerp(preint, i0, j0, fi, fj, 0)
                         sg = ia * _bilerp(preint, i0, j0, fi, fj, 1)
                         sb = ia * _bilerp(preint, i0, j0, fi, fj, 2)
@@ -300,9 +306,10 @@ def _march_kernel(
                     z = t * zpt
                     w = (1.0 - acc) * a
                     acc_before = acc
-                    cr += w * sr
-                    cg += w * sg
-                    cb += w * sb
+                    cw = (1.0 - acc) if premult else w  # weight of the (premultiplied or mean) colour
+                    cr += cw * sr
+                    cg += cw * sg
+                    cb += cw * sb
                     acc += w
                     # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
                     # itself by linear interpolation of the accumulated opacity, and otherwise stands at its

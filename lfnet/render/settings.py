@@ -17,6 +17,9 @@ __all__ = ["HEURISTICS", "RenderSettings", "Shading"]
 #:   gradient   sample of the largest increase of accumulated opacity
 #:   expected   opacity-weighted mean eye depth (rays with accumulated opacity < ``expected_min_alpha``: none)
 #: Rays that never meet a heuristic report Z_b = 1.0 (the far plane).
+#: With pre-integration a "sample" is a slab [t − Δs/2, t + Δs/2]: a level of (accumulated) opacity crossed
+#: inside it is located by linear interpolation of the accumulated opacity between its ends (first_hit,
+#: threshold, two_layer); peak, gradient and expected put the slab at its sample t.
 HEURISTICS = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expected")
 
 
@@ -50,9 +53,10 @@ class RenderSettings:
             ``"float64"``); accumulation is float32 or better.
         memory_budget_mb: the torch backend's working-set budget; rays are processed in chunks within it.
         samples_per_block: samples fetched per ray and iteration by the torch backend.
-        preintegrated: integrate the TF along each segment between two samples (the scalar assumed linear
-            in between) instead of applying it to single samples; see :mod:`lfnet.render.preintegration`.
-            ``False`` keeps the paper's (and VTK's) point-sampling semantics.
+        preintegrated: integrate the TF along each sample's slab (the scalar assumed linear between the slab's
+            ends) instead of applying it to single samples; see :mod:`lfnet.render.preintegration` and the
+            measurements in ``docs/benchmarks.md`` that made it the default. ``False`` keeps the paper's (and
+            VTK's) point-sampling semantics: use it to compare with VTK or to reproduce the paper.
         preintegration_size: nodes per axis of the 2-D segment table (``N × N`` entries).
         jitter: offset every ray's sample lattice by a random fraction of a step (per view and pixel,
             uniform in ``[0, Δs)``), trading the wood-grain rings of a fixed lattice for noise.
@@ -73,7 +77,7 @@ class RenderSettings:
     dtype: str = "float32"
     memory_budget_mb: float = 512.0
     samples_per_block: int = 64
-    preintegrated: bool = False
+    preintegrated: bool = True
     preintegration_size: int = 256
     jitter: bool = False
     jitter_seed: int = 0
