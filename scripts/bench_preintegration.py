@@ -19,7 +19,8 @@ on: the issue's scene), the head phantom with ``head_skin``, ``head_bone`` and t
 (``TransferFunction.random(0…2)``, the kind data generation draws), the heart phantom with every ``heart_*``
 preset, and the MNI152 T1 template shipped with nimare (``head_skin``) when it is installed.
 
-Usage: ``python scripts/bench_preintegration.py --out bench_preintegration.json [--shape 128] [--size 256]``
+Usage: ``python scripts/bench_preintegration.py --out bench_preintegration.json [--shape 128] [--size 256]``;
+``--table FILE`` prints the markdown tables of ``docs/benchmarks.md`` from a result.
 """
 
 from __future__ import annotations
@@ -269,14 +270,53 @@ def targets(rows: dict) -> dict:
     return out
 
 
+def markdown(result: dict) -> str:
+    """The tables of ``docs/benchmarks.md`` from a result written by this script."""
+    lines = [
+        "| scene | ⅛ ref vs 1/32 | step | plain | preint | jitter | preint+jitter | VTK |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, row in result["scenes"].items():
+        for i, (sv, e) in enumerate(row["steps"].items()):
+            cells = []
+            for m in (*METHODS, "vtk"):
+                v = e.get(m)
+                cells.append(f"{v['psnr']:.1f} / {v['ssim']:.3f} / {v['ms']:.0f}" if v and "psnr" in v else "–")
+            ref = f"{row['reference_vs_converged'][0]:.1f}" if i == 0 else ""
+            lines.append(f"| {name if i == 0 else ''} | {ref} | {float(sv):g} | " + " | ".join(cells) + " |")
+    t = result["targets"]
+    lines += ["", "| scene @ step | samples/ray plain → preint | per-sample cost preint / plain |", "|---|---:|---:|"]
+    for name, row in result["scenes"].items():
+        for sv, e in row["steps"].items():
+            pl, pr = e["plain"], e["preint"]
+            ratio = t["per_sample_cost_ratio"].get(f"{name} @ {sv}")
+            lines.append(f"| {name} @ {float(sv):g} | {pl['samples_per_ray']:.1f} → {pr['samples_per_ray']:.1f} | "
+                         f"{ratio:.2f} |")  # fmt: skip
+    lines += ["", "| VTK point | VTK dB / ms | fastest lfnet at ≥ that dB | its dB / ms | lfnet / VTK time |",
+              "|---|---:|---|---:|---:|"]  # fmt: skip
+    for k, v in t["equal_quality_vs_vtk"].items():
+        if v.get("lfnet"):
+            lines.append(f"| {k} | {v['vtk_psnr']:.1f} / {v['vtk_ms']:.0f} | {v['lfnet']} | "
+                         f"{v['lfnet_psnr']:.1f} / {v['lfnet_ms']:.0f} | {v['ratio']:.2f} |")  # fmt: skip
+        else:
+            lines.append(f"| {k} | {v['vtk_psnr']:.1f} / {v['vtk_ms']:.0f} | none | – | – |")
+    return "\n".join(lines)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", required=True, help="JSON file to write")
+    ap.add_argument("--out", help="JSON file to write")
     ap.add_argument("--shape", type=int, default=128, help="phantom edge in voxels (heart: 0.75× in depth)")
     ap.add_argument("--size", type=int, default=256, help="view width and height in pixels")
     ap.add_argument("--repeats", type=int, default=5, help="timed calls per configuration (median)")
     ap.add_argument("--no-vtk", action="store_true", help="skip VTK")
+    ap.add_argument("--table", metavar="JSON", help="print the markdown tables of a result file and exit")
     args = ap.parse_args(argv)
+    if args.table:
+        print(markdown(json.loads(Path(args.table).read_text())))
+        return 0
+    if not args.out:
+        ap.error("--out is required (or --table)")
     t_start = time.perf_counter()
     load_start = os.getloadavg()
     vtk_info: dict = {"available": False}

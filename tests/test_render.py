@@ -271,3 +271,29 @@ def test_numba_view_groups_within_a_memory_budget_leave_images_unchanged(random_
     torch.testing.assert_close(whole.rgb, grouped.rgb, atol=0, rtol=0)
     for h in HEURISTICS:
         torch.testing.assert_close(whole.depth[h], grouped.depth[h], atol=0, rtol=0)
+
+
+# ---------------------------------------------------------------------- the torch marcher's parts alone
+def test_torch_sampler_and_compositor_alone():
+    from lfnet.render.torch_marcher import LiveRays, composite_block, sample_block
+
+    one = torch.ones(2, dtype=torch.float64)
+    rays = LiveRays(idx=torch.arange(2), origins=torch.zeros(2, 3, dtype=torch.float64),
+                    directions=torch.tensor([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]], dtype=torch.float64),
+                    z_per_t=one, k_cur=torch.tensor([3.0, 5.0], dtype=torch.float64),
+                    k_last=torch.tensor([4.0, 9.0], dtype=torch.float64),
+                    offset=torch.tensor([0.0, 0.25], dtype=torch.float64), t_lo=0 * one, t_hi=10 * one)  # fmt: skip
+    pts = sample_block(rays, 3, 0.5, slabs=False)
+    torch.testing.assert_close(pts.t, torch.tensor([[1.5, 2.0, 2.5], [2.625, 3.125, 3.625]], dtype=torch.float64))
+    assert pts.valid.tolist() == [[True, True, False], [True, True, True]]
+    assert pts.points.shape == (2, 3, 3) and float(pts.points[1, 0, 0]) == 2.625
+    slabs = sample_block(rays, 3, 0.5, slabs=True)  # slab ends half a step either side of each sample
+    torch.testing.assert_close(slabs.points[0, :, 2], torch.tensor([1.25, 1.75, 2.25, 2.75], dtype=torch.float64))
+    # front to back: opacities 0.5, 0.5, 0.5 onto a ray already at 0.2, stopped at 0.8
+    alpha = torch.full((1, 3), 0.5, dtype=torch.float64)
+    colour = torch.tensor([[[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]], dtype=torch.float64)
+    comp = composite_block(torch.tensor([0.2], dtype=torch.float64), alpha, colour, torch.ones(1, 3, dtype=bool), 0.8)
+    torch.testing.assert_close(comp.weight, torch.tensor([[0.4, 0.2, 0.0]], dtype=torch.float64))
+    torch.testing.assert_close(comp.acc, torch.tensor([0.8], dtype=torch.float64))
+    torch.testing.assert_close(comp.colour, torch.tensor([[0.4, 0.2, 0.0]], dtype=torch.float64))
+    assert comp.keep.tolist() == [[True, True, False]] and comp.terminated.tolist() == [True]
