@@ -135,7 +135,8 @@ def _vtk_worker(shape: int, size: int, repeats: int, requests, replies) -> None:
                     r = render_vtk(vol, tf, cam, views="reference", step=sv * vol.unit_distance)
                     ms.append(r.ms_per_view)
                 rgb = (r.rgb.clamp(0, 1) * 65535).round().to(torch.int32).numpy().astype(np.uint16)
-                out[sv] = {"ms": statistics.median(ms), "rgb16": rgb, "version": r.vtk_version, "threads": r.threads}
+                out[sv] = {"ms": statistics.median(ms), "ms_min": min(ms), "rgb16": rgb, "version": r.vtk_version,
+                           "threads": r.threads}  # fmt: skip
             except Exception as exc:  # reported per scene, not raised
                 out[sv] = {"error": f"{type(exc).__name__}: {exc}"}
         replies.put(out)
@@ -217,12 +218,14 @@ def bench_scene(name, vol, tf, cam, repeats: int, vtk: dict) -> dict:
                 times[method].append(1e3 * (time.perf_counter() - t0))
         for method in METHODS:
             entry[method]["ms"] = statistics.median(times[method])
+            entry[method]["ms_min"] = min(times[method])
         v = vtk.get(sv)
         if v and "rgb16" in v:
             img = torch.from_numpy(v["rgb16"].astype(np.float32) / 65535.0)
             p, s = quality(img, ref.rgb)
             pc, sc = quality(img, conv.rgb)
-            entry["vtk"] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc, "ms": v["ms"]}
+            entry["vtk"] = {"psnr": p, "ssim": s, "psnr_converged": pc, "ssim_converged": sc, "ms": v["ms"],
+                            "ms_min": v["ms_min"]}  # fmt: skip
         elif v:
             entry["vtk"] = {"error": v.get("error")}
         row["steps"][str(sv)] = entry
