@@ -246,30 +246,32 @@ def targets(rows: dict) -> dict:
     out["preint_2_voxels_ge_plain_half_voxel"] = {
         n: r["steps"]["2.0"]["preint"]["psnr"] >= r["steps"]["0.5"]["plain"]["psnr"] for n, r in rows.items()
     }
-    ratios = {}
-    for n, r in rows.items():
-        for sv, e in r["steps"].items():
-            pl, pr = e["plain"], e["preint"]
-            if pl["samples_per_ray"] and pr["samples_per_ray"]:
-                ratios[f"{n} @ {sv}"] = (pr["ms"] / pr["samples_per_ray"]) / (pl["ms"] / pl["samples_per_ray"])
-    out["per_sample_cost_ratio"] = ratios
-    out["per_sample_cost_median"] = statistics.median(ratios.values()) if ratios else None
-    # equal quality: for each VTK point, the fastest lfnet configuration at least as close to the reference
-    vs_vtk = {}
-    for n, r in rows.items():
-        cands = [(e[m]["ms"], m, sv, e[m]["psnr"]) for sv, e in r["steps"].items() for m in METHODS]
-        for sv, e in r["steps"].items():
-            v = e.get("vtk")
-            if not v or "psnr" not in v:
-                continue
-            ok = sorted(c for c in cands if c[3] >= v["psnr"])
-            if ok:
-                ms, m, s2, p = ok[0]
-                vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v["ms"], "vtk_psnr": v["psnr"], "lfnet": f"{m} @ {s2}",
-                                         "lfnet_ms": ms, "lfnet_psnr": p, "ratio": ms / v["ms"]}  # fmt: skip
-            else:
-                vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v["ms"], "vtk_psnr": v["psnr"], "lfnet": None}
-    out["equal_quality_vs_vtk"] = vs_vtk
+    # times: medians ("ms"), and the fastest round ("ms_min"), which a shared machine disturbs least
+    for key, suffix in (("ms", ""), ("ms_min", "_min")):
+        ratios = {}
+        for n, r in rows.items():
+            for sv, e in r["steps"].items():
+                pl, pr = e["plain"], e["preint"]
+                if pl["samples_per_ray"] and pr["samples_per_ray"]:
+                    ratios[f"{n} @ {sv}"] = (pr[key] / pr["samples_per_ray"]) / (pl[key] / pl["samples_per_ray"])
+        out["per_sample_cost_ratio" + suffix] = ratios
+        out["per_sample_cost_median" + suffix] = statistics.median(ratios.values()) if ratios else None
+        # equal quality: for each VTK point, the fastest lfnet configuration at least as close to the reference
+        vs_vtk = {}
+        for n, r in rows.items():
+            cands = [(e[m][key], m, sv, e[m]["psnr"]) for sv, e in r["steps"].items() for m in METHODS]
+            for sv, e in r["steps"].items():
+                v = e.get("vtk")
+                if not v or "psnr" not in v:
+                    continue
+                ok = sorted(c for c in cands if c[3] >= v["psnr"])
+                if ok:
+                    ms, m, s2, p = ok[0]
+                    vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v[key], "vtk_psnr": v["psnr"], "lfnet": f"{m} @ {s2}",
+                                             "lfnet_ms": ms, "lfnet_psnr": p, "ratio": ms / v[key]}  # fmt: skip
+                else:
+                    vs_vtk[f"{n} @ {sv}"] = {"vtk_ms": v[key], "vtk_psnr": v["psnr"], "lfnet": None}
+        out["equal_quality_vs_vtk" + suffix] = vs_vtk
     return out
 
 
@@ -288,21 +290,26 @@ def markdown(result: dict) -> str:
             ref = f"{row['reference_vs_converged'][0]:.1f}" if i == 0 else ""
             lines.append(f"| {name if i == 0 else ''} | {ref} | {float(sv):g} | " + " | ".join(cells) + " |")
     t = result["targets"]
-    lines += ["", "| scene @ step | samples/ray plain → preint | per-sample cost preint / plain |", "|---|---:|---:|"]
+    lines += ["", "| scene @ step | samples/ray plain → preint | per-sample cost preint / plain (median; fastest) |",
+              "|---|---:|---:|"]  # fmt: skip
     for name, row in result["scenes"].items():
         for sv, e in row["steps"].items():
             pl, pr = e["plain"], e["preint"]
-            ratio = t["per_sample_cost_ratio"].get(f"{name} @ {sv}")
+            key = f"{name} @ {sv}"
+            ratio, rmin = t["per_sample_cost_ratio"].get(key), t.get("per_sample_cost_ratio_min", {}).get(key)
             lines.append(f"| {name} @ {float(sv):g} | {pl['samples_per_ray']:.1f} → {pr['samples_per_ray']:.1f} | "
-                         f"{ratio:.2f} |")  # fmt: skip
-    lines += ["", "| VTK point | VTK dB / ms | fastest lfnet at ≥ that dB | its dB / ms | lfnet / VTK time |",
-              "|---|---:|---|---:|---:|"]  # fmt: skip
+                         f"{ratio:.2f}; {'–' if rmin is None else f'{rmin:.2f}'} |")  # fmt: skip
+    lines += ["", "| VTK point | VTK dB / ms | fastest lfnet at ≥ that dB | its dB / ms | lfnet / VTK time "
+              "| same with fastest rounds |", "|---|---:|---|---:|---:|---|"]  # fmt: skip
+    fastest = t.get("equal_quality_vs_vtk_min", {})
     for k, v in t["equal_quality_vs_vtk"].items():
+        f = fastest.get(k) or {}
+        fcell = f"{f['lfnet']}: {f['ratio']:.2f}" if f.get("lfnet") else "–"
         if v.get("lfnet"):
             lines.append(f"| {k} | {v['vtk_psnr']:.1f} / {v['vtk_ms']:.0f} | {v['lfnet']} | "
-                         f"{v['lfnet_psnr']:.1f} / {v['lfnet_ms']:.0f} | {v['ratio']:.2f} |")  # fmt: skip
+                         f"{v['lfnet_psnr']:.1f} / {v['lfnet_ms']:.0f} | {v['ratio']:.2f} | {fcell} |")  # fmt: skip
         else:
-            lines.append(f"| {k} | {v['vtk_psnr']:.1f} / {v['vtk_ms']:.0f} | none | – | – |")
+            lines.append(f"| {k} | {v['vtk_psnr']:.1f} / {v['vtk_ms']:.0f} | none | – | – | – |")
     return "\n".join(lines)
 
 

@@ -87,8 +87,8 @@ def render(
         views: ``"all"``, ``"reference"`` or a list of view indices (rendered together in one pass).
         step: sample spacing in world units (``None``: half a voxel); overrides ``settings.step``.
         heuristics: any subset of :data:`HEURISTICS`; each is returned as a Z-buffer.
-        settings: :class:`RenderSettings`; keyword ``overrides`` (e.g. ``early_termination=None``) replace
-            fields of it.
+        settings: :class:`RenderSettings`; keyword ``overrides`` (e.g. ``early_termination=None``,
+            ``preintegrated=False`` for the paper's point sampling, ``jitter=True``) replace fields of it.
         backend: ``"numba"`` (compiled CPU kernel), ``"torch"`` (grid_sample; CPU or CUDA) or ``"auto"``
             (numba on the CPU, torch on CUDA).
         device: where the torch backend runs and where results are returned (default: the volume's device).
