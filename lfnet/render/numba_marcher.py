@@ -2,10 +2,16 @@
 
 It generates each ray from the camera parameters inside the kernel (no per-ray arrays to build), clips it
 to the near/far planes and to the box of visible bricks, then marches the fixed sample lattice
-``t_k = k·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
+``t_k = (k + j)·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
 accumulated opacity reaches the termination threshold. Every depth heuristic is tracked in the same loop.
+With pre-integration each sample's slab reads the value at its back end too (carried over as the next
+slab's front when the next sample is marched) and looks the pair up in the segment table.
 The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same semantics and is the
 reference this kernel is tested against.
+
+The kernel is deliberately one long loop rather than the torch backend's sampler → volume query →
+compositor split: numba does not inline closures over per-ray state reliably, and passing that state
+between small functions per sample cost speed in this kernel. The parts are marked by comments.
 """
 
 from __future__ import annotations
@@ -17,7 +23,8 @@ import numpy as np
 
 from lfnet.camera import LightFieldCamera
 
-from .prepare import MarchInputs
+from .preintegration import SAME_VALUE
+from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
 
 __all__ = ["march_numba"]
@@ -78,13 +85,41 @@ def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_mi
     return t_exit
 
 
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D):
+    """Voxel coordinates ``(x, y, z)`` of the ray point at ``t``, clamped to the grid."""
+    x = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
+    y = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
+    z = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
+    return x, y, z
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _bilerp(table, i0, j0, fi, fj, ch):
+    """Channel ``ch`` of ``table [N, N, C]`` between nodes ``(i0, j0)`` and ``(i0 + 1, j0 + 1)``."""
+    lo = table[i0, j0, ch] * (1.0 - fj) + table[i0, j0 + 1, ch] * fj
+    hi = table[i0 + 1, j0, ch] * (1.0 - fj) + table[i0 + 1, j0 + 1, ch] * fj
+    return lo * (1.0 - fi) + hi * fi
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _crossing(z, t, step, zpt, level, acc_before, w, use_preint, t_lo, t_hi):
+    """Eye depth where the accumulated opacity reaches ``level``: the sample's own depth ``z`` for point
+    samples; inside a slab ``[t − Δs/2, t + Δs/2]``, linearly interpolated between its front and back
+    opacities (and kept inside the ray's range ``[t_lo, t_hi]``)."""
+    if not use_preint:
+        return z
+    frac = min(max((level - acc_before) / w, 0.0), 1.0)
+    return min(max(t + (frac - 0.5) * step, t_lo), t_hi) * zpt
+
+
 @numba.njit(
     parallel=True, cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", boundscheck=False
 )
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, empty_dist, brick, use_ess,
+    vol, lut, grad, empty_dist, brick, use_ess, preint, use_preint, jit, use_jit,
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, bg,
     out_rgb, out_alpha, out_depth, out_samples,
@@ -92,6 +127,8 @@ def _march_kernel(
     V = origins.shape[0]
     D, H, W = vol.shape
     L = lut.shape[0]
+    NP = preint.shape[0]
+    same = SAME_VALUE
     nbz, nby, nbx = empty_dist.shape
     inv_brick = 1.0 / brick
     inv_step = 1.0 / step
@@ -120,6 +157,12 @@ def _march_kernel(
         ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
         t0 = z_start / zpt
         t1 = z_far / zpt
+        if use_preint:  # slab ends are read inside the box and the near (clip) / far range only
+            t0, t1 = _slab(ox, dx, box_min[0], box_min[0] + (W - 1) / vpw[0], t0, t1)
+            t0, t1 = _slab(oy, dy, box_min[1], box_min[1] + (H - 1) / vpw[1], t0, t1)
+            t0, t1 = _slab(oz, dz, box_min[2], box_min[2] + (D - 1) / vpw[2], t0, t1)
+        t_lo = t0
+        t_hi = t1
         t0, t1 = _slab(ox, dx, vis_min[0], vis_max[0], t0, t1)
         t0, t1 = _slab(oy, dy, vis_min[1], vis_max[1], t0, t1)
         t0, t1 = _slab(oz, dz, vis_min[2], vis_max[2], t0, t1)
@@ -139,15 +182,25 @@ def _march_kernel(
         swz = 0.0
         n_samples = 0
         t_check = -math.inf
+        jr = jit[r] if use_jit else 0.0  # the ray's lattice offset, a fraction of a step
+        k_known = -(2**62)  # lattice index whose value (and gradient) the previous slab's back end left
+        v_known = 0.0
+        k_gknown = -(2**62)
+        gkx = 0.0
+        gky = 0.0
+        gkz = 0.0
         if t1 >= t0:
-            k = int(math.ceil(t0 / step))
-            k_end = int(math.floor(t1 / step))
+            k = int(math.ceil(t0 / step - jr))
+            k_end = int(math.floor(t1 / step - jr))
             while k <= k_end:
-                t = k * step
-                ux = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-                uy = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-                uz = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
-                if use_ess and t >= t_check:
+                t = (k + jr) * step
+                check = use_ess and t >= t_check
+                ux = 0.0
+                uy = 0.0
+                uz = 0.0
+                if check or not use_preint:  # (a slab reads its ends, not its sample)
+                    ux, uy, uz = _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D)
+                if check:
                     bx = min(int(ux * inv_brick), nbx - 1)
                     by = min(int(uy * inv_brick), nby - 1)
                     bz = min(int(uz * inv_brick), nbz - 1)
@@ -155,24 +208,84 @@ def _march_kernel(
                     # where the ray leaves the cube of bricks within max(lk, 1) − 1 of this one
                     t_exit = _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, max(lk, 1), bw, box_min)
                     if lk > 0:  # all of that cube is empty: leap to the first lattice sample beyond it
-                        k_next = int(math.ceil(t_exit * inv_step)) if t_exit < math.inf else k_end + 1
+                        k_next = int(math.ceil(t_exit * inv_step - jr)) if t_exit < math.inf else k_end + 1
                         k = max(k + 1, k_next)
                         continue
                     t_check = t_exit  # a visible brick: no further checks until the ray leaves it
                 n_samples += 1
-                val = _trilinear(vol, ux, uy, uz)
-                xl = val * (L - 1)
-                il = min(max(int(xl), 0), L - 2)
-                fl = xl - il
-                a = lut[il, 3] * (1.0 - fl) + lut[il + 1, 3] * fl
+                # ---- volume query: the sample's value, or its slab's two end values → opacity and colour
+                sr = 0.0
+                sg = 0.0
+                sb = 0.0
+                premult = False
+                vx = ux
+                vy = uy
+                vz = uz
+                if use_preint:  # the slab [t − Δs/2, t + Δs/2]; its front is the previous slab's back
+                    # slab ends at (k + j − ½)·Δs, rounded as the torch backend rounds them
+                    vx, vy, vz = _voxel(
+                        ox, oy, oz, dx, dy, dz, min((k + 1 + jr - 0.5) * step, t_hi), box_min, vpw, W, H, D
+                    )
+                    vb = _trilinear(vol, vx, vy, vz)
+                    if k == k_known:
+                        val = v_known
+                    else:
+                        fx, fy, fz = _voxel(
+                            ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
+                        )
+                        val = _trilinear(vol, fx, fy, fz)
+                    k_known = k + 1
+                    v_known = vb
+                else:
+                    val = _trilinear(vol, ux, uy, uz)
+                    vb = val
+                if abs(vb - val) <= same:  # point sample, or a slab of constant value: the 1-D table
+                    xl = val * (L - 1)
+                    il = min(max(int(xl), 0), L - 2)
+                    fl = xl - il
+                    a = lut[il, 3] * (1.0 - fl) + lut[il + 1, 3] * fl
+                    if a > 0.0:
+                        sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
+                        sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
+                        sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
+                else:  # pre-integrated slab: bilinear in the (front, back) table, colour premultiplied
+                    xf = val * (NP - 1)
+                    i0 = min(max(int(xf), 0), NP - 2)
+                    fi = xf - i0
+                    xb = vb * (NP - 1)
+                    j0 = min(max(int(xb), 0), NP - 2)
+                    fj = xb - j0
+                    a = _bilerp(preint, i0, j0, fi, fj, 3)
+                    if a > 0.0:
+                        # shading needs the slab's mean colour C / α; unshaded, C is composited as it is
+                        ia = 1.0 / a if shade else 1.0
+                        premult = not shade
+                        sr = ia * _bilerp(preint, i0, j0, fi, fj, 0)
+                        sg = ia * _bilerp(preint, i0, j0, fi, fj, 1)
+                        sb = ia * _bilerp(preint, i0, j0, fi, fj, 2)
                 if a > 0.0:
-                    sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
-                    sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
-                    sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
                     if shade:
-                        gx = _trilinear(grad[0], ux, uy, uz)
-                        gy = _trilinear(grad[1], ux, uy, uz)
-                        gz = _trilinear(grad[2], ux, uy, uz)
+                        if use_preint:  # the slab's normal: the mean of the gradients at its two ends
+                            if k == k_gknown:
+                                gx, gy, gz = gkx, gky, gkz
+                            else:
+                                fx, fy, fz = _voxel(
+                                    ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
+                                )
+                                gx = _trilinear(grad[0], fx, fy, fz)
+                                gy = _trilinear(grad[1], fx, fy, fz)
+                                gz = _trilinear(grad[2], fx, fy, fz)
+                            gkx = _trilinear(grad[0], vx, vy, vz)
+                            gky = _trilinear(grad[1], vx, vy, vz)
+                            gkz = _trilinear(grad[2], vx, vy, vz)
+                            k_gknown = k + 1
+                            gx = 0.5 * (gx + gkx)
+                            gy = 0.5 * (gy + gky)
+                            gz = 0.5 * (gz + gkz)
+                        else:
+                            gx = _trilinear(grad[0], ux, uy, uz)
+                            gy = _trilinear(grad[1], ux, uy, uz)
+                            gz = _trilinear(grad[2], ux, uy, uz)
                         gl = math.sqrt(gx * gx + gy * gy + gz * gz)
                         if gl > 1e-6:
                             nx, ny, nz = -gx / gl, -gy / gl, -gz / gl
@@ -189,31 +302,38 @@ def _march_kernel(
                             sr = min(sr * diff + spec, 1.0)
                             sg = min(sg * diff + spec, 1.0)
                             sb = min(sb * diff + spec, 1.0)
+                    # ---- compositor: front to back
                     z = t * zpt
                     w = (1.0 - acc) * a
-                    cr += w * sr
-                    cg += w * sg
-                    cb += w * sb
+                    acc_before = acc
+                    cw = (1.0 - acc) if premult else w  # weight of the (premultiplied or mean) colour
+                    cr += cw * sr
+                    cg += cw * sg
+                    cb += cw * sb
                     acc += w
+                    # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
+                    # itself by linear interpolation of the accumulated opacity, and otherwise stands at its
+                    # midpoint (its sample)
                     if want:  # the requested heuristics: a few comparisons per sample
+                        zm = z  # a slab's midpoint is its sample
                         if want & 1 and z_first == math.inf and a > fh_alpha:
-                            z_first = z
+                            z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt if use_preint else z
                         if want & 2 and z_thr == math.inf and acc >= thr:
-                            z_thr = z
+                            z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint, t_lo, t_hi)
                         if want & 4:
                             if z_low == math.inf and acc >= low:
-                                z_low = z
+                                z_low = _crossing(z, t, step, zpt, low, acc_before, w, use_preint, t_lo, t_hi)
                             if z_high == math.inf and acc >= high:
-                                z_high = z
+                                z_high = _crossing(z, t, step, zpt, high, acc_before, w, use_preint, t_lo, t_hi)
                         if want & 8 and a > a_peak:
                             a_peak = a
-                            z_peak = z
+                            z_peak = zm
                         if want & 16 and w > w_max:
                             w_max = w
-                            z_grad = z
+                            z_grad = zm
                         if want & 32:
                             sw += w
-                            swz += w * z
+                            swz += w * zm
                     if acc >= term:
                         break
                 k += 1
@@ -281,6 +401,8 @@ def march_numba(
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
     shifts = view_shifts(camera, views)
+    preint = inputs.preint if inputs.preint is not None else np.zeros((2, 2, 4), np.float32)
+    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else np.zeros(1)
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:
@@ -293,7 +415,8 @@ def march_numba(
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
                 inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-                bool(settings.empty_space_skipping),
+                bool(settings.empty_space_skipping), preint, inputs.preint is not None,
+                jit[r0:r1] if settings.jitter else jit, bool(settings.jitter),
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
