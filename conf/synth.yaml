@@ -4,6 +4,7 @@ defaults:
   - camera: default
   - render: default
   - tf: default
+  - reliability: default
   - _self_
 
 render:
@@ -11,6 +12,7 @@ render:
 
 heuristic: two_layer  # first_hit | threshold | two_layer | peak | gradient | expected
 refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's single read)
+recast: 0             # ray-cast exactly where the warp is unreliable: 0 (off) | a fraction of the pixels | auto
 depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
 checkpoint: null      # a trained residual network (lfnet-train checkpoint); null = warping only
 exact: false          # also ray-cast every view: ground truth, metrics.json and the speed-up

@@ -51,6 +51,11 @@ class RayBundle:
     def __len__(self) -> int:
         return int(self.origins.shape[0])
 
+    def select(self, index: torch.Tensor) -> RayBundle:
+        """The rays at ``index`` (flat, into this bundle), as a bundle of ``len(index)`` one-pixel views."""
+        return RayBundle(self.origins[index], self.directions[index], self.z_per_t[index], self.t_min[index],
+                         self.t_max[index], list(range(int(index.numel()))), 1, 1)  # fmt: skip
+
 
 def _as_vec(v, name: str) -> np.ndarray:
     arr = np.asarray(v, dtype=np.float64).reshape(-1)

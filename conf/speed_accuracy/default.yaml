@@ -32,6 +32,8 @@ axes:                         # one value at a time, the rest as in base
   cnn: [4x8, 16x64]
   dtype: [float16]            # the torch backend (numba runs float32 only)
   size: [128]
+  recast: [0.005, 0.01, 0.02, 0.05, 0.1, 0.2, auto]   # selective exact re-casting (lfnet.synthesis.recast)
+oracle: [0.005, 0.01, 0.02, 0.05, 0.1, 0.2]   # re-cast the pixels with the largest true error: the best a mask can do
 extra:                        # further points: deltas to base
   - {backend: torch}          # float32 on the torch backend: float16's like-for-like baseline
   - {step_voxels: 1.0, early_termination: 0.95}

@@ -17,6 +17,8 @@ axes:
   cnn: [4x8]
   size: [48]
   dtype: []
+  recast: [0.05, auto]
+oracle: [0.05]
 extra: []
 raycast: {step_voxels: [1.0]}
 repeats: 1

@@ -10,16 +10,18 @@ because the benchmark and the sweep merge partial mappings per scene and per poi
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping
 from pathlib import Path
 
 from lfnet.camera import LightFieldCamera
 from lfnet.render import RenderSettings, Shading
+from lfnet.synthesis.reliability import ReliabilitySettings
 from lfnet.transfer import TransferFunction, default_preset
 from lfnet.volume import Volume, load_volume
 
-__all__ = ["build_camera", "build_settings", "build_tf", "build_volume", "describe_volume"]
+__all__ = ["build_camera", "build_reliability", "build_settings", "build_tf", "build_volume", "describe_volume"]
 
 
 def _get(cfg: Mapping, key: str, default=None):
@@ -125,6 +127,16 @@ def build_camera(cfg: Mapping) -> LightFieldCamera:
     if cfg.get("near") is not None or cfg.get("far") is not None:
         cam = cam.with_(near=float(_get(cfg, "near", cam.near)), far=float(_get(cfg, "far", cam.far)))
     return cam
+
+
+def build_reliability(cfg: Mapping | None) -> ReliabilitySettings:
+    """The reliability thresholds (``conf/reliability/default.yaml``); unknown keys are an error."""
+    cfg = dict(cfg or {})
+    known = {f.name for f in dataclasses.fields(ReliabilitySettings)}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise ValueError(f"unknown reliability setting(s) {unknown}; known: {', '.join(sorted(known))}")
+    return ReliabilitySettings(**{k: float(v) for k, v in cfg.items()})
 
 
 def build_settings(cfg: Mapping | None) -> RenderSettings:

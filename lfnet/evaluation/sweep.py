@@ -32,9 +32,10 @@ import torch
 
 from lfnet.config.scene import build_camera, build_tf, build_volume
 from lfnet.metrics import lightfield_scores
-from lfnet.render import RenderSettings, render
+from lfnet.render import RenderSettings, render, render_rays
 from lfnet.synthesis.pipeline import synthesise
-from lfnet.synthesis.timing import median_stages
+from lfnet.synthesis.recast import oracle_pixels, write_pixels
+from lfnet.synthesis.timing import median_stages, with_total
 
 __all__ = ["expand_points", "pareto_front", "recommend", "run_sweep", "sweep_table"]
 
@@ -48,6 +49,7 @@ AXES = (
     "dtype",
     "size",
     "backend",
+    "recast",
 )
 
 
@@ -67,6 +69,8 @@ def _label(axis: str, value) -> str:
         return f"{value}²"
     if axis == "backend":
         return f"{value} backend"
+    if axis == "recast":
+        return "re-cast auto" if value == "auto" else f"re-cast {100 * float(value):g} %"
     return str(value)
 
 
@@ -90,6 +94,7 @@ def expand_points(cfg: Mapping) -> list[dict]:
         "dtype": "float32",
         "size": 64,
         "backend": "auto",
+        "recast": 0,
         **dict(cfg.get("base") or {}),
     }
     points = [{"family": "synthesis", "label": "base", "axis": "base", **base}]
@@ -119,18 +124,21 @@ def expand_points(cfg: Mapping) -> list[dict]:
                 "cnn": None,
             }
         )
+    for budget in cfg.get("oracle") or []:  # re-cast the pixels with the largest true error: the best any mask does
+        points.append({"family": "oracle", "label": f"oracle re-cast {100 * float(budget):g} %", "axis": "oracle",
+                       **base, "recast": float(budget)})  # fmt: skip
     for p in points:  # scores at another image size are against another exact light field
         p["comparable"] = p["size"] == base["size"]
     return points
 
 
 def pareto_front(points: list[dict]) -> list[int]:
-    """Indices of the points not dominated in (time lower, PSNR higher); points without a PSNR, and points at
-    another image size than the base (``comparable`` false), are left out."""
+    """Indices of the points not dominated in (time lower, PSNR higher); points without a PSNR, points at another
+    image size than the base (``comparable`` false) and the oracle (it uses the truth) are left out."""
     scored = [
         (i, p["time_ms"], p["psnr"])
         for i, p in enumerate(points)
-        if p.get("psnr") is not None and p.get("comparable", True)
+        if p.get("psnr") is not None and p.get("comparable", True) and p["family"] != "oracle"
     ]
     front = []
     for i, t, q in scored:
@@ -251,10 +259,11 @@ class _Models:
         return self.cache[cnn]
 
 
-def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device) -> tuple[dict, torch.Tensor]:
+def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth) -> tuple[dict, torch.Tensor]:
     """Time one point on one scene; returns its row (time, timed calls, stages) and the light field.
 
-    A synthesis point's ``time_ms`` is the median of its stage total (:mod:`lfnet.synthesis.timing`, the one
+    ``truth()`` gives the exact light field (the oracle family ranks pixels by their true error). A synthesis
+    point's ``time_ms`` is the median of its stage total (:mod:`lfnet.synthesis.timing`, the one
     definition every command uses); ``wall_ms`` is the median wall time of the whole call, which also holds the
     colour-only cast that measures ``depth_heuristic``. A ray-cast point's time is the wall time of the cast.
     """
@@ -264,14 +273,26 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device) -> tu
                                device=device)  # fmt: skip
         wall, n_timed, _, res = _time_call(fn, timing["raycast_repeats"])
         return {"time_ms": wall, "wall_ms": wall, "timed_calls": n_timed, "stages_ms": {"full_render": wall}}, res.rgb
+    backend = str(p.get("backend") or "auto")
+    recast = 0 if p["family"] == "oracle" else p.get("recast", 0)
     fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
-                           refine_steps=int(p["refine_steps"]), device=device,
-                           render_backend=str(p.get("backend") or "auto"))  # fmt: skip
+                           refine_steps=int(p["refine_steps"]), device=device, render_backend=backend,
+                           recast=recast)  # fmt: skip
     with torch.no_grad():
         reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
         wall, n_timed, st_list, res = _time_call(fn, reps, min_time)
     stages = median_stages(st_list)
-    return {"time_ms": stages["total"], "wall_ms": wall, "timed_calls": n_timed, "stages_ms": stages}, res.lightfield
+    lf = res.lightfield
+    if p["family"] == "oracle":  # the warp, then the truly worst pixels ray-cast exactly (timed like recast)
+        flat = oracle_pixels(lf, truth().to(lf.device), float(p["recast"]), cam.reference_view)
+        cast = functools.partial(render_rays, sc["volume"], sc["tf"], cam, flat, settings=st, backend=backend,
+                                 device=device)  # fmt: skip
+        ms, _, _, rays = _time_call(cast, timing["repeats"], timing["min_time"])
+        lf = write_pixels(lf.clone(), flat, rays.rgb)
+        stages = with_total({**stages, "recast": ms})
+    row = {"time_ms": stages["total"], "wall_ms": wall, "timed_calls": n_timed, "stages_ms": stages,
+           "recast_fraction": res.recast_fraction if p["family"] != "oracle" else float(p["recast"])}  # fmt: skip
+    return row, lf
 
 
 def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
@@ -321,7 +342,7 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
                 break  # an untrained CNN: time only, on the first scene
             size = int(p["size"])
             cam = build_camera({**sc["camera"], "width": size, "height": size})
-            row, lf = _measure(p, sc, cam, model, timing, device)
+            row, lf = _measure(p, sc, cam, model, timing, device, functools.partial(truth, k, size))
             row = {"scene": sc["name"], **row, "psnr": None, "ssim": None}
             if model is None or trained:
                 s = lightfield_scores(lf.cpu(), truth(k, size), cam.reference_view)

@@ -37,6 +37,14 @@ def speed_accuracy_plot(result: Mapping, path: Path) -> Path:
             )
     for p in scored:
         ax.annotate(p["label"], (p["time_ms"], p["psnr"]), fontsize=6.5, xytext=(3, 3), textcoords="offset points")
+    # the re-cast knob as a curve from the warp alone (the base), and the oracle's curve above it
+    base = next((p for p in scored if p["axis"] == "base"), None)
+    for axis, ls in (("recast", "-"), ("oracle", ":")):
+        curve = sorted((p for p in scored if p["axis"] == axis and p["recast"] != "auto"), key=lambda p: p["recast"])
+        if curve and base is not None:
+            curve = [base, *curve]
+            ax.plot([p["time_ms"] for p in curve], [p["psnr"] for p in curve], ls=ls, lw=1.2, color=colours[axis],
+                    zorder=2)  # fmt: skip
     front = [pts[i] for i in result.get("pareto_front", [])]
     if front:
         ax.step(

@@ -20,7 +20,17 @@ from lfnet.volume import Volume
 from .prepare import MarchInputs, default_step, prepare
 from .settings import HEURISTICS, RenderSettings, Shading
 
-__all__ = ["HEURISTICS", "RenderResult", "RenderSettings", "Shading", "default_step", "prepare", "render"]
+__all__ = [
+    "HEURISTICS",
+    "RayResult",
+    "RenderResult",
+    "RenderSettings",
+    "Shading",
+    "default_step",
+    "prepare",
+    "render",
+    "render_rays",
+]
 
 _BACKENDS = ("auto", "numba", "torch")
 
@@ -64,6 +74,98 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def _resolve(volume, tf, camera, settings, backend, device, overrides):
+    """Checked inputs shared by :func:`render` and :func:`render_rays`: the settings with their overrides, the
+    backend (``auto`` resolved) and the device."""
+    if not isinstance(volume, Volume):
+        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
+    if not isinstance(tf, TransferFunction):
+        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
+    if not isinstance(camera, LightFieldCamera):
+        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
+    if backend not in _BACKENDS:
+        raise ValueError(f"backend must be one of {_BACKENDS}; got {backend!r}")
+    settings = settings or RenderSettings()
+    if overrides:
+        settings = RenderSettings(**{**settings.__dict__, **overrides})
+    device = torch.device(device) if device is not None else volume.data.device
+    if backend == "auto":
+        backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
+    return settings, backend, device
+
+
+@dataclass
+class RayResult:
+    """What :func:`render_rays` returns (float32, on the render device).
+
+    Attributes:
+        rgb: ``[N, 3]`` colour over the background, in the order of the requested rays.
+        alpha: ``[N]`` accumulated opacity.
+        timings: ``{"prepare": ms, "march": ms}``.
+    """
+
+    rgb: torch.Tensor
+    alpha: torch.Tensor
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def render_rays(
+    volume: Volume,
+    tf: TransferFunction,
+    camera: LightFieldCamera,
+    rays,
+    *,
+    settings: RenderSettings | None = None,
+    backend: str = "auto",
+    device: torch.device | str | None = None,
+    **overrides,
+) -> RayResult:
+    """Ray-cast an arbitrary set of pixels of ``camera``'s views in one parallel pass.
+
+    Same prepared TF tables, occupancy, empty-space skipping, early termination, jitter and sample positions as
+    :func:`render`, so each pixel equals the full render's pixel (to float rounding).
+
+    Args:
+        rays: flat pixel indices ``view·H·W + y·W + x`` (int, any order; ``[N]``).
+        settings, backend, device, overrides: as :func:`render`.
+
+    Raises:
+        ValueError: for indices outside ``[0, V·H·W)`` or bad settings.
+    """
+    settings, backend, device = _resolve(volume, tf, camera, settings, backend, device, overrides)
+    flat = torch.as_tensor(rays, dtype=torch.int64).reshape(-1).cpu()
+    n_all = camera.n_views * camera.height * camera.width
+    if flat.numel() and (int(flat.min()) < 0 or int(flat.max()) >= n_all):
+        raise ValueError(f"ray indices must lie in [0, {n_all}) (view·H·W + y·W + x); got {int(flat.min())}…"
+                         f"{int(flat.max())}")  # fmt: skip
+    if flat.numel() == 0:
+        return RayResult(torch.empty(0, 3, device=device), torch.empty(0, device=device))
+    hw = camera.height * camera.width
+    views, local = torch.unique(flat // hw, return_inverse=True)  # only the views the rays belong to
+    pixels = local * hw + flat % hw
+    _sync(device)
+    t_start = time.perf_counter()
+    inputs: MarchInputs = prepare(volume, tf, settings)
+    t_prep = time.perf_counter()
+    if backend == "numba":
+        from .numba_marcher import march_numba
+
+        rgb_np, alpha_np, _, _ = march_numba(inputs, camera, views.tolist(), settings, heuristics=(),
+                                             pixels=pixels.numpy())  # fmt: skip
+        rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
+    else:
+        from .torch_marcher import march_torch
+
+        rgb, alpha, _ = march_torch(inputs, camera, views.tolist(), settings, device=device, pixels=pixels)
+    _sync(device)
+    t_march = time.perf_counter()
+    return RayResult(
+        rgb=rgb.reshape(-1, 3).to(device),
+        alpha=alpha.reshape(-1).to(device),
+        timings={"prepare": 1e3 * (t_prep - t_start), "march": 1e3 * (t_march - t_prep)},
+    )
+
+
 def render(
     volume: Volume,
     tf: TransferFunction,
@@ -100,23 +202,10 @@ def render(
     Raises:
         ValueError: for unknown heuristics/backends or bad settings.
     """
-    if not isinstance(volume, Volume):
-        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
-    if not isinstance(tf, TransferFunction):
-        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
-    if not isinstance(camera, LightFieldCamera):
-        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
     hs = _check_heuristics(heuristics)
-    if backend not in _BACKENDS:
-        raise ValueError(f"backend must be one of {_BACKENDS}; got {backend!r}")
-    settings = settings or RenderSettings()
     if step is not None:
         overrides["step"] = step
-    if overrides:
-        settings = RenderSettings(**{**settings.__dict__, **overrides})
-    device = torch.device(device) if device is not None else volume.data.device
-    if backend == "auto":
-        backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
+    settings, backend, device = _resolve(volume, tf, camera, settings, backend, device, overrides)
     idx = camera.resolve_views(views)
 
     _sync(device)

@@ -367,8 +367,15 @@ def march_numba(
     views: list[int],
     settings: RenderSettings,
     heuristics=_NAMES,
+    pixels: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """March every pixel of ``views``, tracking only the requested ``heuristics`` (others stay +inf).
+    """March every pixel of ``views`` (or only ``pixels``), tracking only the requested ``heuristics`` (others
+    stay +inf).
+
+    ``pixels``: flat indices ``k·H·W + y·W + x`` into ``views`` (``k`` the position in ``views``). Each such ray
+    is marched as a one-pixel view whose window shift is that pixel's image-plane position, so the kernel computes
+    the same direction, lattice, jitter offset and early termination as in the full render (equal to float
+    rounding); the outputs are then ``[N, 3, 1, 1]`` etc. in the order of ``pixels``.
 
     Returns:
         ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth, samples [N])`` with
@@ -377,8 +384,18 @@ def march_numba(
         groups within ``settings.memory_budget_mb``.
     """
     H, W = camera.height, camera.width
-    n = len(views) * H * W
     origins = np.stack([camera.view_position(v) for v in views]).astype(np.float64)
+    shifts = view_shifts(camera, views)
+    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else np.zeros(1)
+    if pixels is not None:  # one-pixel views: the window shift carries the pixel's position (see the docstring)
+        k, p = np.divmod(np.asarray(pixels, dtype=np.int64), H * W)
+        py, px = np.divmod(p, W)
+        sx = (2.0 * (px + 0.5) / W - 1.0) * camera.tan_half_fov_x + shifts[k, 0]
+        sy = (1.0 - 2.0 * (py + 0.5) / H) * camera.tan_half_fov_y + shifts[k, 1]
+        origins, shifts = origins[k], np.stack([sx, sy], axis=1)
+        jit = jit[pixels] if settings.jitter else jit
+        views, H, W = list(range(len(k))), 1, 1
+    n = len(views) * H * W
     basis = np.stack([camera.right, camera.true_up, camera.forward]).astype(np.float64)
     z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
     shading = settings.shading
@@ -400,9 +417,7 @@ def march_numba(
     group = max(1, int(settings.memory_budget_mb * 2**20 // per_view))
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
-    shifts = view_shifts(camera, views)
     preint = inputs.preint if inputs.preint is not None else np.zeros((2, 2, 4), np.float32)
-    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else np.zeros(1)
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:

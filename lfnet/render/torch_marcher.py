@@ -394,8 +394,10 @@ def march_torch(
     views: list[int],
     settings: RenderSettings,
     device: torch.device | str = "cpu",
+    pixels: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """March every pixel of ``views``.
+    """March every pixel of ``views``, or only ``pixels`` (flat indices ``k·H·W + y·W + x`` into ``views``: the
+    same rays, offsets and termination as in the full render; outputs ``[N, 3, 1, 1]`` etc. in their order).
 
     Returns:
         ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N])`` on ``device``
@@ -405,13 +407,17 @@ def march_torch(
     sdtype = _DTYPES[settings.dtype]
     cdtype = torch.float64 if sdtype == torch.float64 else torch.float32
     rays = camera.rays(views, device=device, dtype=cdtype)
-    n = len(rays)
-    step = inputs.step
-    slabs = inputs.preint is not None
-    offset = torch.zeros(n, dtype=cdtype, device=device)
+    offset = torch.zeros(len(rays), dtype=cdtype, device=device)
     if settings.jitter:
         jit = jitter_offsets(settings.jitter_seed, views, camera.height * camera.width)
         offset = torch.as_tensor(jit, dtype=cdtype, device=device)
+    if pixels is not None:
+        sel = torch.as_tensor(pixels, dtype=torch.long, device=device)
+        rays = rays.select(sel)
+        offset = offset[sel]
+    n = len(rays)
+    step = inputs.step
+    slabs = inputs.preint is not None
     vis_lo = torch.as_tensor(inputs.visible_min, dtype=cdtype, device=device)
     vis_hi = torch.as_tensor(inputs.visible_max, dtype=cdtype, device=device)
     t0, t1 = rays.t_min.clone(), rays.t_max.clone()
@@ -462,7 +468,7 @@ def march_torch(
                 live = live.select(keep)
                 acc, col = acc[keep], col[keep]
                 tracker.select(keep)
-    V, H, W = len(views), camera.height, camera.width
+    V, H, W = (len(views), camera.height, camera.width) if pixels is None else (n, 1, 1)
     bg = torch.as_tensor(settings.background, dtype=cdtype, device=device)
     acc = out_rgba[:, 3:4]
     rgb = (out_rgba[:, :3] + (1.0 - acc) * bg).clamp(0.0, 1.0)

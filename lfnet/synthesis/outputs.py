@@ -22,7 +22,14 @@ from omegaconf import OmegaConf
 
 from lfnet.camera import LightFieldCamera
 from lfnet.config.hydra import output_dir
-from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume, describe_volume
+from lfnet.config.scene import (
+    build_camera,
+    build_reliability,
+    build_settings,
+    build_tf,
+    build_volume,
+    describe_volume,
+)
 from lfnet.display.tf_preview import tf_preview
 from lfnet.images import colour_map, save_gif, save_png, to_uint8
 from lfnet.io.intensity import volume_record
@@ -30,6 +37,7 @@ from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render
 from lfnet.synthesis.pipeline import SynthesisResult, synthesise
+from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.timing import with_total
 
 __all__ = ["run_synthesis", "score_against_truth", "write_outputs"]
@@ -69,6 +77,8 @@ def write_outputs(
     if gif:
         files.append(save_gif(lf, grid, out / "views.gif"))
     files.append(write_viewer(lf, grid, out / "viewer.html", disparity=res.disparity.cpu()))
+    if res.recast_pixels.numel():
+        files.append(save_png(recast_mask_image(res, camera), out / "recast_mask.png"))
     np.savez_compressed(
         out / "lightfield.npz",
         lightfield=_lightfield_u8(lf),
@@ -81,6 +91,17 @@ def write_outputs(
     return [*files, out / "lightfield.npz"]
 
 
+def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.Tensor:
+    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``)."""
+    V, H, W = camera.n_views, camera.height, camera.width
+    mask = torch.zeros(V * H * W, dtype=torch.bool)
+    mask[res.recast_pixels] = True
+    mask = mask.reshape(V, 1, H, W)
+    magenta = torch.tensor([1.0, 0.0, 1.0]).reshape(1, 3, 1, 1)
+    img = torch.where(mask, magenta, 0.35 * res.lightfield.cpu())
+    return views_to_grid_image(img, camera.grid, pad=2)
+
+
 def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, settings, device, timings: dict) -> dict:
     """Ray-cast every view (after a warm-up at full size), write ``groundtruth.png``/``.npz`` and ``metrics.json``;
     adds ``full_render`` to ``timings``; returns the metrics."""
@@ -91,7 +112,7 @@ def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, set
     save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png")
     np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
     scores = lightfield_scores(res.lightfield.cpu(), truth, camera.reference_view)
-    metrics = {**scores, "speedup": timings["full_render"] / timings["total"],
+    metrics = {**scores, "speedup": timings["full_render"] / timings["total"], "recast_fraction": res.recast_fraction,
                "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics
@@ -119,6 +140,7 @@ def _load_model(path: str | None, device):
 def run_synthesis(cfg: Mapping) -> dict:
     """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
     (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
+    parse_recast(cfg.get("recast", 0))  # a bad value fails before the scene is built
     out = output_dir(cfg)
     device = torch.device(cfg.get("device", "cpu"))
     print(f"building the scene ({describe_volume(cfg['volume'])}) ...", flush=True)
@@ -135,16 +157,18 @@ def run_synthesis(cfg: Mapping) -> dict:
     # (which also reuses its output buffer for the warp)
     print("synthesising ...", flush=True)
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
+    reliability = build_reliability(cfg.get("reliability"))
     call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
                              model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
-                             depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf)  # fmt: skip
+                             depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
+                             recast=cfg.get("recast", 0), reliability=reliability)  # fmt: skip
     t0 = time.perf_counter()
     call()
     first_ms = 1e3 * (time.perf_counter() - t0)
     res = call()
     write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)), display)
     tf_preview(tf, volume, out / "tf.png")
-    timings = {**with_total(res.timings), "first_call_ms": first_ms}
+    timings = {**with_total(res.timings), "first_call_ms": first_ms, "recast_fraction": res.recast_fraction}
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
 
     if cfg.get("exact"):
@@ -156,7 +180,9 @@ def run_synthesis(cfg: Mapping) -> dict:
     (out / "timings.json").write_text(json.dumps(
         {**timings, "device": str(device), "depth_path": res.depth_path, "volume": volume_record(volume),
          "config": plain_cfg}, indent=2, default=str))  # fmt: skip
-    line = ", ".join(f"{k} {v:.1f} ms" for k, v in timings.items() if k != "first_call_ms")
+    line = ", ".join(f"{k} {v:.1f} ms" for k, v in with_total(res.timings).items())
+    if res.recast_fraction:
+        line += f"; re-cast {100 * res.recast_fraction:.2f} % of the pixels"
     print(f"timings: {line}")
     if "metrics" in summary:
         m = summary["metrics"]

@@ -12,14 +12,19 @@ from dataclasses import dataclass, field
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import HEURISTICS, RenderSettings, render
+from lfnet.render import HEURISTICS, RenderSettings, render, render_rays
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
+from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
+from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
 from lfnet.synthesis.warp import warp_light_field
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
 __all__ = ["TIMING_KEYS", "SynthesisResult", "synthesise", "time_synthesis", "warp_reference"]
+
+#: the heuristic whose depth is the ray's front for the reliability score's transparency term
+FRONT_HEURISTIC = "first_hit"
 
 
 def warp_reference(
@@ -58,9 +63,12 @@ class SynthesisResult:
     disparity: ``[1, H, W]`` reference disparity, pixels per grid step.
     reference: ``[3, H, W]`` the ray-cast reference view.
     zbuffer: ``[1, H, W]`` the heuristic's Z-buffer of the reference view.
-    warped: ``[V, 3, H, W]`` the warp before the CNN (the same tensor as ``lightfield`` without a model).
+    warped: ``[V, 3, H, W]`` what the CNN receives: the warp, with the re-cast pixels when ``recast`` is on (the
+        same tensor as ``lightfield`` without a model).
     timings: stage → ms (:data:`TIMING_KEYS`; :func:`lfnet.synthesis.timing.with_total` adds ``total``).
     depth_path: ``"zbuffer"`` or ``"linear"`` (see :func:`lfnet.synthesis.disparity.choose_depth_path`).
+    recast_pixels: flat indices ``v·H·W + y·W + x`` of the re-cast pixels (empty without re-casting).
+    recast_fraction: their share of the non-reference pixels.
     """
 
     lightfield: torch.Tensor
@@ -70,6 +78,8 @@ class SynthesisResult:
     warped: torch.Tensor
     timings: dict[str, float] = field(default_factory=dict)
     depth_path: str = "zbuffer"
+    recast_pixels: torch.Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.int64))
+    recast_fraction: float = 0.0
 
 
 def synthesise(
@@ -86,35 +96,45 @@ def synthesise(
     render_backend: str = "auto",
     warp_backend: str = "auto",
     warp_out: torch.Tensor | None = None,
+    recast: float | str = 0,
+    reliability: ReliabilitySettings | None = None,
 ) -> SynthesisResult:
     """Synthesise the light field of ``camera`` from one ray-cast reference view.
 
     Args:
         volume, tf, camera: the scene (see :func:`lfnet.render.render`).
         heuristic: the depth heuristic (one of :data:`lfnet.render.HEURISTICS`).
-        model: an optional residual network (``lfnet.learn.models``): ``out = clamp(warped + model(warped, d), 0, 1)``.
-        settings: render settings for the reference view.
+        model: an optional residual network (``lfnet.learn.models``): ``out = clamp(warped + model(warped, d), 0, 1)``,
+            run after re-casting; re-cast pixels keep their exact colour.
+        settings: render settings for the reference view (and the re-cast rays).
         refine_steps: fixed-point refinement steps of the warp (0: the paper's single read).
         depth_path: ``"zbuffer"`` (the paper's eqs. 1–3), ``"linear"`` (eye depth straight from the marcher) or
             ``"auto"`` (Z-buffer unless its float32 precision would cost more than 0.05 px; then warn and
             use linear depth).
         device: where to run (default: the volume's device).
         warp_out: a preallocated ``[1, V, 3, H, W]`` buffer for the CPU warp (interactive use).
+        recast: ``0`` (the warp alone), a fraction in (0, 1] of the non-reference pixels to ray-cast exactly,
+            highest reliability score first (``1.0`` ray-casts every view), or ``"auto"`` (every pixel whose score
+            is ≥ 1); see :mod:`lfnet.synthesis.recast`.
+        reliability: the thresholds of the reliability terms (:class:`ReliabilitySettings`).
     """
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
     if depth_path not in ("auto", "zbuffer", "linear"):
         raise ValueError(f"depth_path must be 'auto', 'zbuffer' or 'linear'; got {depth_path!r}")
+    recast = parse_recast(recast)
     device = torch.device(device) if device is not None else volume.data.device
     timer = StageTimer(device)
     path = choose_depth_path(camera, torch.float32) if depth_path == "auto" else depth_path
+    # the reliability score's transparency term needs where each reference ray starts to pick up opacity
+    tracked = (heuristic,) if not recast or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
     def cast(heuristics):
         eye = path == "linear" and bool(heuristics)
         return render(volume, tf, camera, views="reference", heuristics=heuristics, settings=settings,
                       backend=render_backend, device=device, return_eye_depth=eye)  # fmt: skip
 
-    ref = timer.reference_cast(lambda: cast((heuristic,)), lambda: cast(()))
+    ref = timer.reference_cast(lambda: cast(tracked), lambda: cast(()))
     zb = ref.depth[heuristic][0]  # [1, H, W]
     with timer("disparity"):
         if path == "linear":
@@ -126,6 +146,16 @@ def synthesise(
         warped = warp_light_field(ref.rgb[0][None], disparity[None], grid=camera.grid,
                                   ref_index=camera.reference_index, refine_steps=refine_steps,
                                   backend=warp_backend, out=warp_out)[0]  # fmt: skip
+    flat, exact = torch.empty(0, dtype=torch.int64), None
+    if recast:
+        with timer("recast"):
+            front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
+            score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
+            flat = select_pixels(score, recast, camera.reference_view)
+            if flat.numel():
+                exact = render_rays(volume, tf, camera, flat, settings=settings, backend=render_backend,
+                                    device=device).rgb  # fmt: skip
+                write_pixels(warped, flat, exact)
     out = warped
     if model is not None:
         from lfnet.learn.models import apply_residual
@@ -135,6 +165,9 @@ def synthesise(
             w = warped[None].to(model_device)
             residual = model(w, disparity[None].to(model_device))
             out = apply_residual(w, residual)[0].to(device)
+            if exact is not None:  # re-cast pixels are exact: the network leaves them alone
+                write_pixels(out, flat, exact)
+    V, H, W = camera.n_views, camera.height, camera.width
     return SynthesisResult(
         lightfield=out,
         disparity=disparity,
@@ -143,6 +176,8 @@ def synthesise(
         warped=warped,
         timings=timer.stages(),
         depth_path=path,
+        recast_pixels=flat,
+        recast_fraction=flat.numel() / max(1, (V - 1) * H * W),
     )
 
 

@@ -25,7 +25,11 @@ pixel whose score is ≥ 1, a budget re-casts the highest scores first.
     The source position ``t + d(t)·Δ`` lies outside the reference image and is clamped to its border
     (stretched): value = its distance outside, in pixels.
 
-The reference view itself is exact (score 0). Conventions: DESIGN §3 (views in index order, ``Δrow`` positive
+Misplacing a flat region costs nothing, so every term is weighted by the **colour contrast** at the source: the
+largest range of any colour channel over the 3×3 reference pixels around the read, over ``contrast_min`` (capped
+at 1); an occlusion conflict is weighted by the colour difference between the nearer surface that lands there
+and the colour the warp reads instead. A black background that the warp stretches is not worth a ray; an edge between two tissues is. The
+reference view itself is exact (score 0). Conventions: DESIGN §3 (views in index order, ``Δrow`` positive
 downwards, disparity in pixels per grid step, positive in front of the convergence plane).
 """
 
@@ -40,7 +44,7 @@ import torch
 
 from lfnet.lightfield import view_offsets
 
-__all__ = ["TERMS", "ReliabilitySettings", "reliability_score", "reliability_terms"]
+__all__ = ["TERMS", "ReliabilitySettings", "contrast_weight", "reliability_score", "reliability_terms"]
 
 #: the named terms, in the order of :func:`reliability_terms`' first axis
 TERMS = ("disocclusion", "footprint", "transparency", "outside")
@@ -55,6 +59,7 @@ class ReliabilitySettings:
         hole_px: the misplacement given to a pixel no reference pixel lands on.
         min_coverage: forward-splat weight below which a target pixel counts as a hole.
         alpha_low, alpha_high: the accumulated-opacity range where a ray counts as semi-transparent.
+        contrast_min: the colour range around the read at which a term counts in full (less: scaled down).
     """
 
     disocclusion_px: float = 0.5
@@ -65,12 +70,15 @@ class ReliabilitySettings:
     min_coverage: float = 0.6
     alpha_low: float = 0.02
     alpha_high: float = 0.98
+    contrast_min: float = 0.1
 
     def __post_init__(self) -> None:
         for name in ("disocclusion_px", "footprint_px", "transparency_px", "outside_px", "hole_px"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"reliability.{name} must be a positive number of pixels; got {v}")
+        if not (math.isfinite(self.contrast_min) and self.contrast_min > 0):
+            raise ValueError(f"reliability.contrast_min must be a positive colour range; got {self.contrast_min}")
         if not 0.0 <= self.min_coverage <= 1.0:
             raise ValueError(f"reliability.min_coverage must be in [0, 1]; got {self.min_coverage}")
         if not 0.0 <= self.alpha_low < self.alpha_high <= 1.0:
@@ -84,9 +92,10 @@ class ReliabilitySettings:
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
-def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_cov, want_terms,
-                  score, terms, cov, dmax):  # fmt: skip  # pragma: no cover - compiled
-    """disp, front, alpha [H, W] float32; shifts [V, 2] float32; inv_th [4] (1 / thresholds) → score [V, H, W];
+def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shifts, inv_th, a_lo, a_hi,
+                  hole_px, min_cov, want_terms, score, terms, cov, dmax, best):  # fmt: skip  # pragma: no cover
+    """disp, front, alpha, weight (contrast weight in [0, 1]) [H, W] float32; shifts [V, 2] float32; inv_th [4]
+    (1 / thresholds) → score [V, H, W];
     terms [4, V, H, W] when ``want_terms`` (else a dummy); cov, dmax [V, H, W] float32 scratch.
 
     One job per view: its forward splat writes only its own scratch planes, so the views run in parallel
@@ -109,6 +118,7 @@ def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_c
             continue
         c[:] = zero
         m[:] = -np.inf
+        src = best[v]
         # forward splat: the reference pixel (x, y) shows a surface that lands at (x − d·Δcol, y − d·Δrow)
         for y in range(H):
             for x in range(W):
@@ -134,6 +144,7 @@ def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_c
                         c[yy, xx] += w
                         if w > zero and d > m[yy, xx]:
                             m[yy, xx] = d
+                            src[yy, xx] = y * W + x
         # gather: what the backward warp reads at every target pixel
         for y in range(H):
             for x in range(W):
@@ -156,11 +167,23 @@ def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_c
                 if a > a_lo and a < a_hi:
                     tr = abs(front[ny, nx] - disp[ny, nx]) * mag
                 dis = zero
+                wd = weight[ny, nx]
                 if c[y, x] < min_cov:
                     dis = hole_px
                 elif m[y, x] > d:
                     dis = (m[y, x] - d) * mag
-                sc[y, x] = max(dis * inv_th[0], foot * inv_th[1], tr * inv_th[2], outside * inv_th[3])
+                    # the error is the colour of the nearer surface that lands here against the colour read
+                    if has_colour:
+                        k = src[y, x]
+                        ky = k // W
+                        kx = k - ky * W
+                        diff = zero
+                        for ch in range(colour.shape[0]):
+                            diff = max(diff, abs(colour[ch, ky, kx] - colour[ch, ny, nx]))
+                        wd = min(one, diff * inv_cmin)
+                ws = weight[ny, nx]
+                rest = max(foot * inv_th[1], tr * inv_th[2], outside * inv_th[3])
+                sc[y, x] = max(dis * inv_th[0] * wd, rest * ws)
                 if want_terms:
                     terms[0, v, y, x] = dis
                     terms[1, v, y, x] = foot
@@ -168,15 +191,24 @@ def _terms_kernel(disp, front, alpha, shifts, inv_th, a_lo, a_hi, hole_px, min_c
                     terms[3, v, y, x] = outside
 
 
-def _run(disparity, grid, front_disparity, alpha, settings, want_terms):
+def contrast_weight(colour: torch.Tensor | None, contrast_min: float, shape: tuple[int, int]) -> np.ndarray:
+    """``[H, W]``: the largest channel range over each pixel's 3×3 neighbourhood / ``contrast_min``, capped at 1
+    (all ones without a colour image)."""
+    if colour is None:
+        return np.ones(shape, np.float32)
+    c = colour.detach().reshape(-1, *shape).to("cpu", torch.float32)[None]
+    hi = torch.nn.functional.max_pool2d(c, 3, stride=1, padding=1)
+    lo = -torch.nn.functional.max_pool2d(-c, 3, stride=1, padding=1)
+    return ((hi - lo).amax(dim=1)[0] / contrast_min).clamp(max=1.0).contiguous().numpy()
+
+
+def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms):
     s = settings or ReliabilitySettings()
     d = disparity.detach().reshape(disparity.shape[-2:]).to("cpu", torch.float32).contiguous().numpy()
     H, W = d.shape
-    if front_disparity is None or alpha is None:
-        f, a = d, np.zeros_like(d)
-    else:
-        f = front_disparity.detach().reshape(H, W).to("cpu", torch.float32).contiguous().numpy()
-        a = alpha.detach().reshape(H, W).to("cpu", torch.float32).contiguous().numpy()
+    f = d if front_disparity is None else front_disparity.detach().reshape(H, W).to("cpu", torch.float32).numpy()
+    a = np.zeros_like(d) if alpha is None else alpha.detach().reshape(H, W).to("cpu", torch.float32).numpy()
+    f, a = np.ascontiguousarray(f), np.ascontiguousarray(a)
     shifts = view_offsets(grid, dtype=torch.float32).numpy()
     V = shifts.shape[0]
     score = np.empty((V, H, W), np.float32)
@@ -185,8 +217,13 @@ def _run(disparity, grid, front_disparity, alpha, settings, want_terms):
     dmax = np.empty((V, H, W), np.float32)
     inv_th = (1.0 / s.thresholds()).astype(np.float32)
     f32 = np.float32
-    _terms_kernel(d, f, a, shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
-                  want_terms, score, terms, cov, dmax)  # fmt: skip
+    weight = contrast_weight(colour, s.contrast_min, (H, W))
+    col = np.zeros((3, 1, 1), np.float32) if colour is None else np.ascontiguousarray(
+        colour.detach().reshape(-1, H, W).to("cpu", torch.float32).numpy())  # fmt: skip
+    best = np.empty((V, H, W), np.int32)
+    _terms_kernel(d, f, a, col, colour is not None, np.float32(1.0 / s.contrast_min), weight,
+                  shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
+                  want_terms, score, terms, cov, dmax, best)  # fmt: skip
     return torch.from_numpy(score), torch.from_numpy(terms) if want_terms else None
 
 
@@ -209,7 +246,7 @@ def reliability_terms(
     Returns:
         ``[4, V, H, W]`` float32 on the CPU, in :data:`TERMS` order.
     """
-    return _run(disparity, grid, front_disparity, alpha, settings, True)[1]
+    return _run(disparity, grid, front_disparity, alpha, None, settings, True)[1]
 
 
 def reliability_score(
@@ -218,8 +255,10 @@ def reliability_score(
     front_disparity: torch.Tensor | None = None,
     alpha: torch.Tensor | None = None,
     settings: ReliabilitySettings | None = None,
+    colour: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """``[V, H, W]`` float32 (CPU): the largest term over its threshold; ≥ 1 is as unreliable as a threshold
-    says, 0 on the reference view. Arguments as :func:`reliability_terms` (computed in the same pass, without
-    storing the terms)."""
-    return _run(disparity, grid, front_disparity, alpha, settings, False)[0]
+    """``[V, H, W]`` float32 (CPU): the largest term over its threshold, times the contrast weight of the read;
+    ≥ 1 is as unreliable as a threshold says, 0 on the reference view. Arguments as :func:`reliability_terms`
+    (computed in the same pass, without storing the terms); ``colour``: the reference view ``[3, H, W]`` (``None``:
+    no contrast weighting)."""
+    return _run(disparity, grid, front_disparity, alpha, colour, settings, False)[0]

@@ -14,6 +14,9 @@ means the same thing in every file:
     Z-buffer (or eye depth) → disparity, the paper's eqs. 1–3.
 ``warp``
     the backward warp of every view, with its refinement steps.
+``recast``
+    selective exact re-casting (:mod:`lfnet.synthesis.recast`): the reliability score, the choice of pixels and
+    ray-casting them (0 when ``recast=0``).
 ``cnn``
     the residual network and adding its residual (0 without a network).
 ``total``
@@ -44,7 +47,7 @@ __all__ = [
 ]
 
 #: the stages of one synthesis, in pipeline order (DESIGN §4)
-TIMING_KEYS = ("render_reference", "depth_heuristic", "disparity", "warp", "cnn")
+TIMING_KEYS = ("render_reference", "depth_heuristic", "disparity", "warp", "recast", "cnn")
 #: the stages and their sum
 STAGE_KEYS = (*TIMING_KEYS, "total")
 

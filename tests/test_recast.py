@@ -1,0 +1,165 @@
+"""Selective exact re-casting end to end: ray subsets equal the full render, the knob's ends, the mask on an
+analytic scene, and the command's outputs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from lfnet.camera import LightFieldCamera
+from lfnet.cli.synth import synth
+from lfnet.config.hydra import compose
+from lfnet.render import render, render_rays
+from lfnet.render.settings import Shading
+from lfnet.synthesis.pipeline import synthesise
+from lfnet.synthesis.recast import oracle_pixels
+from lfnet.synthesis.reliability import reliability_score
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume
+
+from .conftest import smooth_random_volume
+
+BACKENDS = ["numba", "torch"]
+
+
+@pytest.fixture
+def scene(peaked_tf, small_camera):
+    return smooth_random_volume(), peaked_tf, small_camera
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("settings", [{}, {"shading": Shading(), "early_termination": 0.9}, {"jitter": True}])
+def test_recast_rays_equal_the_full_render(scene, backend, settings):
+    vol, tf, cam = scene
+    full = render(vol, tf, cam, views="all", heuristics=(), backend=backend, **settings)
+    g = torch.Generator().manual_seed(1)
+    flat = torch.randperm(cam.n_views * cam.height * cam.width, generator=g)[:57]
+    sub = render_rays(vol, tf, cam, flat, backend=backend, **settings)
+    expect = full.rgb.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[flat]
+    assert sub.rgb.shape == (57, 3) and sub.alpha.shape == (57,)
+    torch.testing.assert_close(sub.rgb, expect, atol=1e-6, rtol=0)
+    torch.testing.assert_close(sub.alpha, full.alpha.reshape(-1)[flat], atol=1e-6, rtol=0)
+
+
+def test_render_rays_rejects_bad_indices(scene):
+    vol, tf, cam = scene
+    with pytest.raises(ValueError, match="ray indices"):
+        render_rays(vol, tf, cam, torch.tensor([cam.n_views * cam.height * cam.width]))
+
+
+def test_recast_zero_is_todays_synthesis_and_one_is_the_full_render(scene):
+    vol, tf, cam = scene
+    plain = synthesise(vol, tf, cam)
+    zero = synthesise(vol, tf, cam, recast=0)
+    assert torch.equal(plain.lightfield, zero.lightfield) and zero.recast_fraction == 0.0
+    assert zero.timings["recast"] == 0.0
+    every = synthesise(vol, tf, cam, recast=1.0)
+    truth = render(vol, tf, cam, views="all", heuristics=()).rgb
+    torch.testing.assert_close(every.lightfield, truth, atol=1e-6, rtol=0)
+    assert every.recast_fraction == 1.0 and every.timings["recast"] > 0
+
+
+def test_bad_recast_values_fail_in_one_line(scene):
+    vol, tf, cam = scene
+    for bad in (-0.1, 1.5, "sometimes"):
+        with pytest.raises(ValueError, match=r"recast must be 0 \(off\), a fraction of the non-reference pixels"):
+            synthesise(vol, tf, cam, recast=bad)
+
+
+def _plane_scene():
+    """A far textured square (a slab at the back of the box) half covered by a near opaque square (at the front);
+    black around both, so the only errors of the warp are where the near edge uncovers the far texture."""
+    n = 48
+    data = np.zeros((n, n, n), np.float32)
+    yy, xx = np.mgrid[0:n, 0:n]
+    inside = (yy >= 8) & (yy < 40) & (xx >= 8) & (xx < 40)
+    data[4:7] = np.where(inside, 0.5 + 0.3 * np.sin(xx / 1.5) * np.cos(yy / 2.0), 0.0)[None]  # far: z at the back
+    data[40:43, 8:40, 8:24] = 1.0  # near: covers the left half of the far square
+    vol = Volume(data)
+    tf = TransferFunction.from_points([0.0, 0.15, 0.2, 0.85, 0.9, 1.0],
+                                      [(0, 0, 0, 0), (0, 0, 0, 0), (0.2, 0.6, 1.0, 1.0), (1.0, 0.9, 0.2, 1.0),
+                                       (1.0, 0.2, 0.2, 1.0), (1.0, 0.2, 0.2, 1.0)])  # fmt: skip
+    cam = LightFieldCamera.looking_at_volume(rows=1, cols=5, baseline=0.04, fov_deg=30.0, width=48, height=40,
+                                             distance=1.6)  # fmt: skip
+    return vol, tf, cam
+
+
+def test_the_mask_flags_the_disoccluded_band_and_ranks_it_first():
+    vol, tf, cam = _plane_scene()
+    res = synthesise(vol, tf, cam, heuristic="first_hit")
+    truth = render(vol, tf, cam, views="all", heuristics=()).rgb
+    err = (res.lightfield - truth).pow(2).sum(1)  # [V, H, W]
+    # the band the near square's right edge uncovers in the views to the right (Δcol = +1, +2): the warp shows
+    # the near square stretched where the far texture belongs
+    band = torch.zeros_like(err, dtype=torch.bool)
+    band[3:, :, 15:26] = err[3:, :, 15:26] > 0.01
+    assert band.sum() > 40
+    alpha = render(vol, tf, cam, views="reference", heuristics=()).alpha[0]
+    score = reliability_score(res.disparity, cam.grid, alpha=alpha, colour=res.reference)
+    assert bool((score[band] >= 1.0).all())  # every one is flagged ...
+    order = torch.argsort(score.reshape(-1), descending=True)
+    rank = torch.empty_like(order)
+    rank[order] = torch.arange(order.numel())
+    assert int(rank[band.reshape(-1)].max()) < 0.1 * order.numel()  # ... and ranks in the top tenth
+    fixed = synthesise(vol, tf, cam, heuristic="first_hit", recast="auto")
+    assert fixed.recast_fraction < 0.15
+    assert (fixed.lightfield - truth).pow(2).sum() < 0.2 * err.sum()  # most of the error is gone
+
+
+def test_oracle_bounds_the_mask(scene):
+    vol, tf, cam = scene
+    truth = render(vol, tf, cam, views="all", heuristics=()).rgb
+    warp = synthesise(vol, tf, cam)
+    flat = oracle_pixels(warp.lightfield, truth, 0.05, cam.reference_view)
+    mask = synthesise(vol, tf, cam, recast=0.05)
+    assert flat.numel() == mask.recast_pixels.numel()
+    oracle = warp.lightfield.clone().reshape(cam.n_views, 3, -1)
+    v, p = flat // (cam.height * cam.width), flat % (cam.height * cam.width)
+    oracle[v, :, p] = truth.reshape(cam.n_views, 3, -1)[v, :, p]
+    e_oracle = (oracle.reshape_as(truth) - truth).pow(2).sum()
+    e_mask = (mask.lightfield - truth).pow(2).sum()
+    e_warp = (warp.lightfield - truth).pow(2).sum()
+    assert e_oracle <= e_mask + 1e-9 and e_mask < e_warp
+
+
+def test_a_cnn_leaves_recast_pixels_untouched(scene):
+    from lfnet.learn.models import AngularEDSR
+
+    vol, tf, cam = scene
+    torch.manual_seed(0)
+    net = AngularEDSR(grid=cam.grid)
+    for p in net.parameters():  # make the untrained network change every pixel
+        torch.nn.init.normal_(p, std=0.3)
+    res = synthesise(vol, tf, cam, model=net, recast=0.2)
+    truth = render(vol, tf, cam, views="all", heuristics=()).rgb
+    flat = res.recast_pixels
+    got = res.lightfield.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[flat]
+    want = truth.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[flat]
+    torch.testing.assert_close(got, want, atol=1e-6, rtol=0)
+    assert not torch.allclose(res.lightfield, res.warped)
+
+
+def test_lfnet_synth_recast_outputs(tmp_path):
+    cfg = compose("synth", ["volume.shape=[24,24,24]", "camera.width=24", "camera.height=20", "camera.rows=3",
+                            "camera.cols=3", f"out={tmp_path}", "exact=true", "recast=0.1", "gif=false"])  # fmt: skip
+    synth(cfg)
+    t = json.loads((tmp_path / "timings.json").read_text())
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert t["recast"] > 0 and t["recast_fraction"] == pytest.approx(0.1, abs=1 / (8 * 24 * 20))
+    assert m["recast_fraction"] == t["recast_fraction"]
+    assert Image.open(tmp_path / "recast_mask.png").size == (3 * 24 + 2 * 2, 3 * 20 + 2 * 2)
+
+
+def test_lfnet_synth_rejects_a_bad_recast_before_work(tmp_path):
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-c", "from lfnet.cli.synth import main; main()", "recast=sometimes",
+                           f"out={tmp_path}"], capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: recast must be 0 (off)")
