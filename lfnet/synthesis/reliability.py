@@ -28,9 +28,9 @@ pixel whose score is ≥ 1, a budget re-casts the highest scores first.
 Misplacing a flat region costs nothing, so every term is weighted by the **colour contrast** at the source: the
 largest range of any colour channel over the 3×3 reference pixels around the read, over ``contrast_min`` (capped
 at 1); an occlusion conflict is weighted by the colour difference between the nearer surface that lands there
-and the colour the warp reads instead. A black background that the warp stretches is not worth a ray; an edge between two tissues is. The
-reference view itself is exact (score 0). Conventions: DESIGN §3 (views in index order, ``Δrow`` positive
-downwards, disparity in pixels per grid step, positive in front of the convergence plane).
+and the colour the warp reads instead. A black background that the warp stretches is not worth a ray; an edge
+between two tissues is. The reference view itself is exact (score 0). Conventions: DESIGN §3 (views in index
+order, ``Δrow`` positive downwards, disparity in pixels per grid step, positive in front of the convergence plane).
 """
 
 from __future__ import annotations
