@@ -103,12 +103,9 @@ def _bilerp(table, i0, j0, fi, fj, ch):
 
 
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _crossing(z, t, step, zpt, level, acc_before, w, use_preint, t_lo, t_hi):
-    """Eye depth where the accumulated opacity reaches ``level``: the sample's own depth ``z`` for point
-    samples; inside a slab ``[t − Δs/2, t + Δs/2]``, linearly interpolated between its front and back
-    opacities (and kept inside the ray's range ``[t_lo, t_hi]``)."""
-    if not use_preint:
-        return z
+def _crossing(t, step, zpt, level, acc_before, w, t_lo, t_hi):
+    """Eye depth where the accumulated opacity reaches ``level`` inside the slab ``[t − Δs/2, t + Δs/2]``,
+    linearly interpolated between its front and back opacities (and kept inside the ray's ``[t_lo, t_hi]``)."""
     frac = min(max((level - acc_before) / w, 0.0), 1.0)
     return min(max(t + (frac - 0.5) * step, t_lo), t_hi) * zpt
 
@@ -119,7 +116,7 @@ def _crossing(z, t, step, zpt, level, acc_before, w, use_preint, t_lo, t_hi):
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, empty_dist, brick, use_ess, preint, use_preint, jit, use_jit,
+    vol, lut, grad, empty_dist, brick, use_ess, preint, jit,
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, bg,
     out_rgb, out_alpha, out_depth, out_samples,
@@ -127,7 +124,6 @@ def _march_kernel(
     V = origins.shape[0]
     D, H, W = vol.shape
     L = lut.shape[0]
-    NP = preint.shape[0]
     same = SAME_VALUE
     nbz, nby, nbx = empty_dist.shape
     inv_brick = 1.0 / brick
@@ -157,7 +153,7 @@ def _march_kernel(
         ox, oy, oz = origins[v, 0], origins[v, 1], origins[v, 2]
         t0 = z_start / zpt
         t1 = z_far / zpt
-        if use_preint:  # slab ends are read inside the box and the near (clip) / far range only
+        if preint is not None:  # slab ends are read inside the box and the near (clip) / far range only
             t0, t1 = _slab(ox, dx, box_min[0], box_min[0] + (W - 1) / vpw[0], t0, t1)
             t0, t1 = _slab(oy, dy, box_min[1], box_min[1] + (H - 1) / vpw[1], t0, t1)
             t0, t1 = _slab(oz, dz, box_min[2], box_min[2] + (D - 1) / vpw[2], t0, t1)
@@ -182,7 +178,9 @@ def _march_kernel(
         swz = 0.0
         n_samples = 0
         t_check = -math.inf
-        jr = jit[r] if use_jit else 0.0  # the ray's lattice offset, a fraction of a step
+        jr = 0.0  # the ray's lattice offset, a fraction of a step
+        if jit is not None:
+            jr = jit[r]
         k_known = -(2**62)  # lattice index whose value (and gradient) the previous slab's back end left
         v_known = 0.0
         k_gknown = -(2**62)
@@ -198,7 +196,9 @@ def _march_kernel(
                 ux = 0.0
                 uy = 0.0
                 uz = 0.0
-                if check or not use_preint:  # (a slab reads its ends, not its sample)
+                if preint is None:
+                    ux, uy, uz = _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D)
+                elif check:  # (a slab reads its ends, not its sample: only skipping needs the sample's brick)
                     ux, uy, uz = _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D)
                 if check:
                     bx = min(int(ux * inv_brick), nbx - 1)
@@ -221,7 +221,7 @@ def _march_kernel(
                 vx = ux
                 vy = uy
                 vz = uz
-                if use_preint:  # the slab [t − Δs/2, t + Δs/2]; its front is the previous slab's back
+                if preint is not None:  # the slab [t − Δs/2, t + Δs/2]; its front is the previous slab's back
                     # slab ends at (k + j − ½)·Δs, rounded as the torch backend rounds them
                     vx, vy, vz = _voxel(
                         ox, oy, oz, dx, dy, dz, min((k + 1 + jr - 0.5) * step, t_hi), box_min, vpw, W, H, D
@@ -239,7 +239,27 @@ def _march_kernel(
                 else:
                     val = _trilinear(vol, ux, uy, uz)
                     vb = val
-                if abs(vb - val) <= same:  # point sample, or a slab of constant value: the 1-D table
+                a = 0.0
+                table = False
+                if preint is not None:
+                    table = abs(vb - val) > same
+                    if table:  # pre-integrated slab: bilinear in the (front, back) table, colour premultiplied
+                        NP = preint.shape[0]
+                        xf = val * (NP - 1)
+                        i0 = min(max(int(xf), 0), NP - 2)
+                        fi = xf - i0
+                        xb = vb * (NP - 1)
+                        j0 = min(max(int(xb), 0), NP - 2)
+                        fj = xb - j0
+                        a = _bilerp(preint, i0, j0, fi, fj, 3)
+                        if a > 0.0:
+                            # shading needs the slab's mean colour C / α; unshaded, C is composited as it is
+                            ia = 1.0 / a if shade else 1.0
+                            premult = not shade
+                            sr = ia * _bilerp(preint, i0, j0, fi, fj, 0)
+                            sg = ia * _bilerp(preint, i0, j0, fi, fj, 1)
+                            sb = ia * _bilerp(preint, i0, j0, fi, fj, 2)
+                if not table:  # a point sample, or a slab of constant value: the 1-D table
                     xl = val * (L - 1)
                     il = min(max(int(xl), 0), L - 2)
                     fl = xl - il
@@ -248,24 +268,9 @@ def _march_kernel(
                         sr = lut[il, 0] * (1.0 - fl) + lut[il + 1, 0] * fl
                         sg = lut[il, 1] * (1.0 - fl) + lut[il + 1, 1] * fl
                         sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
-                else:  # pre-integrated slab: bilinear in the (front, back) table, colour premultiplied
-                    xf = val * (NP - 1)
-                    i0 = min(max(int(xf), 0), NP - 2)
-                    fi = xf - i0
-                    xb = vb * (NP - 1)
-                    j0 = min(max(int(xb), 0), NP - 2)
-                    fj = xb - j0
-                    a = _bilerp(preint, i0, j0, fi, fj, 3)
-                    if a > 0.0:
-                        # shading needs the slab's mean colour C / α; unshaded, C is composited as it is
-                        ia = 1.0 / a if shade else 1.0
-                        premult = not shade
-                        sr = ia * _bilerp(preint, i0, j0, fi, fj, 0)
-                        sg = ia * _bilerp(preint, i0, j0, fi, fj, 1)
-                        sb = ia * _bilerp(preint, i0, j0, fi, fj, 2)
                 if a > 0.0:
                     if shade:
-                        if use_preint:  # the slab's normal: the mean of the gradients at its two ends
+                        if preint is not None:  # the slab's normal: the mean of the gradients at its two ends
                             if k == k_gknown:
                                 gx, gy, gz = gkx, gky, gkz
                             else:
@@ -306,7 +311,10 @@ def _march_kernel(
                     z = t * zpt
                     w = (1.0 - acc) * a
                     acc_before = acc
-                    cw = (1.0 - acc) if premult else w  # weight of the (premultiplied or mean) colour
+                    cw = w  # weight of the colour: the mean colour's, or (unshaded slabs) the premultiplied's
+                    if preint is not None:
+                        if premult:
+                            cw = 1.0 - acc
                     cr += cw * sr
                     cg += cw * sg
                     cb += cw * sb
@@ -316,15 +324,26 @@ def _march_kernel(
                     # midpoint (its sample)
                     if want:  # the requested heuristics: a few comparisons per sample
                         zm = z  # a slab's midpoint is its sample
-                        if want & 1 and z_first == math.inf and a > fh_alpha:
-                            z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt if use_preint else z
-                        if want & 2 and z_thr == math.inf and acc >= thr:
-                            z_thr = _crossing(z, t, step, zpt, thr, acc_before, w, use_preint, t_lo, t_hi)
-                        if want & 4:
-                            if z_low == math.inf and acc >= low:
-                                z_low = _crossing(z, t, step, zpt, low, acc_before, w, use_preint, t_lo, t_hi)
-                            if z_high == math.inf and acc >= high:
-                                z_high = _crossing(z, t, step, zpt, high, acc_before, w, use_preint, t_lo, t_hi)
+                        if preint is None:
+                            if want & 1 and z_first == math.inf and a > fh_alpha:
+                                z_first = z
+                            if want & 2 and z_thr == math.inf and acc >= thr:
+                                z_thr = z
+                            if want & 4:
+                                if z_low == math.inf and acc >= low:
+                                    z_low = z
+                                if z_high == math.inf and acc >= high:
+                                    z_high = z
+                        else:
+                            if want & 1 and z_first == math.inf and a > fh_alpha:
+                                z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt
+                            if want & 2 and z_thr == math.inf and acc >= thr:
+                                z_thr = _crossing(t, step, zpt, thr, acc_before, w, t_lo, t_hi)
+                            if want & 4:
+                                if z_low == math.inf and acc >= low:
+                                    z_low = _crossing(t, step, zpt, low, acc_before, w, t_lo, t_hi)
+                                if z_high == math.inf and acc >= high:
+                                    z_high = _crossing(t, step, zpt, high, acc_before, w, t_lo, t_hi)
                         if want & 8 and a > a_peak:
                             a_peak = a
                             z_peak = zm
@@ -401,8 +420,10 @@ def march_numba(
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
     shifts = view_shifts(camera, views)
-    preint = inputs.preint if inputs.preint is not None else np.zeros((2, 2, 4), np.float32)
-    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else np.zeros(1)
+    # None (not a dummy array) for the modes that are off: numba compiles a specialisation per argument
+    # type and prunes the branches on ``is None``, so point sampling pays nothing for the slab or jitter code
+    preint = inputs.preint
+    jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else None
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:
@@ -415,8 +436,7 @@ def march_numba(
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
                 inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-                bool(settings.empty_space_skipping), preint, inputs.preint is not None,
-                jit[r0:r1] if settings.jitter else jit, bool(settings.jitter),
+                bool(settings.empty_space_skipping), preint, None if jit is None else jit[r0:r1],
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
