@@ -4,14 +4,16 @@ It generates each ray from the camera parameters inside the kernel (no per-ray a
 to the near/far planes and to the box of visible bricks, then marches the fixed sample lattice
 ``t_k = (k + j)·Δs`` (see :mod:`lfnet.render.prepare`), skipping invisible bricks and stopping once the
 accumulated opacity reaches the termination threshold. Every depth heuristic is tracked in the same loop.
-With pre-integration each sample's slab reads the value at its back end too (carried over as the next
-slab's front when the next sample is marched) and looks the pair up in the segment table.
-The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same semantics and is the
-reference this kernel is tested against.
+With pre-integration each sample stands for the slab ``[t − Δs/2, t + Δs/2]``: the kernel reads the value at
+the slab's back end (carried over as the next slab's front when the next sample is marched) and looks the
+pair up in the segment table. The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same
+semantics and is the reference this kernel is tested against.
 
-The kernel is deliberately one long loop rather than the torch backend's sampler → volume query →
-compositor split: numba does not inline closures over per-ray state reliably, and passing that state
-between small functions per sample cost speed in this kernel. The parts are marked by comments.
+The kernel stays one long loop rather than the torch backend's sampler → volume query → compositor split:
+the per-ray state (accumulators, heuristic trackers, the carried slab end) lives in registers across the
+loop, and the parts are marked by comments. Modes that are off are passed as ``None`` (the segment table,
+the jitter offsets), so numba compiles one specialisation per mode and prunes their branches: as run-time
+flags they made point sampling 10–25 % slower (measured against the kernel before pre-integration).
 """
 
 from __future__ import annotations
