@@ -141,10 +141,13 @@ def build_reliability(cfg: Mapping | None) -> ReliabilitySettings:
 
 def build_settings(cfg: Mapping | None) -> RenderSettings:
     """Render settings from ``step``, ``early_termination``, ``empty_space_skipping``, ``shading`` (bool),
-    ``background``, ``dtype``, ``brick_size``."""
+    ``background``, ``dtype``, ``brick_size``, ``lut_size``, ``preintegrated``, ``preintegration_size``, ``jitter``,
+    ``jitter_seed``."""
     cfg = cfg or {}
     kw = {}
-    for key in ("step", "early_termination", "empty_space_skipping", "brick_size", "dtype", "lut_size"):
+    keys = ("step", "early_termination", "empty_space_skipping", "brick_size", "dtype", "lut_size", "preintegrated",
+            "preintegration_size", "jitter", "jitter_seed")
+    for key in keys:
         if key in cfg:
             kw[key] = cfg[key]
     if cfg.get("background") is not None:
