@@ -4,6 +4,9 @@ defaults:
   - render: default
   - _self_
 
+render:
+  preintegrated: false   # VTK point-samples: compare like with like (pre-integration: scripts/bench_preintegration.py)
+
 scenes:
   head:   # the head phantom with its default preset
     volume: {phantom: {_target_: data_gen.phantoms.head}, seed: 0, shape: [128, 128, 128]}
