@@ -19,7 +19,7 @@ import torch
 
 import lfnet.learn.models
 from lfnet.config.hydra import compose
-from lfnet.dataset.reader import LightFieldDataset
+from lfnet.dataset.reader import LightFieldDataset, open_dataset
 from lfnet.evaluation.methods import Method, parse_method, parse_methods, predict
 from lfnet.evaluation.scoring import pick_indices
 from lfnet.evaluation.sweep import AXES, expand_points, pareto_front, recommend
@@ -413,3 +413,30 @@ def test_st_lpips_is_scored_under_its_own_name(tiny_data):
     assert res["rows"][0]["st_lpips"] == pytest.approx(want, rel=1e-9) and res["st_lpips_reason"] is None
     assert e["lpips"] is None and e["lpips_unavailable"] == "not requested" and "lpips" not in res["rows"][0]
     assert [r["metric"] for r in metrics_rows({"train": res["metrics"]})] == ["psnr", "ssim", "st_lpips"]
+
+
+def test_recast_method_spec_is_parsed():
+    m = parse_method("warp:two_layer+recast0.05")
+    assert m.recast == 0.05 and m.heuristic == "two_layer" and m.kind == "warp"
+    assert parse_method("warp:peak+refine2+recastauto").recast == "auto"
+    with pytest.raises(ValueError, match="recast must be"):
+        parse_method("warp:two_layer+recast1.5")
+
+
+def test_recast_method_needs_the_scene(tiny_data):
+    ds = open_dataset(tiny_data)["unseen_volume"]
+    item = ds[0]
+    with pytest.raises(ValueError, match="needs the data set's scenes"):
+        predict(item, [parse_method("warp:two_layer+recast0.1")], {}, torch.device("cpu"))
+
+
+def test_recast_method_reaches_the_stored_truth_at_full_budget(tiny_data):
+    from data_gen.scenes import dataset_scene
+
+    ds = open_dataset(tiny_data)["unseen_volume"]
+    item = ds[0]
+    scene = dataset_scene(ds.manifest, item, {})
+    out = predict(item, [parse_method("warp:two_layer+recast1.0")], {}, torch.device("cpu"), scene)
+    got = out["warp:two_layer+recast1.0"]["out"]
+    target = item["lightfield"].float() / 255.0
+    assert (got - target).abs().max() <= 0.5 / 255 + 1e-6  # the stored light field is the same render, quantised

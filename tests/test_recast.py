@@ -163,3 +163,22 @@ def test_lfnet_synth_rejects_a_bad_recast_before_work(tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: recast must be 0 (off)")
+
+
+def test_sweep_draws_the_recast_and_oracle_curves(tmp_path):
+    from lfnet.evaluation.sweep import run_sweep
+
+    sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
+    sweep.scenes[0].volume.shape = [24, 24, 24]
+    sweep.base.size, sweep.axes, sweep.raycast.step_voxels = 16, {"recast": [0.05, 1.0, "auto"]}, [0.5]
+    sweep.oracle = [0.05]
+    res = run_sweep(sweep, tmp_path, log=lambda *a: None)
+    by = {p["label"]: p for p in res["points"]}
+    assert set(by) == {"base", "re-cast 5 %", "re-cast 100 %", "re-cast auto", "oracle re-cast 5 %",
+                       "ray-cast all, step 0.5 vox"}  # fmt: skip
+    # the oracle at a budget bounds the mask at the same budget; re-casting everything is the exact light field
+    assert by["oracle re-cast 5 %"]["psnr"] >= by["re-cast 5 %"]["psnr"] >= by["base"]["psnr"]
+    assert by["re-cast 100 %"]["psnr"] == pytest.approx(by["ray-cast all, step 0.5 vox"]["psnr"], abs=1e-3)
+    oracle_index = res["points"].index(by["oracle re-cast 5 %"])
+    assert oracle_index not in res["pareto_front"]  # it uses the truth: never a configuration to pick
+    assert (tmp_path / "figures" / "speed_accuracy.png").stat().st_size > 0

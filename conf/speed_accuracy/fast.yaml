@@ -18,7 +18,7 @@ axes:
   size: [48]
   dtype: []
   recast: [0.05, auto]
-oracle: [0.05]
+oracle: []          # the oracle curve: see default.yaml
 extra: []
 raycast: {step_voxels: [1.0]}
 repeats: 1

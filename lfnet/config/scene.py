@@ -145,8 +145,18 @@ def build_settings(cfg: Mapping | None) -> RenderSettings:
     ``jitter_seed``."""
     cfg = cfg or {}
     kw = {}
-    keys = ("step", "early_termination", "empty_space_skipping", "brick_size", "dtype", "lut_size", "preintegrated",
-            "preintegration_size", "jitter", "jitter_seed")
+    keys = (
+        "step",
+        "early_termination",
+        "empty_space_skipping",
+        "brick_size",
+        "dtype",
+        "lut_size",
+        "preintegrated",
+        "preintegration_size",
+        "jitter",
+        "jitter_seed",
+    )
     for key in keys:
         if key in cfg:
             kw[key] = cfg[key]

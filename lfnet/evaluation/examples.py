@@ -24,6 +24,7 @@ def save_examples(
     rank_by: str,
     views: Sequence[int],
     device: torch.device,
+    scenes=None,
 ) -> dict:
     """Low / middling / high light fields of one split (by ``rank_by``'s PSNR) into an ``.npz`` for the report
     (with fewer than three light fields: each once, as ``low``/``high`` or ``only``).
@@ -38,13 +39,15 @@ def save_examples(
     if len(mine) < 3:  # no light field shown twice
         ranks = {"low": 0, "high": len(mine) - 1} if len(mine) == 2 else {"only": 0}
     picks = {label: mine[k] for label, k in ranks.items()}
+    cache: dict = {}
     arrays: dict[str, list] = {"target": []}
     scores = {}
     for label, r in picks.items():
         item = ds[r["index"]]
         V = item["lightfield"].shape[0]
         vs = [int(v) % V for v in views]
-        preds = predict(item, methods, models, device)
+        needs = scenes is not None and any(m.recast for m in methods)
+        preds = predict(item, methods, models, device, scenes(ds.manifest, item, cache) if needs else None)
         arrays["target"].append(item["lightfield"][vs].numpy())
         for j, m in enumerate(methods):
             p = preds[m.name]

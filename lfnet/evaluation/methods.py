@@ -14,6 +14,12 @@ Method specs (strings; a dict with the fields of :class:`Method` does the same):
     ckpt:PATH                 a trained network (lfnet.learn.models.load_network) after the two_layer warp
     ckpt:PATH+threshold       ... after the threshold warp
     model:lfnet.learn.models.Identity   a network class built untrained for the data set's grid
+    warp:two_layer+recast0.05 ... then 5 % of the pixels ray-cast exactly, ranked by the reliability score
+    warp:two_layer+recastauto ... every pixel whose score is >= 1 (lfnet.synthesis.recast)
+
+Re-casting methods re-render the sample's scene from its ids (``timing.scenes``, as the timing does): the stored
+reference view, Z-buffers and camera give the score (without the transparency term: the data set stores no
+accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels.
 """
 
 from __future__ import annotations
@@ -24,8 +30,10 @@ from pathlib import Path
 
 import torch
 
-from lfnet.render import HEURISTICS
+from lfnet.render import HEURISTICS, render_rays
 from lfnet.synthesis.pipeline import warp_reference
+from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
+from lfnet.synthesis.reliability import reliability_score
 
 __all__ = ["Method", "build_model", "parse_method", "parse_methods", "predict"]
 
@@ -40,6 +48,7 @@ class Method:
         refine_steps: fixed-point refinement steps of the warp (0: the paper's single read).
         checkpoint: a trained network's file (read with ``lfnet.learn.models.load_network``).
         model: a network class path or a Hydra node (``_target_``) built untrained; ``grid`` is filled in.
+        recast: selective exact re-casting after the warp (:func:`lfnet.synthesis.recast.parse_recast`).
     """
 
     name: str
@@ -47,6 +56,7 @@ class Method:
     refine_steps: int = 0
     checkpoint: str | None = None
     model: object = None
+    recast: float | str = 0
 
     @property
     def kind(self) -> str:
@@ -70,6 +80,7 @@ class Method:
             "refine_steps": self.refine_steps,
             "checkpoint": self.checkpoint,
             "model": model,
+            "recast": self.recast,
         }
 
 
@@ -80,6 +91,10 @@ def _check_method(m: Method) -> Method:
         raise ValueError(f"method {m.name!r}: refine_steps must be >= 0; got {m.refine_steps}")
     if m.checkpoint and m.model:
         raise ValueError(f"method {m.name!r}: give either checkpoint or model, not both")
+    try:
+        parse_recast(m.recast)
+    except ValueError as exc:
+        raise ValueError(f"method {m.name!r}: {exc}") from None
     return m
 
 
@@ -87,11 +102,11 @@ def parse_method(spec) -> Method:
     """A :class:`Method` from a spec string (module docstring) or a mapping of its fields.
 
     >>> parse_method("warp:threshold+refine2")
-    Method(name='warp:threshold+refine2', heuristic='threshold', refine_steps=2, checkpoint=None, model=None)
+    Method(name='warp:threshold+refine2', heuristic='threshold', refine_steps=2, checkpoint=None, model=None, recast=0)
     """
     if isinstance(spec, Mapping):
         d = dict(spec)
-        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model"}
+        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast"}
         if unknown:
             raise ValueError(f"method {d}: unknown keys {sorted(unknown)}")
         if "name" not in d:
@@ -106,16 +121,18 @@ def parse_method(spec) -> Method:
             "or model:CLASS[+HEURISTIC]"
         )
     first, *mods = rest.split("+")
-    heuristic, refine = ("two_layer", 0) if kind != "warp" else (first, 0)
+    heuristic, refine, recast = ("two_layer", 0, 0) if kind != "warp" else (first, 0, 0)
     for mod in mods:
         if mod.startswith("refine") and mod[6:].isdigit():
             refine = int(mod[6:])
+        elif mod.startswith("recast") and kind == "warp":
+            recast = parse_recast(mod[6:])
         elif mod in HEURISTICS and kind != "warp":
             heuristic = mod
         else:
-            raise ValueError(f"method {s!r}: cannot read {mod!r} (expected refineN or a depth heuristic)")
+            raise ValueError(f"method {s!r}: cannot read {mod!r} (expected refineN, recastF or a depth heuristic)")
     if kind == "warp":
-        return _check_method(Method(s, heuristic, refine))
+        return _check_method(Method(s, heuristic, refine, recast=recast))
     if kind == "ckpt":
         name = "ckpt:" + "+".join([Path(first).stem, *mods])
         return _check_method(Method(name, heuristic, refine, checkpoint=first))
@@ -133,7 +150,7 @@ def parse_methods(specs: Sequence) -> list[Method]:
         n = seen.get(m.name, 0) + 1
         seen[m.name] = n
         if n > 1:
-            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model)
+            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model, m.recast)
         out.append(m)
     return out
 
@@ -172,12 +189,21 @@ def build_model(method: Method, grid: tuple[int, int], device: torch.device | st
 
 @torch.no_grad()
 def predict(
-    item: Mapping, methods: Sequence[Method], models: Mapping[str, torch.nn.Module | None], device: torch.device
+    item: Mapping,
+    methods: Sequence[Method],
+    models: Mapping[str, torch.nn.Module | None],
+    device: torch.device,
+    scene=None,
 ) -> dict[str, dict[str, torch.Tensor]]:
     """Run every method on one data-set item.
 
     Args:
         item: a :class:`lfnet.dataset.reader.LightFieldDataset` item (uint8 light field, Z-buffers, camera).
+        scene: ``(volume, tf, render_kwargs)`` of the item (``data_gen.scenes.dataset_scene``); needed by
+            re-casting methods only.
+
+    Raises:
+        ValueError: a re-casting method without ``scene``.
 
     Returns:
         method name → ``{"out": [V, 3, H, W], "warped": [V, 3, H, W]}`` (floats in [0, 1], on ``device``).
@@ -200,5 +226,20 @@ def predict(
             from lfnet.learn.models import apply_residual
 
             pred = apply_residual(warped, model(warped, disp))
+        if m.recast:
+            pred = _recast(pred[0].clone(), ref[0], disp[0], camera, m, scene)[None]
         out[m.name] = {"out": pred[0], "warped": warped[0]}
     return out
+
+
+def _recast(lightfield, reference, disparity, camera, m: Method, scene) -> torch.Tensor:
+    if scene is None:
+        raise ValueError(f"method {m.name!r} re-casts pixels: it needs the data set's scenes (timing.scenes)")
+    volume, tf, kw = scene
+    score = reliability_score(disparity, camera.grid, colour=reference)
+    flat = select_pixels(score, parse_recast(m.recast), camera.reference_view)
+    if flat.numel():
+        backend = kw.get("backend", "auto") if lightfield.device.type == "cpu" else "auto"
+        rays = render_rays(volume.to(lightfield.device), tf, camera, flat, settings=kw["settings"], backend=backend)
+        write_pixels(lightfield, flat, rays.rgb)
+    return lightfield

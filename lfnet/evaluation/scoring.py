@@ -59,6 +59,7 @@ def evaluate_split(
     lpips: LpipsMetric | None = None,
     log=print,
     st_lpips: StLpipsMetric | None = None,
+    scenes=None,
 ) -> dict:
     """Score every method on the light fields ``indices`` of one split.
 
@@ -74,12 +75,14 @@ def evaluate_split(
     scorers = {"lpips": lpips, "st_lpips": st_lpips}
     reasons = {key: _unavailable(metric) for key, metric in scorers.items()}
     ref_view = None
+    needs_scene, scene_cache = any(m.recast for m in methods), {}
     for k, i in enumerate(indices):
         item = ds[i]
         cam = item["camera"]
         ref_view = cam.reference_view
+        scene = scenes(ds.manifest, item, scene_cache) if scenes is not None and needs_scene else None
         target = item["lightfield"].to(device).float() / 255.0
-        preds = predict(item, methods, models, device)
+        preds = predict(item, methods, models, device, scene)
         refs = {key: target for key in scorers}  # ST-LPIPS: the target's features once for every method
         if reasons["st_lpips"] is None and min(target.shape[-2:]) >= STLPIPS_MIN_SIZE:
             refs["st_lpips"] = st_lpips.reference(target)
@@ -210,6 +213,8 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     """
     import json
 
+    import hydra.utils
+
     from lfnet.dataset.info import preview
     from lfnet.dataset.reader import open_dataset
     from lfnet.evaluation.examples import save_examples
@@ -241,6 +246,9 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     if rank_by not in models:
         raise ValueError(f"examples.method {rank_by!r} is not one of the methods: {', '.join(models)}")
 
+    t_cfg = cfg.get("timing") or {}
+    scenes = hydra.utils.instantiate(t_cfg["scenes"]) if t_cfg.get("scenes") else None
+
     # score each split (metrics.json rewritten after each), then the tables of every split
     metrics, rows, evaluated = {}, [], {}
     for split in wanted:
@@ -248,7 +256,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
         idx = pick_indices(len(ds), cfg.get("max_samples"))
         evaluated[split] = idx
         log(f"{split}: {len(idx)} of {len(ds)} light fields, {len(methods)} methods")
-        res = evaluate_split(ds, methods, models, idx, device, lp, log=log, st_lpips=st)
+        res = evaluate_split(ds, methods, models, idx, device, lp, log=log, st_lpips=st, scenes=scenes)
         metrics[split] = res["metrics"]
         rows += res["rows"]
         save_examples(
@@ -260,6 +268,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
             rank_by,
             list(ex_cfg.get("views", [0, -1])),
             device,
+            scenes=scenes,
         )
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # nothing lost if interrupted
     write_csv(out / "metrics.csv", metrics_rows(metrics), ("split", "method", "metric", "mean", "std", "n"))
