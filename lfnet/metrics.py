@@ -97,11 +97,9 @@ def ssim(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return per_channel.mean(dim=-1)
 
 
-class LpipsMetric:
-    """LPIPS (AlexNet) that never downloads: the backbone comes from the torch hub cache or not at all.
-
-    Use :meth:`create`; check :attr:`available` and :attr:`reason` before calling.
-    """
+class _OptionalMetric:
+    """A learned metric that may be unavailable here (its weights are not on this machine): the network or
+    ``None``, and the reason."""
 
     def __init__(self, model: torch.nn.Module | None, reason: str | None = None) -> None:
         self.model = model
@@ -110,6 +108,13 @@ class LpipsMetric:
     @property
     def available(self) -> bool:
         return self.model is not None
+
+
+class LpipsMetric(_OptionalMetric):
+    """LPIPS (AlexNet) that never downloads: the backbone comes from the torch hub cache or not at all.
+
+    Use :meth:`create`; check :attr:`available` and :attr:`reason` before calling.
+    """
 
     @classmethod
     def create(cls, device: torch.device | str = "cpu", random_backbone: bool = False) -> LpipsMetric:
@@ -248,7 +253,7 @@ def stlpips_weights_path() -> Path | None:
     return path if path.is_file() else None
 
 
-class StLpipsMetric:
+class StLpipsMetric(_OptionalMetric):
     """ST-LPIPS (AlexNet, Ghildyal & Liu, ECCV 2022) from the checkpoint inside the ``stlpips-pytorch`` wheel.
 
     The network is built here (:class:`_StLpipsAlex`) and the shipped state dict loaded strictly; the package's own
@@ -258,14 +263,6 @@ class StLpipsMetric:
     """
 
     name = "st_lpips"
-
-    def __init__(self, model: torch.nn.Module | None, reason: str | None = None) -> None:
-        self.model = model
-        self.reason = reason
-
-    @property
-    def available(self) -> bool:
-        return self.model is not None
 
     @classmethod
     def create(cls, device: torch.device | str = "cpu") -> StLpipsMetric:
