@@ -156,19 +156,35 @@ def test_median_stages_sum_to_total():
     assert m == {"render_reference": 2.0, "depth_heuristic": 0.6, "disparity": 0.2, "warp": 3.0, "recast": 0.0,
                  "cnn": 0.0, "total": pytest.approx(5.8)}  # fmt: skip
     assert with_total(runs[0])["total"] == pytest.approx(3.6)
+    # with the raw cast pairs the split is the median difference, not the median of per-call clamped ones
+    casts = [(3.0, 3.5), (3.4, 3.0), (3.3, 3.0), (2.9, 3.2), (3.6, 3.1)]  # differences −0.5 .4 .3 −.3 .5
+    m = median_stages(runs, casts)
+    assert m["depth_heuristic"] == pytest.approx(0.3) and m["render_reference"] == pytest.approx(3.3 - 0.3)
+    assert m["total"] == pytest.approx(sum(m[k] for k in TIMING_KEYS))
 
 
-def test_synthesis_reports_a_positive_heuristic_cost_and_stages_that_sum(peaked_tf, small_camera):
-    # the torch marcher tracks a heuristic with extra tensor work on every sample block: a cost well above noise
+def test_synthesis_reports_a_positive_heuristic_cost_and_stages_that_sum(peaked_tf, small_camera, monkeypatch):
+    """The real pipeline, with a heuristic made 30 ms dearer than noise could hide: depth_heuristic carries it."""
+    import time
+
+    import lfnet.synthesis.pipeline as pipeline
+
+    real_render = pipeline.render
+
+    def render(*args, heuristics=(), **kwargs):
+        if heuristics:
+            time.sleep(0.03)  # tracking a heuristic costs 30 ms more than the colour-only cast
+        return real_render(*args, heuristics=heuristics, **kwargs)
+
+    monkeypatch.setattr(pipeline, "render", render)
     vol = smooth_random_volume(shape=(32, 32, 32))
-    cam = small_camera.with_(width=48, height=40)
-    stages, res = time_synthesis(vol, peaked_tf, cam, repeats=5, heuristic="two_layer", render_backend="torch")
-    assert stages["depth_heuristic"] > 0
+    stages, res = time_synthesis(vol, peaked_tf, small_camera, repeats=5, heuristic="two_layer")
+    assert 20.0 < stages["depth_heuristic"] < 60.0
     assert stages["total"] == pytest.approx(sum(stages[k] for k in TIMING_KEYS))
     one = res.timings
     assert set(one) == set(TIMING_KEYS) and all(v >= 0 for v in one.values())
     assert with_total(one)["total"] == pytest.approx(sum(one.values()))
-    torch.testing.assert_close(res.lightfield[cam.reference_view], res.reference)
+    torch.testing.assert_close(res.lightfield[small_camera.reference_view], res.reference)
 
 
 @pytest.mark.slow

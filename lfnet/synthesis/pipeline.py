@@ -69,6 +69,7 @@ class SynthesisResult:
     depth_path: ``"zbuffer"`` or ``"linear"`` (see :func:`lfnet.synthesis.disparity.choose_depth_path`).
     recast_pixels: flat indices ``v·H·W + y·W + x`` of the re-cast pixels (empty without re-casting).
     recast_fraction: their share of the non-reference pixels.
+    reference_casts: the raw ``(with heuristic, colour only)`` ms of the reference cast (for medians over calls).
     """
 
     lightfield: torch.Tensor
@@ -80,6 +81,7 @@ class SynthesisResult:
     depth_path: str = "zbuffer"
     recast_pixels: torch.Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.int64))
     recast_fraction: float = 0.0
+    reference_casts: list[tuple[float, float]] = field(default_factory=list)
 
 
 def synthesise(
@@ -178,6 +180,7 @@ def synthesise(
         depth_path=path,
         recast_pixels=flat,
         recast_fraction=flat.numel() / max(1, (V - 1) * H * W),
+        reference_casts=list(timer.casts),
     )
 
 
@@ -189,8 +192,9 @@ def time_synthesis(volume: Volume, tf: TransferFunction, camera: LightFieldCamer
         ``(stages, result)``: the medians and the last call's :class:`SynthesisResult`.
     """
     res = synthesise(volume, tf, camera, **kwargs)
-    runs = []
+    runs, casts = [], []
     for _ in range(max(1, int(repeats))):
         res = synthesise(volume, tf, camera, **kwargs)
         runs.append(res.timings)
-    return median_stages(runs), res
+        casts += res.reference_casts
+    return median_stages(runs, casts), res

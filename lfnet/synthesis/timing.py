@@ -70,6 +70,8 @@ class StageTimer:
     def __init__(self, device: torch.device | str | None = "cpu") -> None:
         self.device = torch.device(device) if device is not None else None
         self.ms: dict[str, float] = {}
+        #: ``(with heuristic, colour only)`` ms of each reference cast
+        self.casts: list[tuple[float, float]] = []
 
     def clock(self, fn: Callable[[], object]) -> tuple[object, float]:
         """``(fn(), ms)`` for one synchronised call (recorded under no stage)."""
@@ -95,7 +97,8 @@ class StageTimer:
         ``colour_only()`` (see the module docstring)."""
         res, t_with = self.clock(with_heuristic)
         _, t_plain = self.clock(colour_only)
-        extra = min(max(0.0, t_with - t_plain), t_with)  # noise can make the difference negative
+        self.casts.append((t_with, t_plain))  # the raw pair: medians over calls split more robustly (median_stages)
+        extra = min(max(0.0, t_with - t_plain), t_with)  # noise can make one call's difference negative
         self.ms["render_reference"] = self.ms.get("render_reference", 0.0) + t_with - extra
         self.ms["depth_heuristic"] = self.ms.get("depth_heuristic", 0.0) + extra
         return res
@@ -130,10 +133,21 @@ def paired_difference_ms(
     return statistics.median(timer.clock(other)[1] - timer.clock(base)[1] for _ in range(max(3, repeats)))
 
 
-def median_stages(runs: Iterable[Mapping[str, float]]) -> dict[str, float]:
+def median_stages(runs: Iterable[Mapping[str, float]], casts: Iterable[tuple[float, float]] = ()) -> dict[str, float]:
     """Per-key medians of several calls' stage dicts (``total`` recomputed as the sum of the median stages, so
-    the stages still add up)."""
+    the stages still add up).
+
+    ``casts``: the calls' raw ``(with heuristic, colour only)`` reference-cast pairs. Given, ``depth_heuristic`` is
+    the median of their differences (clamped at 0 only then, so noise that makes single pairs negative does not
+    push the median to 0) and ``render_reference`` the median cast with the heuristic minus it.
+    """
     runs = list(runs)
     if not runs:
         raise ValueError("median_stages needs at least one run")
-    return with_total({k: statistics.median(r.get(k, 0.0) for r in runs) for k in TIMING_KEYS})
+    out = {k: statistics.median(r.get(k, 0.0) for r in runs) for k in TIMING_KEYS}
+    casts = list(casts)
+    if casts:
+        t_with = statistics.median(w for w, _ in casts)
+        extra = min(max(0.0, statistics.median(w - p for w, p in casts)), t_with)
+        out["render_reference"], out["depth_heuristic"] = t_with - extra, extra
+    return with_total(out)
