@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 __all__ = ["RECAST_FORMS", "oracle_pixels", "parse_recast", "select_pixels", "write_pixels"]
@@ -58,7 +59,7 @@ def select_pixels(score: torch.Tensor, recast: float | str, reference_view: int)
         reference_view: never re-cast (it is the ray-cast reference).
     """
     V, H, W = score.shape
-    s = score.reshape(-1).clone()
+    s = score.reshape(-1).to("cpu", torch.float32).clone()
     s[reference_view * H * W : (reference_view + 1) * H * W] = -math.inf
     if recast == "auto":
         idx = torch.nonzero(s >= 1.0).reshape(-1)
@@ -66,7 +67,8 @@ def select_pixels(score: torch.Tensor, recast: float | str, reference_view: int)
         k = _budget(float(recast), (V - 1) * H * W)
         if k == 0:
             return torch.empty(0, dtype=torch.int64)
-        idx = torch.topk(s, k, sorted=False).indices
+        a = s.numpy()  # numpy's introselect: several times faster than torch.topk for k in the 10⁵ here
+        idx = torch.from_numpy(np.argpartition(a, a.size - k)[a.size - k :])
     return torch.sort(idx).values
 
 
