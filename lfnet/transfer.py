@@ -20,6 +20,26 @@ __all__ = ["CT_PRESETS_HU", "TransferFunction", "correct_opacity", "default_pres
 DEFAULT_LUT_SIZE = 4096
 
 
+def _control_points(positions, rgba, what: str) -> tuple[np.ndarray, np.ndarray]:
+    """Control points as float64 arrays, checked: at least one, one RGBA each, finite, non-decreasing.
+
+    ``what`` names the positions in the messages (``"positions"``, ``"data values"``).
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1)
+    col = np.asarray(rgba, dtype=np.float64)
+    if pos.size == 0:
+        raise ValueError("a transfer function needs at least one control point")
+    if col.shape != (pos.size, 4):
+        raise ValueError(f"rgba must have shape ({pos.size}, 4) to match the {what}; got {col.shape}")
+    if not (np.isfinite(pos).all() and np.isfinite(col).all()):
+        raise ValueError(f"transfer function {what} and colours must not contain NaN or inf")
+    if np.any(np.diff(pos) < 0):
+        bad = int(np.argmax(np.diff(pos) < 0))
+        raise ValueError(f"{what} must be non-decreasing; entry {bad + 1} ({pos[bad + 1]:.6g}) < entry {bad} "
+                         f"({pos[bad]:.6g})")  # fmt: skip
+    return pos, col
+
+
 def correct_opacity(alpha: np.ndarray | torch.Tensor, step: float, unit: float):
     """Opacity of a slab ``step`` thick given the opacity ``alpha`` of a slab ``unit`` thick.
 
@@ -73,24 +93,11 @@ class TransferFunction:
         >>> tf(np.array([0.5])).round(3).tolist()
         [[0.5, 0.5, 0.5, 0.5]]
         """
-        pos = np.asarray(positions, dtype=np.float64).reshape(-1)
-        col = np.asarray(rgba, dtype=np.float64)
-        if pos.size == 0:
-            raise ValueError("a transfer function needs at least one control point")
-        if col.shape != (pos.size, 4):
-            raise ValueError(f"rgba must have shape ({pos.size}, 4) to match positions; got {col.shape}")
-        if not (np.isfinite(pos).all() and np.isfinite(col).all()):
-            raise ValueError("transfer function positions and colours must not contain NaN or inf")
+        pos, col = _control_points(positions, rgba, "positions")
         if pos.min() < 0.0 or pos.max() > 1.0:
             raise ValueError(f"positions must lie in [0, 1]; got [{pos.min():.4g}, {pos.max():.4g}]")
         if col.min() < 0.0 or col.max() > 1.0:
             raise ValueError(f"RGBA values must lie in [0, 1]; got [{col.min():.4g}, {col.max():.4g}]")
-        if np.any(np.diff(pos) < 0):
-            bad = int(np.argmax(np.diff(pos) < 0))
-            raise ValueError(
-                f"positions must be non-decreasing; position {bad + 1} ({pos[bad + 1]:.4g}) "
-                f"< position {bad} ({pos[bad]:.4g})"
-            )
         return cls(pos, col, name)
 
     def __call__(self, intensity: np.ndarray) -> np.ndarray:
@@ -160,17 +167,7 @@ class TransferFunction:
         >>> tf.positions.tolist(), float(tf(np.array([0.5]))[0, 3])
         ([0.0, 1.0], 0.5)
         """
-        x = np.asarray(values, dtype=np.float64).reshape(-1)
-        col = np.asarray(rgba, dtype=np.float64)
-        if x.size == 0:
-            raise ValueError("a transfer function needs at least one control point")
-        if col.shape != (x.size, 4):
-            raise ValueError(f"rgba must have shape ({x.size}, 4) to match the values; got {col.shape}")
-        if not (np.isfinite(x).all() and np.isfinite(col).all()):
-            raise ValueError("transfer function values and colours must not contain NaN or inf")
-        if np.any(np.diff(x) < 0):
-            bad = int(np.argmax(np.diff(x) < 0))
-            raise ValueError(f"data values must be non-decreasing; value {bad + 1} ({x[bad + 1]:.6g}) < {x[bad]:.6g}")
+        x, col = _control_points(values, rgba, "data values")
         lo, hi = (0.0, 1.0) if mapping is None else (float(mapping.low), float(mapping.high))
         if hi <= lo:
             return cls.from_points([0.0], [np.clip(col[0], 0, 1)], name=name)

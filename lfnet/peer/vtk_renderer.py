@@ -277,12 +277,9 @@ def _check_arguments(volume, tf, camera, views, step, threads, image_source, vtk
     ``z_start`` is the eye depth where lfnet's rays start (its near or clip plane), ``near_vtk`` VTK's near
     clipping distance.
     """
-    if not isinstance(volume, Volume):
-        raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
-    if not isinstance(tf, TransferFunction):
-        raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
-    if not isinstance(camera, LightFieldCamera):
-        raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
+    from lfnet.render import check_scene  # the argument check only; nothing of the marcher runs here
+
+    check_scene(volume, tf, camera)
     if image_source not in ("raycast", "framebuffer"):
         raise ValueError(f"image_source must be 'raycast' or 'framebuffer'; got {image_source!r}")
     idx = camera.resolve_views(views)

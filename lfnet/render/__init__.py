@@ -26,6 +26,7 @@ __all__ = [
     "RenderResult",
     "RenderSettings",
     "Shading",
+    "check_scene",
     "default_step",
     "prepare",
     "render",
@@ -74,15 +75,20 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
-def _resolve(volume, tf, camera, settings, backend, device, overrides):
-    """Checked inputs shared by :func:`render` and :func:`render_rays`: the settings with their overrides, the
-    backend (``auto`` resolved) and the device."""
+def check_scene(volume, tf, camera) -> None:
+    """The three scene types or a ``TypeError`` naming the wrong one (also used by the VTK peer)."""
     if not isinstance(volume, Volume):
         raise TypeError(f"volume must be an lfnet.volume.Volume; got {type(volume).__name__}")
     if not isinstance(tf, TransferFunction):
         raise TypeError(f"tf must be an lfnet.transfer.TransferFunction; got {type(tf).__name__}")
     if not isinstance(camera, LightFieldCamera):
         raise TypeError(f"camera must be an lfnet.camera.LightFieldCamera; got {type(camera).__name__}")
+
+
+def _resolve(volume, tf, camera, settings, backend, device, overrides):
+    """Checked inputs shared by :func:`render` and :func:`render_rays`: the settings with their overrides, the
+    backend (``auto`` resolved) and the device."""
+    check_scene(volume, tf, camera)
     if backend not in _BACKENDS:
         raise ValueError(f"backend must be one of {_BACKENDS}; got {backend!r}")
     settings = settings or RenderSettings()
