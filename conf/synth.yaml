@@ -5,6 +5,7 @@ defaults:
   - render: default
   - tf: default
   - reliability: default
+  - layering: default
   - _self_
 
 render:
@@ -13,6 +14,7 @@ render:
 heuristic: two_layer  # first_hit | threshold | two_layer | peak | gradient | expected
 refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's single read)
 recast: 0             # ray-cast exactly where the warp is unreliable: 0 (off) | a fraction of the pixels | auto
+layers: 1             # depth layers per reference ray, 1-8 (1 = single-depth synthesis; layering/ tunes them)
 depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
 checkpoint: null      # a trained residual network (lfnet-train checkpoint); null = warping only
 exact: false          # also ray-cast every view: ground truth, metrics.json and the speed-up

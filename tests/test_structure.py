@@ -153,8 +153,8 @@ def test_median_stages_sum_to_total():
             {"render_reference": 3.0, "depth_heuristic": 0.7, "disparity": 0.3, "warp": 4.0, "cnn": 0.0},
             {"render_reference": 2.0, "depth_heuristic": 0.6, "disparity": 0.2, "warp": 3.0, "cnn": 0.0}]  # fmt: skip
     m = median_stages(runs)
-    assert m == {"render_reference": 2.0, "depth_heuristic": 0.6, "disparity": 0.2, "warp": 3.0, "recast": 0.0,
-                 "cnn": 0.0, "total": pytest.approx(5.8)}  # fmt: skip
+    assert m == {"render_reference": 2.0, "depth_heuristic": 0.6, "layers": 0.0, "disparity": 0.2, "warp": 3.0,
+                 "recast": 0.0, "cnn": 0.0, "total": pytest.approx(5.8)}  # fmt: skip
     assert with_total(runs[0])["total"] == pytest.approx(3.6)
     # with the raw cast pairs the split is the median difference, not the median of per-call clamped ones
     casts = [(3.0, 3.5), (3.4, 3.0), (3.3, 3.0), (2.9, 3.2), (3.6, 3.1)]  # differences −0.5 .4 .3 −.3 .5

@@ -16,12 +16,20 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import RenderSettings, Shading
+from lfnet.render import LayerSettings, RenderSettings, Shading
 from lfnet.synthesis.reliability import ReliabilitySettings
 from lfnet.transfer import TransferFunction, default_preset
 from lfnet.volume import Volume, load_volume
 
-__all__ = ["build_camera", "build_reliability", "build_settings", "build_tf", "build_volume", "describe_volume"]
+__all__ = [
+    "build_camera",
+    "build_layering",
+    "build_reliability",
+    "build_settings",
+    "build_tf",
+    "build_volume",
+    "describe_volume",
+]
 
 
 def _get(cfg: Mapping, key: str, default=None):
@@ -127,6 +135,22 @@ def build_camera(cfg: Mapping) -> LightFieldCamera:
     if cfg.get("near") is not None or cfg.get("far") is not None:
         cam = cam.with_(near=float(_get(cfg, "near", cam.near)), far=float(_get(cfg, "far", cam.far)))
     return cam
+
+
+def build_layering(cfg: Mapping | None, layers: int = 1) -> LayerSettings:
+    """The layer settings (``conf/layering/default.yaml``) with ``max_layers = layers``; unknown keys are an error."""
+    cfg = dict(cfg or {})
+    known = {f.name for f in dataclasses.fields(LayerSettings)} - {"max_layers"}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise ValueError(f"unknown layering setting(s) {unknown}; known: {', '.join(sorted(known))}")
+    floor = cfg.get("transmittance_floor")
+    kw = {k: float(cfg[k]) for k in ("tolerance_px", "min_alpha", "merge_px") if k in cfg}
+    if "warp" in cfg:
+        kw["warp"] = str(cfg["warp"])
+    if isinstance(layers, bool) or int(layers) != layers:
+        raise ValueError(f"layers must be an integer in [1, 8]; got {layers!r}")
+    return LayerSettings(max_layers=int(layers), transmittance_floor=None if floor is None else float(floor), **kw)
 
 
 def build_reliability(cfg: Mapping | None) -> ReliabilitySettings:

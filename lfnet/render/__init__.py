@@ -17,11 +17,14 @@ from lfnet.camera import LightFieldCamera
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
+from .layers import Layers, LayerSettings, inverse_depth_tolerance
 from .prepare import MarchInputs, default_step, prepare
 from .settings import HEURISTICS, RenderSettings, Shading
 
 __all__ = [
     "HEURISTICS",
+    "LayerSettings",
+    "Layers",
     "RayResult",
     "RenderResult",
     "RenderSettings",
@@ -49,6 +52,7 @@ class RenderResult:
         views: the rendered view indices (order of the first axis).
         timings: ``{"prepare": ms, "march": ms}``.
         samples: mean number of volume samples evaluated per ray (numba backend; ``None`` for torch).
+        layers: the depth layers (:class:`lfnet.render.layers.Layers`) when ``layers=`` was given.
     """
 
     rgb: torch.Tensor
@@ -58,6 +62,7 @@ class RenderResult:
     eye_depth: dict[str, torch.Tensor] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
     samples: float | None = None
+    layers: Layers | None = None
 
 
 def _check_heuristics(heuristics) -> tuple[str, ...]:
@@ -156,13 +161,13 @@ def render_rays(
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgb_np, alpha_np, _, _ = march_numba(inputs, camera, views.tolist(), settings, heuristics=(),
+        rgb_np, alpha_np, _, _, _ = march_numba(inputs, camera, views.tolist(), settings, heuristics=(),
                                              pixels=pixels.numpy())  # fmt: skip
         rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
     else:
         from .torch_marcher import march_torch
 
-        rgb, alpha, _ = march_torch(inputs, camera, views.tolist(), settings, device=device, pixels=pixels)
+        rgb, alpha, _, _ = march_torch(inputs, camera, views.tolist(), settings, device=device, pixels=pixels)
     _sync(device)
     t_march = time.perf_counter()
     return RayResult(
@@ -184,6 +189,7 @@ def render(
     backend: str = "auto",
     device: torch.device | str | None = None,
     return_eye_depth: bool = False,
+    layers: LayerSettings | None = None,
     **overrides,
 ) -> RenderResult:
     """Ray-cast ``views`` of ``camera`` through ``volume`` under ``tf``.
@@ -201,6 +207,7 @@ def render(
             (numba on the CPU, torch on CUDA).
         device: where the torch backend runs and where results are returned (default: the volume's device).
         return_eye_depth: also return linear eye depths (for the precision-safe disparity path).
+        layers: also split every ray into depth layers (:class:`LayerSettings`; :mod:`lfnet.render.layers`).
 
     Returns:
         :class:`RenderResult`.
@@ -219,21 +226,33 @@ def render(
     inputs: MarchInputs = prepare(volume, tf, settings)
     t_prep = time.perf_counter()
     samples = None
+    V, H, W = len(idx), camera.height, camera.width
+    request = None
+    if layers is not None:
+        if not isinstance(layers, LayerSettings):
+            raise TypeError(f"layers must be an lfnet.render.LayerSettings; got {type(layers).__name__}")
+        tol = inverse_depth_tolerance(camera, layers.tolerance_px)
+        request = (layers.max_layers, min(tol, 1e30), layers.stop_opacity(settings.termination), layers.min_alpha)
+    segments = None
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgb_np, alpha_np, depth_np, samples_np = march_numba(inputs, camera, idx, settings, heuristics=hs)
+        rgb_np, alpha_np, depth_np, samples_np, segments = march_numba(inputs, camera, idx, settings,
+                                                                       heuristics=hs, layers=request)  # fmt: skip
         rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
         eye = torch.from_numpy(depth_np) if depth_np is not None else None
         samples = float(samples_np.mean())
     else:
         from .torch_marcher import march_torch
 
-        rgb, alpha, eye = march_torch(inputs, camera, idx, settings, device=device)
+        rgb, alpha, eye, segments = march_torch(inputs, camera, idx, settings, device=device, layers=request)
+    layered = None
+    if segments is not None:
+        seg, count = (x.detach().cpu().numpy() if isinstance(x, torch.Tensor) else x for x in segments)
+        layered = Layers.from_segments(seg, count, V, H, W).to(device)
     _sync(device)
     t_march = time.perf_counter()
 
-    V, H, W = len(idx), camera.height, camera.width
     depth: dict[str, torch.Tensor] = {}
     eye_out: dict[str, torch.Tensor] = {}
     # the per-pixel depth conversion runs in numpy on the host: a few element-wise passes, which in torch would
@@ -258,4 +277,5 @@ def render(
         eye_depth=eye_out,
         timings={"prepare": 1e3 * (t_prep - t_start), "march": 1e3 * (t_march - t_prep)},
         samples=samples,
+        layers=layered,
     )

@@ -112,6 +112,91 @@ def _crossing(t, step, zpt, level, acc_before, w, t_lo, t_hi):
     return min(max(t + (frac - 0.5) * step, t_lo), t_hi) * zpt
 
 
+# ---- depth layers (see lfnet.render.layers): a segment's fields in lay[r, slot, :]
+_LR, _LG, _LB, _LA, _LGW, _LS, _LZN, _LZF = range(8)
+N_LAYER_FIELDS = 8
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _layer_merge(lay, i, n):
+    """Merge segment ``i + 1`` into segment ``i`` (front over back: exact), shift the rest forward; returns n − 1."""
+    ta = 1.0 - lay[i, _LA]
+    lay[i, _LR] += ta * lay[i + 1, _LR]
+    lay[i, _LG] += ta * lay[i + 1, _LG]
+    lay[i, _LB] += ta * lay[i + 1, _LB]
+    lay[i, _LS] += ta * lay[i + 1, _LS]  # local weights of the back segment, seen through the front one
+    lay[i, _LA] = 1.0 - ta * (1.0 - lay[i + 1, _LA])
+    lay[i, _LGW] += lay[i + 1, _LGW]
+    lay[i, _LZF] = lay[i + 1, _LZF]
+    for j in range(i + 1, n - 1):
+        for f in range(N_LAYER_FIELDS):
+            lay[j, f] = lay[j + 1, f]
+    return n - 1
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _mean_invz(lay, i):
+    a = lay[i, _LA]
+    return lay[i, _LS] / a if a > 0.0 else 0.5 / lay[i, _LZN] + 0.5 / lay[i, _LZF]
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _merge_cheapest(lay, n):
+    """Merge the adjacent pair whose union costs least (Ward: visible weights × squared gap of mean 1/z)."""
+    best = 0
+    best_cost = math.inf
+    for i in range(n - 1):
+        wi = lay[i, _LGW]
+        wj = lay[i + 1, _LGW]
+        gap = _mean_invz(lay, i) - _mean_invz(lay, i + 1)
+        cost = wi * wj / max(wi + wj, 1e-30) * gap * gap
+        if cost < best_cost:
+            best_cost = cost
+            best = i
+    return _layer_merge(lay, best, n)
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _layer_close(lay, n, r_, g_, b_, a_, gw, s_, zn, zf):
+    """Store the open segment in slot ``n`` (``lay`` has ``K + 1`` slots); keep at most K closed ones."""
+    lay[n, _LR] = r_
+    lay[n, _LG] = g_
+    lay[n, _LB] = b_
+    lay[n, _LA] = a_
+    lay[n, _LGW] = gw
+    lay[n, _LS] = s_
+    lay[n, _LZN] = zn
+    lay[n, _LZF] = zf
+    n += 1
+    if n == lay.shape[0]:
+        n = _merge_cheapest(lay, n)
+    return n
+
+
+@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
+def _layer_finish(lay, n, lmin):
+    """Fold segments of opacity below ``lmin`` into the neighbour nearest in 1/z (a faint wisp in front of a
+    surface is not worth a layer); returns the number of layers."""
+    i = 0
+    while i < n and n > 1:
+        if lay[i, _LA] >= lmin:
+            i += 1
+            continue
+        if i == 0:
+            front = False
+        elif i == n - 1:
+            front = True
+        else:
+            m = _mean_invz(lay, i)
+            front = abs(_mean_invz(lay, i - 1) - m) <= abs(_mean_invz(lay, i + 1) - m)
+        if front:
+            n = _layer_merge(lay, i - 1, n)
+            i -= 1
+        else:
+            n = _layer_merge(lay, i, n)
+    return n
+
+
 @numba.njit(
     parallel=True, cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", boundscheck=False
 )
@@ -122,6 +207,7 @@ def _march_kernel(
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, bg,
     out_rgb, out_alpha, out_depth, out_samples,
+    lay, lay_n, ltol, lterm, lmin,
 ):  # fmt: skip
     V = origins.shape[0]
     D, H, W = vol.shape
@@ -189,6 +275,19 @@ def _march_kernel(
         gkx = 0.0
         gky = 0.0
         gkz = 0.0
+        # layers (lay is not None): the open segment lives in registers, closed ones in lay[r] (see layers.py)
+        acc_all = 0.0  # accumulated opacity, continued past early termination down to the transmittance floor
+        gdone = False  # the colour, opacity and heuristics stopped at early termination
+        n_closed = 0
+        o_open = False
+        o_r = 0.0
+        o_g = 0.0
+        o_b = 0.0
+        o_a = 0.0
+        o_gw = 0.0
+        o_s = 0.0
+        o_zn = 0.0
+        o_zf = 0.0
         if t1 >= t0:
             k = int(math.ceil(t0 / step - jr))
             k_end = int(math.floor(t1 / step - jr))
@@ -309,54 +408,85 @@ def _march_kernel(
                             sr = min(sr * diff + spec, 1.0)
                             sg = min(sg * diff + spec, 1.0)
                             sb = min(sb * diff + spec, 1.0)
-                    # ---- compositor: front to back
                     z = t * zpt
-                    w = (1.0 - acc) * a
-                    acc_before = acc
-                    cw = w  # weight of the colour: the mean colour's, or (unshaded slabs) the premultiplied's
-                    if preint is not None:
-                        if premult:
-                            cw = 1.0 - acc
-                    cr += cw * sr
-                    cg += cw * sg
-                    cb += cw * sb
-                    acc += w
-                    # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
-                    # itself by linear interpolation of the accumulated opacity, and otherwise stands at its
-                    # midpoint (its sample)
-                    if want:  # the requested heuristics: a few comparisons per sample
-                        zm = z  # a slab's midpoint is its sample
-                        if preint is None:
-                            if want & 1 and z_first == math.inf and a > fh_alpha:
-                                z_first = z
-                            if want & 2 and z_thr == math.inf and acc >= thr:
-                                z_thr = z
-                            if want & 4:
-                                if z_low == math.inf and acc >= low:
-                                    z_low = z
-                                if z_high == math.inf and acc >= high:
-                                    z_high = z
-                        else:
-                            if want & 1 and z_first == math.inf and a > fh_alpha:
-                                z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt
-                            if want & 2 and z_thr == math.inf and acc >= thr:
-                                z_thr = _crossing(t, step, zpt, thr, acc_before, w, t_lo, t_hi)
-                            if want & 4:
-                                if z_low == math.inf and acc >= low:
-                                    z_low = _crossing(t, step, zpt, low, acc_before, w, t_lo, t_hi)
-                                if z_high == math.inf and acc >= high:
-                                    z_high = _crossing(t, step, zpt, high, acc_before, w, t_lo, t_hi)
-                        if want & 8 and a > a_peak:
-                            a_peak = a
-                            z_peak = zm
-                        if want & 16 and w > w_max:
-                            w_max = w
-                            z_grad = zm
-                        if want & 32:
-                            sw += w
-                            swz += w * zm
-                    if acc >= term:
-                        break
+                    if not gdone:
+                        # ---- compositor: front to back
+                        w = (1.0 - acc) * a
+                        acc_before = acc
+                        cw = w  # weight of the colour: the mean colour's, or (unshaded slabs) the premultiplied's
+                        if preint is not None:
+                            if premult:
+                                cw = 1.0 - acc
+                        cr += cw * sr
+                        cg += cw * sg
+                        cb += cw * sb
+                        acc += w
+                        # ---- heuristics: point samples report their own depth; a slab locates a crossing inside
+                        # itself by linear interpolation of the accumulated opacity, and otherwise stands at its
+                        # midpoint (its sample)
+                        if want:  # the requested heuristics: a few comparisons per sample
+                            zm = z  # a slab's midpoint is its sample
+                            if preint is None:
+                                if want & 1 and z_first == math.inf and a > fh_alpha:
+                                    z_first = z
+                                if want & 2 and z_thr == math.inf and acc >= thr:
+                                    z_thr = z
+                                if want & 4:
+                                    if z_low == math.inf and acc >= low:
+                                        z_low = z
+                                    if z_high == math.inf and acc >= high:
+                                        z_high = z
+                            else:
+                                if want & 1 and z_first == math.inf and a > fh_alpha:
+                                    z_first = min(max(t + step * (fh_alpha / a - 0.5), t_lo), t_hi) * zpt
+                                if want & 2 and z_thr == math.inf and acc >= thr:
+                                    z_thr = _crossing(t, step, zpt, thr, acc_before, w, t_lo, t_hi)
+                                if want & 4:
+                                    if z_low == math.inf and acc >= low:
+                                        z_low = _crossing(t, step, zpt, low, acc_before, w, t_lo, t_hi)
+                                    if z_high == math.inf and acc >= high:
+                                        z_high = _crossing(t, step, zpt, high, acc_before, w, t_lo, t_hi)
+                            if want & 8 and a > a_peak:
+                                a_peak = a
+                                z_peak = zm
+                            if want & 16 and w > w_max:
+                                w_max = w
+                                z_grad = zm
+                            if want & 32:
+                                sw += w
+                                swz += w * zm
+                    if lay is not None:  # ---- layers: this sample's share of its depth segment
+                        lw_vis = (1.0 - acc_all) * a
+                        acc_all += lw_vis
+                        invz = 1.0 / z
+                        if o_open and abs(1.0 / o_zn - invz) > ltol:  # past the segment's disparity span: close it
+                            n_closed = _layer_close(lay[r], n_closed, o_r, o_g, o_b, o_a, o_gw, o_s, o_zn, o_zf)
+                            o_open = False
+                        if not o_open:
+                            o_open = True
+                            o_r = 0.0
+                            o_g = 0.0
+                            o_b = 0.0
+                            o_a = 0.0
+                            o_gw = 0.0
+                            o_s = 0.0
+                            o_zn = z
+                        lcw = (1.0 - o_a) * a  # local (unoccluded) weights
+                        ccw = lcw
+                        if preint is not None:
+                            if premult:
+                                ccw = 1.0 - o_a
+                        o_r += ccw * sr
+                        o_g += ccw * sg
+                        o_b += ccw * sb
+                        o_a += lcw
+                        o_gw += lw_vis
+                        o_s += lcw * invz
+                        o_zf = z
+                if not gdone and acc >= term:
+                    gdone = True
+                if gdone and (lay is None or acc_all >= lterm):
+                    break
                 k += 1
         # composite over the background, written straight into the [V, 3, H·W] image layout
         rest = 1.0 - acc
@@ -372,6 +502,10 @@ def _march_kernel(
             out_depth[r, _GRAD] = z_grad
             out_depth[r, _EXP] = swz / sw if sw > 0.0 else math.inf
         out_samples[r] = n_samples
+        if lay is not None:
+            if o_open:
+                n_closed = _layer_close(lay[r], n_closed, o_r, o_g, o_b, o_a, o_gw, o_s, o_zn, o_zf)
+            lay_n[r] = _layer_finish(lay[r], n_closed, lmin)
 
 
 def view_shifts(camera: LightFieldCamera, views: list[int]) -> np.ndarray:
@@ -389,9 +523,11 @@ def march_numba(
     settings: RenderSettings,
     heuristics=_NAMES,
     pixels: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    layers: tuple[int, float, float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
     """March every pixel of ``views`` (or only ``pixels``), tracking only the requested ``heuristics`` (others
-    stay +inf).
+    stay +inf) and, with ``layers = (K, inverse-depth tolerance, stop opacity, min alpha)``, the depth layers
+    (:mod:`lfnet.render.layers`).
 
     ``pixels``: flat indices ``k·H·W + y·W + x`` into ``views`` (``k`` the position in ``views``). Each such ray
     is marched as a one-pixel view whose window shift is that pixel's image-plane position, so the kernel computes
@@ -401,8 +537,9 @@ def march_numba(
     Returns:
         ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth, samples [N])`` with
         ``N = V·H·W`` rays in view-major order. ``eye_depth`` is ``[6, N]`` float64 (a transposed view; +inf where
-        a heuristic is unmet or not requested), ``None`` when no heuristic is requested. Views are marched in
-        groups within ``settings.memory_budget_mb``.
+        a heuristic is unmet or not requested), ``None`` when no heuristic is requested. The last item is
+        ``(segments [N, K + 1, 8] float32, count [N] int8)`` with ``layers``, else ``None``. Views are marched
+        in groups within ``settings.memory_budget_mb``.
     """
     H, W = camera.height, camera.width
     origins = np.stack([camera.view_position(v) for v in views]).astype(np.float64)
@@ -433,8 +570,14 @@ def march_numba(
     out_alpha = np.empty((V, H * W), np.float32)
     out_depth = np.full((n if want else 1, 6), np.inf)  # [ray, heuristic]; only written when asked for
     out_samples = np.empty(n, np.int32)
+    seg = seg_n = None
+    ltol = lterm = lmin = 0.0
+    if layers is not None:
+        K, ltol, lterm, lmin = layers
+        seg = np.zeros((n, int(K) + 1, N_LAYER_FIELDS), np.float32)  # one spare slot for the merge
+        seg_n = np.zeros(n, np.int8)
     # views in groups whose per-ray outputs and scratch stay within the memory budget
-    per_view = H * W * (4 * 4 + 4 + (6 * 8 if want else 0))
+    per_view = H * W * (4 * 4 + 4 + (6 * 8 if want else 0) + (0 if seg is None else seg[0].nbytes + 1))
     group = max(1, int(settings.memory_budget_mb * 2**20 // per_view))
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
@@ -459,8 +602,11 @@ def march_numba(
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
                 float(sh.shininess), headlight, light, np.asarray(settings.background, dtype=np.float64),
                 out_rgb[g0:g1], out_alpha[g0:g1], out_depth[r0:r1] if want else out_depth, out_samples[r0:r1],
+                None if seg is None else seg[r0:r1], None if seg is None else seg_n[r0:r1],
+                float(ltol), float(lterm), float(lmin),
             )  # fmt: skip
     finally:
         numba.set_parallel_chunksize(old)
     depth = out_depth.T if want else None
-    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), depth, out_samples
+    segments = None if seg is None else (seg, seg_n)
+    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), depth, out_samples, segments

@@ -28,6 +28,7 @@ from lfnet.camera import LightFieldCamera
 from .preintegration import SAME_VALUE
 from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings, Shading
+from .torch_layers import LayerTracker
 
 __all__ = ["HeuristicTracker", "RaySamples", "composite_block", "march_torch", "query_volume", "sample_block"]
 
@@ -395,13 +396,18 @@ def march_torch(
     settings: RenderSettings,
     device: torch.device | str = "cpu",
     pixels: torch.Tensor | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    layers: tuple[int, float, float, float] | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
     """March every pixel of ``views``, or only ``pixels`` (flat indices ``k·H·W + y·W + x`` into ``views``: the
     same rays, offsets and termination as in the full render; outputs ``[N, 3, 1, 1]`` etc. in their order).
 
+    ``layers``: ``(K, inverse-depth tolerance, stop opacity, min alpha)`` also splits every ray into depth layers
+    (:mod:`lfnet.render.layers`, :class:`lfnet.render.torch_layers.LayerTracker`).
+
     Returns:
-        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N])`` on ``device``
-        (eye depth float32, or float64 when ``settings.dtype`` is float64; +inf where a heuristic is unmet).
+        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth [6, N], segments)`` on
+        ``device`` (eye depth float32, or float64 when ``settings.dtype`` is float64; +inf where a heuristic is
+        unmet); ``segments`` is ``(table [N, K + 1, 8], count [N])`` with ``layers``, else ``None``.
     """
     device = torch.device(device)
     sdtype = _DTYPES[settings.dtype]
@@ -441,6 +447,11 @@ def march_torch(
     bytes_per_ray = S * (8 * 4 + 4 * 16 + (24 if fields_.gradient is not None else 0) + (64 if slabs else 0))
     chunk = max(1024, int(settings.memory_budget_mb * 2**20 / bytes_per_ray))
 
+    seg_table = seg_n = None
+    if layers is not None:
+        K = int(layers[0])
+        seg_table = torch.zeros(n, K + 1, 8, dtype=cdtype, device=device)
+        seg_n = torch.zeros(n, dtype=torch.long, device=device)
     live_all = torch.nonzero(hit).flatten()
     for c0 in range(0, live_all.numel(), chunk):
         idx = live_all[c0 : c0 + chunk]
@@ -450,30 +461,39 @@ def march_torch(
         acc = torch.zeros(m, dtype=cdtype, device=device)
         col = torch.zeros(m, 3, dtype=cdtype, device=device)
         tracker = HeuristicTracker(m, cdtype, device, settings, inputs.first_hit_alpha)
+        gdone = torch.zeros(m, dtype=torch.bool, device=device)  # colour and heuristics stopped (layers go on)
+        lt = None if layers is None else LayerTracker(m, K, *layers[1:], dtype=cdtype, device=device)
         while live.idx.numel() > 0:
             samples = sample_block(live, S, step, slabs)
             alpha, colour = query_volume(samples, fields_, cdtype)
-            comp = composite_block(acc, alpha, colour, samples.valid, term)
+            comp = composite_block(acc, alpha, colour, samples.valid & ~gdone[:, None], term)
             tracker.update(samples, comp, alpha)
+            if lt is not None:
+                lt.update(alpha, colour, samples.z)
             col = col + comp.colour
             acc = comp.acc
+            gdone = gdone | comp.terminated
             live.k_cur = live.k_cur + S
-            done = (live.k_cur > live.k_last) | comp.terminated
+            done = (live.k_cur > live.k_last) | (gdone if lt is None else gdone & lt.done)
             if done.any():
                 fin = live.idx[done]
                 out_rgba[fin, :3] = col[done]
                 out_rgba[fin, 3] = acc[done]
                 out_depth[:, fin] = tracker.result(done)
+                if lt is not None:
+                    seg_table[fin], seg_n[fin] = lt.result(torch.nonzero(done).flatten())
+                    lt.select(~done)
                 keep = ~done
                 live = live.select(keep)
-                acc, col = acc[keep], col[keep]
+                acc, col, gdone = acc[keep], col[keep], gdone[keep]
                 tracker.select(keep)
     V, H, W = (len(views), camera.height, camera.width) if pixels is None else (n, 1, 1)
     bg = torch.as_tensor(settings.background, dtype=cdtype, device=device)
     acc = out_rgba[:, 3:4]
     rgb = (out_rgba[:, :3] + (1.0 - acc) * bg).clamp(0.0, 1.0)
     rgb = rgb.to(torch.float32).reshape(V, H, W, 3).permute(0, 3, 1, 2).contiguous()
-    return rgb, acc.to(torch.float32).reshape(V, 1, H, W), out_depth
+    segments = None if seg_table is None else (seg_table, seg_n)
+    return rgb, acc.to(torch.float32).reshape(V, 1, H, W), out_depth, segments
 
 
 def _shade(c, gv, d, shading, light):

@@ -24,6 +24,7 @@ from lfnet.camera import LightFieldCamera
 from lfnet.config.hydra import output_dir
 from lfnet.config.scene import (
     build_camera,
+    build_layering,
     build_reliability,
     build_settings,
     build_tf,
@@ -89,6 +90,17 @@ def write_outputs(
         camera=json.dumps(camera.to_dict()),
     )
     return [*files, out / "lightfield.npz"]
+
+
+def layer_count(res: SynthesisResult) -> dict:
+    """How many depth layers the reference rays kept: ``{"max": K, "mean": …, "histogram": [rays with 0, 1, …]}``
+    (single-depth synthesis: one per ray that met something)."""
+    if res.layers is None:
+        met = int((res.zbuffer < 1.0).sum())
+        return {"max": 1, "mean": met / max(1, res.zbuffer.numel()), "histogram": [res.zbuffer.numel() - met, met]}
+    count = res.layers.count.flatten().cpu()
+    hist = torch.bincount(count, minlength=res.layers.max_layers + 1)
+    return {"max": res.layers.max_layers, "mean": float(count.float().mean()), "histogram": hist.tolist()}
 
 
 def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.Tensor:
@@ -158,17 +170,24 @@ def run_synthesis(cfg: Mapping) -> dict:
     print("synthesising ...", flush=True)
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
     reliability = build_reliability(cfg.get("reliability"))
+    layering = build_layering(cfg.get("layering"), cfg.get("layers", 1))
     call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
                              model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
                              depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
-                             recast=cfg.get("recast", 0), reliability=reliability)  # fmt: skip
+                             recast=cfg.get("recast", 0), reliability=reliability,
+                             layers=layering.max_layers, layering=layering)  # fmt: skip
     t0 = time.perf_counter()
     call()
     first_ms = 1e3 * (time.perf_counter() - t0)
     res = call()
     write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)), display)
     tf_preview(tf, volume, out / "tf.png")
-    timings = {**with_total(res.timings), "first_call_ms": first_ms, "recast_fraction": res.recast_fraction}
+    timings = {
+        **with_total(res.timings),
+        "first_call_ms": first_ms,
+        "recast_fraction": res.recast_fraction,
+        "layer_count": layer_count(res),
+    }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
 
     if cfg.get("exact"):

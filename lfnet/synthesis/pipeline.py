@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import HEURISTICS, RenderSettings, render, render_rays
+from lfnet.render import HEURISTICS, LayerSettings, RenderSettings, render, render_rays
+from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
+from lfnet.synthesis.layered_warp import warp_layers
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
@@ -69,7 +72,10 @@ class SynthesisResult:
     depth_path: ``"zbuffer"`` or ``"linear"`` (see :func:`lfnet.synthesis.disparity.choose_depth_path`).
     recast_pixels: flat indices ``v·H·W + y·W + x`` of the re-cast pixels (empty without re-casting).
     recast_fraction: their share of the non-reference pixels.
-    reference_casts: the raw ``(with heuristic, colour only)`` ms of the reference cast (for medians over calls).
+    reference_casts: the raw ``(with heuristic [and layers], colour only[, heuristic only])`` ms of the reference
+        cast (for medians over calls).
+    layers: the reference view's depth layers (:class:`lfnet.render.Layers`) with ``layers > 1``, else ``None``.
+    layer_disparity: ``[K, 1, H, W]`` their disparities (unused slots filled), or ``None``.
     """
 
     lightfield: torch.Tensor
@@ -81,7 +87,9 @@ class SynthesisResult:
     depth_path: str = "zbuffer"
     recast_pixels: torch.Tensor = field(default_factory=lambda: torch.empty(0, dtype=torch.int64))
     recast_fraction: float = 0.0
-    reference_casts: list[tuple[float, float]] = field(default_factory=list)
+    reference_casts: list[tuple[float, ...]] = field(default_factory=list)
+    layers: object | None = None
+    layer_disparity: torch.Tensor | None = None
 
 
 def synthesise(
@@ -100,6 +108,8 @@ def synthesise(
     warp_out: torch.Tensor | None = None,
     recast: float | str = 0,
     reliability: ReliabilitySettings | None = None,
+    layers: int = 1,
+    layering: LayerSettings | None = None,
 ) -> SynthesisResult:
     """Synthesise the light field of ``camera`` from one ray-cast reference view.
 
@@ -119,39 +129,60 @@ def synthesise(
             highest reliability score first (``1.0`` ray-casts every view), or ``"auto"`` (every pixel whose score
             is ≥ 1); see :mod:`lfnet.synthesis.recast`.
         reliability: the thresholds of the reliability terms (:class:`ReliabilitySettings`).
+        layers: ``K``, the most depth layers per reference ray (1–8; :mod:`lfnet.render.layers`); ``1`` is the
+            single-depth synthesis above, unchanged. With ``K > 1`` every layer is warped by its own disparity
+            and the layers are composited in each view (:mod:`lfnet.synthesis.layered_warp`); the re-cast score's
+            transparency term then sees only what the layers leave: each pixel's largest in-layer disparity span.
+        layering: the other layer settings (tolerance, transmittance floor; ``max_layers`` is set from ``layers``).
     """
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
     if depth_path not in ("auto", "zbuffer", "linear"):
         raise ValueError(f"depth_path must be 'auto', 'zbuffer' or 'linear'; got {depth_path!r}")
     recast = parse_recast(recast)
+    layering = _layering(layers, layering)
     device = torch.device(device) if device is not None else volume.data.device
     timer = StageTimer(device)
     path = choose_depth_path(camera, torch.float32) if depth_path == "auto" else depth_path
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
     tracked = (heuristic,) if not recast or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
-    def cast(heuristics):
+    def cast(heuristics, split=None):
         eye = path == "linear" and bool(heuristics)
         return render(volume, tf, camera, views="reference", heuristics=heuristics, settings=settings,
-                      backend=render_backend, device=device, return_eye_depth=eye)  # fmt: skip
+                      backend=render_backend, device=device, return_eye_depth=eye, layers=split)  # fmt: skip
 
-    ref = timer.reference_cast(lambda: cast(tracked), lambda: cast(()))
+    if layering is None:
+        ref = timer.reference_cast(lambda: cast(tracked), lambda: cast(()))
+    else:
+        ref = timer.reference_cast(lambda: cast(tracked, layering), lambda: cast(()), lambda: cast(tracked))
     zb = ref.depth[heuristic][0]  # [1, H, W]
+    layer_disp = None
     with timer("disparity"):
         if path == "linear":
             disparity = eye_to_disparity(ref.eye_depth[heuristic][0].to(torch.float32), camera)
         else:
             disparity = zbuffer_to_disparity(zb, camera)
         disparity = disparity.to(torch.float32)
+        if layering is not None:  # layers carry linear eye depth: no Z-buffer round trip
+            layer_disp, layer_span = _layer_disparity(ref.layers, disparity, camera)
     with timer("warp"):
-        warped = warp_light_field(ref.rgb[0][None], disparity[None], grid=camera.grid,
-                                  ref_index=camera.reference_index, refine_steps=refine_steps,
-                                  backend=warp_backend, out=warp_out)[0]  # fmt: skip
+        if layering is None:
+            warped = warp_light_field(ref.rgb[0][None], disparity[None], grid=camera.grid,
+                                      ref_index=camera.reference_index, refine_steps=refine_steps,
+                                      backend=warp_backend, out=warp_out)[0]  # fmt: skip
+        else:
+            bg = (settings or RenderSettings()).background
+            merge = layering.merge_px / max(grid_reach(camera), 1e-12)
+            warped = warp_layers(ref.layers, layer_disp, camera.grid, camera.reference_index, refine_steps, bg,
+                                 method=layering.warp, span=layer_span, merge=merge,
+                                 backend="auto" if warp_backend == "auto" else warp_backend)  # fmt: skip
     flat, exact = torch.empty(0, dtype=torch.int64), None
     if recast:
         with timer("recast"):
             front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
+            if layering is not None:  # what the layers leave misplaced: their largest in-layer span
+                front = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
             score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
             flat = select_pixels(score, recast, camera.reference_view)
             if flat.numel():
@@ -181,7 +212,39 @@ def synthesise(
         recast_pixels=flat,
         recast_fraction=flat.numel() / max(1, (V - 1) * H * W),
         reference_casts=list(timer.casts),
+        layers=None if layering is None else ref.layers,
+        layer_disparity=layer_disp,
     )
+
+
+def _layer_disparity(layers, fallback: torch.Tensor, camera: LightFieldCamera):
+    """The layers' disparities ``[K, 1, H, W]`` (unused slots filled: :func:`fill_layer_disparity`) and spans
+    ``[K, 2, H, W]`` (far, near; :func:`layer_disparity_span`), from their linear eye depths. In numpy: a few
+    element-wise passes, which as torch calls would each wake its thread pool (~100 ms on 2 busy cores)."""
+    count = layers.count[0, 0].cpu().numpy()  # [H, W]
+    K = layers.max_layers
+    used = np.arange(K)[:, None, None] < count[None]  # [K, H, W]
+
+    def disp(z):  # eye depth → disparity where a slot is used (1.0 elsewhere: replaced below)
+        return eye_to_disparity(np.where(used, z[:, 0].cpu().numpy(), 1.0), camera).astype(np.float32)
+
+    d = disp(layers.depth[0])
+    last = np.clip(count, 1, K) - 1  # slot k ≥ n takes slot n − 1; a ray with no layer takes the fallback
+    filled = np.take_along_axis(d, np.minimum(np.arange(K)[:, None, None], last[None]), axis=0)
+    filled = np.where(count[None] > 0, filled, fallback[0].cpu().numpy()[None]).astype(np.float32)
+    span = np.stack([np.where(used, disp(layers.far[0]), filled), np.where(used, disp(layers.near[0]), filled)], 1)
+    dev = fallback.device
+    return torch.from_numpy(filled[:, None]).to(dev), torch.from_numpy(np.ascontiguousarray(span)).to(dev)
+
+
+def _layering(layers: int, layering: LayerSettings | None) -> LayerSettings | None:
+    """The layer settings for ``layers`` (``None``: single-depth synthesis)."""
+    if isinstance(layers, bool) or not isinstance(layers, int) or not (1 <= layers <= 8):
+        raise ValueError(f"layers must be an integer in [1, 8]; got {layers!r}")
+    if layers == 1:
+        return None
+    base = layering or LayerSettings()
+    return LayerSettings(**{**base.__dict__, "max_layers": layers})
 
 
 def time_synthesis(volume: Volume, tf: TransferFunction, camera: LightFieldCamera, repeats: int = 3, **kwargs):

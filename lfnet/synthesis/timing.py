@@ -10,10 +10,14 @@ means the same thing in every file:
     what tracking the depth heuristic adds to that ray cast (it is evaluated inside the marching loop, so it
     is measured as a difference: the cast with the heuristic minus the same cast without it, ≥ 0).
     ``render_reference + depth_heuristic`` is the time of the cast that synthesis actually does.
+``layers``
+    what splitting the rays into depth layers adds to that cast (``layers=K > 1``; measured the same way: the
+    layered cast minus the cast with the heuristic only; 0 for single-depth synthesis).
 ``disparity``
     Z-buffer (or eye depth) → disparity, the paper's eqs. 1–3.
 ``warp``
-    the backward warp of every view, with its refinement steps.
+    the backward warp of every view, with its refinement steps (with layers: every layer's warp and their
+    front-to-back compositing).
 ``recast``
     selective exact re-casting (:mod:`lfnet.synthesis.recast`): the reliability score, the choice of pixels and
     ray-casting them (0 when ``recast=0``).
@@ -22,9 +26,9 @@ means the same thing in every file:
 ``total``
     the sum of the stages: the time of one synthesis.
 
-The colour-only cast that splits ``depth_heuristic`` out is a measurement, not a stage: it is not in ``total``
-and its result is discarded. :func:`median_ms` and :func:`median_stages` give medians over repeated calls,
-always after one warm-up call (the first call compiles the CPU kernels).
+The colour-only (and, with layers, the heuristic-only) cast that splits those out is a measurement, not a stage:
+it is not in ``total`` and its result is discarded. :func:`median_ms` and :func:`median_stages` give medians over
+repeated calls, always after one warm-up call (the first call compiles the CPU kernels).
 """
 
 from __future__ import annotations
@@ -47,7 +51,7 @@ __all__ = [
 ]
 
 #: the stages of one synthesis, in pipeline order (DESIGN §4)
-TIMING_KEYS = ("render_reference", "depth_heuristic", "disparity", "warp", "recast", "cnn")
+TIMING_KEYS = ("render_reference", "depth_heuristic", "layers", "disparity", "warp", "recast", "cnn")
 #: the stages and their sum
 STAGE_KEYS = (*TIMING_KEYS, "total")
 
@@ -91,16 +95,25 @@ class StageTimer:
             _sync(self.device)
             self.ms[name] = self.ms.get(name, 0.0) + 1e3 * (time.perf_counter() - t0)
 
-    def reference_cast(self, with_heuristic: Callable[[], object], colour_only: Callable[[], object]):
+    def reference_cast(
+        self,
+        with_heuristic: Callable[[], object],
+        colour_only: Callable[[], object],
+        heuristic_only: Callable[[], object] | None = None,
+    ):
         """Run the reference ray cast ``with_heuristic()`` (its result is returned) and split its time into
         ``render_reference`` and ``depth_heuristic`` by one extra, untimed-for-``total`` call of
-        ``colour_only()`` (see the module docstring)."""
+        ``colour_only()`` (see the module docstring). With layers, ``with_heuristic`` is the layered cast and
+        ``heuristic_only()`` the same cast without layers, which splits out ``layers``."""
         res, t_with = self.clock(with_heuristic)
         _, t_plain = self.clock(colour_only)
-        self.casts.append((t_with, t_plain))  # the raw pair: medians over calls split more robustly (median_stages)
-        extra = min(max(0.0, t_with - t_plain), t_with)  # noise can make one call's difference negative
-        self.ms["render_reference"] = self.ms.get("render_reference", 0.0) + t_with - extra
+        t_heur = t_with if heuristic_only is None else self.clock(heuristic_only)[1]
+        self.casts.append((t_with, t_plain, t_heur))  # raw: medians over calls split more robustly (median_stages)
+        layers = min(max(0.0, t_with - t_heur), t_with)  # noise can make one call's difference negative
+        extra = min(max(0.0, t_with - layers - t_plain), t_with - layers)
+        self.ms["render_reference"] = self.ms.get("render_reference", 0.0) + t_with - layers - extra
         self.ms["depth_heuristic"] = self.ms.get("depth_heuristic", 0.0) + extra
+        self.ms["layers"] = self.ms.get("layers", 0.0) + layers
         return res
 
     def stages(self) -> dict[str, float]:
@@ -133,21 +146,23 @@ def paired_difference_ms(
     return statistics.median(timer.clock(other)[1] - timer.clock(base)[1] for _ in range(max(3, repeats)))
 
 
-def median_stages(runs: Iterable[Mapping[str, float]], casts: Iterable[tuple[float, float]] = ()) -> dict[str, float]:
+def median_stages(runs: Iterable[Mapping[str, float]], casts: Iterable[tuple[float, ...]] = ()) -> dict[str, float]:
     """Per-key medians of several calls' stage dicts (``total`` recomputed as the sum of the median stages, so
     the stages still add up).
 
-    ``casts``: the calls' raw ``(with heuristic, colour only)`` reference-cast pairs. Given, ``depth_heuristic`` is
-    the median of their differences (clamped at 0 only then, so noise that makes single pairs negative does not
-    push the median to 0) and ``render_reference`` the median cast with the heuristic minus it.
+    ``casts``: the calls' raw ``(with heuristic [and layers], colour only[, heuristic only])`` reference-cast
+    times. Given, ``layers`` is the median of ``with − heuristic only`` and ``depth_heuristic`` that of
+    ``heuristic only − colour only`` (each clamped at 0 only then, so noise that makes single pairs negative does
+    not push the median to 0), and ``render_reference`` the median cast minus both.
     """
     runs = list(runs)
     if not runs:
         raise ValueError("median_stages needs at least one run")
     out = {k: statistics.median(r.get(k, 0.0) for r in runs) for k in TIMING_KEYS}
-    casts = list(casts)
+    casts = [(c[0], c[1], c[2] if len(c) > 2 else c[0]) for c in casts]
     if casts:
-        t_with = statistics.median(w for w, _ in casts)
-        extra = min(max(0.0, statistics.median(w - p for w, p in casts)), t_with)
-        out["render_reference"], out["depth_heuristic"] = t_with - extra, extra
+        t_with = statistics.median(w for w, _, _ in casts)
+        layers = min(max(0.0, statistics.median(w - h for w, _, h in casts)), t_with)
+        extra = min(max(0.0, statistics.median(h - p for _, p, h in casts)), t_with - layers)
+        out["render_reference"], out["depth_heuristic"], out["layers"] = t_with - layers - extra, extra, layers
     return with_total(out)
