@@ -14,8 +14,8 @@ import torch
 from lfnet.camera import LightFieldCamera
 from lfnet.render import LayerSettings, RenderSettings, Shading, render
 from lfnet.render.layers import composite_layers, inverse_depth_tolerance
-from lfnet.synthesis.layered_warp import warp_layers
-from lfnet.synthesis.pipeline import _layer_disparity, synthesise
+from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
+from lfnet.synthesis.pipeline import synthesise
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
@@ -240,7 +240,7 @@ def test_layer_disparity_fills_unused_slots(peaked_tf, small_camera):
     vol = smooth_random_volume()
     res = render(vol, peaked_tf, small_camera, views="reference", layers=LayerSettings(max_layers=4, tolerance_px=0.05))
     fallback = torch.full((1, 8, 10), -1.0)
-    disp, span = _layer_disparity(res.layers, fallback, small_camera)
+    disp, span = layer_disparities(res.layers, fallback, small_camera)
     n = res.layers.count[0, 0]
     for y, x in [(0, 0), (4, 5), (7, 9)]:
         k = int(n[y, x])

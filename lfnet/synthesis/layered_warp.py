@@ -41,35 +41,40 @@ from kornia.geometry.transform import remap
 
 from lfnet.lightfield import view_offsets
 from lfnet.render.layers import Layers
+from lfnet.synthesis.disparity import eye_to_disparity
 
 from .layer_kernels import backward_kernel, splat_kernel
 
-__all__ = ["LAYER_WARPS", "fill_layer_disparity", "layer_disparity_span", "warp_layers"]
+__all__ = ["LAYER_WARPS", "layer_disparities", "warp_layers"]
 
 #: the layered-warp methods (module docstring)
 LAYER_WARPS = ("splat", "backward")
 
 
-def fill_layer_disparity(disparity: torch.Tensor, count: torch.Tensor, fallback: torch.Tensor) -> torch.Tensor:
-    """``disparity [K, 1, H, W]`` of the layers with the unused slots filled: slot ``k ≥ n`` takes slot ``n − 1``'s
-    value, and a ray with no layer (``count [1, H, W]`` = 0) takes ``fallback [1, H, W]`` in every slot."""
-    K = disparity.shape[0]
-    last = (count.clamp(min=1) - 1).clamp(max=K - 1)  # [1, H, W]
-    slots = torch.arange(K, device=disparity.device).reshape(K, 1, 1, 1)
-    src = torch.minimum(slots.expand_as(disparity), last.expand_as(disparity))
-    out = disparity.gather(0, src)
-    return torch.where(count[None] > 0, out, fallback[None].expand_as(out)).contiguous()
+def layer_disparities(layers: Layers, fallback: torch.Tensor, camera) -> tuple[torch.Tensor, torch.Tensor]:
+    """The disparities of a reference view's layers, from their linear eye depths (no Z-buffer round trip).
 
+    Returns:
+        ``(disparity [K, 1, H, W], span [K, 2, H, W])``: each layer's disparity, an unused slot ``k ≥ n`` taking
+        slot ``n − 1``'s (a ray with no layer: ``fallback [1, H, W]``, the single-depth disparity, in every slot);
+        and each layer's disparity at its far and near end (unused slots: their filled disparity at both).
+        Computed in numpy: a few element-wise passes, which as torch calls would each wake its thread pool
+        (~100 ms on 2 busy cores).
+    """
+    count = layers.count[0, 0].cpu().numpy()  # [H, W]
+    K = layers.max_layers
+    used = np.arange(K)[:, None, None] < count[None]  # [K, H, W]
 
-def layer_disparity_span(layers: Layers, to_disparity, filled: torch.Tensor) -> torch.Tensor:
-    """``[K, 2, H, W]``: each layer's disparity at its far and near end (unused slots: ``filled``, their filled
-    disparity ``[K, 1, H, W]``, at both ends). ``to_disparity`` maps eye depth to disparity."""
-    near, far = layers.near[0], layers.far[0]
-    used = torch.isfinite(near)
-    one = torch.ones_like(near)
-    d_far = torch.where(used, to_disparity(torch.where(used, far, one)), filled)
-    d_near = torch.where(used, to_disparity(torch.where(used, near, one)), filled)
-    return torch.cat([d_far, d_near], dim=1).to(torch.float32).contiguous()
+    def disp(z):  # eye depth → disparity where a slot is used (1.0 elsewhere: replaced below)
+        return eye_to_disparity(np.where(used, z[:, 0].cpu().numpy(), 1.0), camera).astype(np.float32)
+
+    d = disp(layers.depth[0])
+    last = np.clip(count, 1, K) - 1
+    filled = np.take_along_axis(d, np.minimum(np.arange(K)[:, None, None], last[None]), axis=0)
+    filled = np.where(count[None] > 0, filled, fallback[0].cpu().numpy()[None]).astype(np.float32)
+    span = np.stack([np.where(used, disp(layers.far[0]), filled), np.where(used, disp(layers.near[0]), filled)], 1)
+    dev = fallback.device
+    return torch.from_numpy(filled[:, None]).to(dev), torch.from_numpy(np.ascontiguousarray(span)).to(dev)
 
 
 def _reach_count(count: torch.Tensor, disparity: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
@@ -138,12 +143,12 @@ def warp_layers(
 
     Args:
         layers: the reference view's layers (``V = 1``; :class:`lfnet.render.layers.Layers`).
-        disparity: ``[K, 1, H, W]`` each layer's disparity, unused slots filled (:func:`fill_layer_disparity`).
+        disparity: ``[K, 1, H, W]`` each layer's disparity, unused slots filled (:func:`layer_disparities`).
         grid, ref_index, refine_steps: as :func:`lfnet.synthesis.warp.warp_light_field` (refinement applies to the
             backward reads: all of them, or the splat's disocclusions).
         background: the colour behind the last layer.
         method: ``"splat"`` or ``"backward"``.
-        span: ``[K, 2, H, W]`` the layers' far and near disparity (:func:`layer_disparity_span`; ``splat`` only;
+        span: ``[K, 2, H, W]`` the layers' far and near disparity (:func:`layer_disparities`; ``splat`` only;
             default: the disparity at both ends).
         merge: how far (disparity per grid step) two fragments' spans may lie apart and still be one surface.
         backend: ``"numba"`` (CPU kernels), ``"kornia"`` (``backward`` only, any device) or ``"auto"``.

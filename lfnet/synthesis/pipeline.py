@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
 from lfnet.render import HEURISTICS, LayerSettings, RenderSettings, render, render_rays
 from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
-from lfnet.synthesis.layered_warp import warp_layers
+from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
@@ -165,7 +164,7 @@ def synthesise(
             disparity = zbuffer_to_disparity(zb, camera)
         disparity = disparity.to(torch.float32)
         if layering is not None:  # layers carry linear eye depth: no Z-buffer round trip
-            layer_disp, layer_span = _layer_disparity(ref.layers, disparity, camera)
+            layer_disp, layer_span = layer_disparities(ref.layers, disparity, camera)
     with timer("warp"):
         if layering is None:
             warped = warp_light_field(ref.rgb[0][None], disparity[None], grid=camera.grid,
@@ -215,26 +214,6 @@ def synthesise(
         layers=None if layering is None else ref.layers,
         layer_disparity=layer_disp,
     )
-
-
-def _layer_disparity(layers, fallback: torch.Tensor, camera: LightFieldCamera):
-    """The layers' disparities ``[K, 1, H, W]`` (unused slots filled: :func:`fill_layer_disparity`) and spans
-    ``[K, 2, H, W]`` (far, near; :func:`layer_disparity_span`), from their linear eye depths. In numpy: a few
-    element-wise passes, which as torch calls would each wake its thread pool (~100 ms on 2 busy cores)."""
-    count = layers.count[0, 0].cpu().numpy()  # [H, W]
-    K = layers.max_layers
-    used = np.arange(K)[:, None, None] < count[None]  # [K, H, W]
-
-    def disp(z):  # eye depth → disparity where a slot is used (1.0 elsewhere: replaced below)
-        return eye_to_disparity(np.where(used, z[:, 0].cpu().numpy(), 1.0), camera).astype(np.float32)
-
-    d = disp(layers.depth[0])
-    last = np.clip(count, 1, K) - 1  # slot k ≥ n takes slot n − 1; a ray with no layer takes the fallback
-    filled = np.take_along_axis(d, np.minimum(np.arange(K)[:, None, None], last[None]), axis=0)
-    filled = np.where(count[None] > 0, filled, fallback[0].cpu().numpy()[None]).astype(np.float32)
-    span = np.stack([np.where(used, disp(layers.far[0]), filled), np.where(used, disp(layers.near[0]), filled)], 1)
-    dev = fallback.device
-    return torch.from_numpy(filled[:, None]).to(dev), torch.from_numpy(np.ascontiguousarray(span)).to(dev)
 
 
 def _layering(layers: int, layering: LayerSettings | None) -> LayerSettings | None:
