@@ -302,3 +302,25 @@ def test_eight_layers_at_512_stay_within_a_memory_bound():
         peak[K] = int(out.stdout.split()[-2])
     extra = peak[8] - peak[1]
     assert extra < 600, peak  # MB beyond single-depth synthesis; measured: +321 MB (the light field is 192 MB)
+
+
+def test_sweep_has_layer_and_baseline_points_scored_against_their_own_light_field(tmp_path):
+    from lfnet.config.hydra import compose
+    from lfnet.evaluation.sweep import run_sweep
+
+    sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
+    sweep.scenes[0].volume.shape = [24, 24, 24]
+    sweep.scenes[0].tf.preset = "head_mixed"
+    sweep.base.size, sweep.raycast.step_voxels, sweep.oracle = 16, [0.5], []
+    sweep.axes = {"layers": [4], "baseline": [4]}
+    sweep.extra = [{"baseline": 4, "layers": 4}]
+    res = run_sweep(sweep, tmp_path, log=lambda *a: None)
+    by = {p["label"]: p for p in res["points"]}
+    assert {"base", "4 layers", "baseline 4×", "baseline 4×, 4 layers"} <= set(by)
+    assert by["4 layers"]["comparable"] and not by["baseline 4×"]["comparable"]
+    assert res["points"].index(by["baseline 4×"]) not in res["pareto_front"]
+    # the wide-baseline points are scored against the wide-baseline light field: the same truth for both
+    assert by["baseline 4×"]["psnr"] < by["base"]["psnr"]
+    assert set(by["4 layers"]["scenes"][0]["stages_ms"]) >= {"layers", "warp", "total"}
+    rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert "layers" in rows[0].split(",") and "baseline" in rows[0].split(",")

@@ -18,8 +18,11 @@ axes:
   size: [48]
   dtype: []
   recast: [0.05, auto]
+  layers: [4]
+  baseline: [4]
 oracle: []          # the oracle curve: see default.yaml
-extra: []
+extra:
+  - {baseline: 4, layers: 4}
 raycast: {step_voxels: [1.0]}
 repeats: 1
 min_time_s: 0.0

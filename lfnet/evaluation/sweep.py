@@ -30,7 +30,7 @@ from pathlib import Path
 
 import torch
 
-from lfnet.config.scene import build_camera, build_tf, build_volume
+from lfnet.config.scene import build_camera, build_layering, build_tf, build_volume
 from lfnet.metrics import lightfield_scores
 from lfnet.render import RenderSettings, render, render_rays
 from lfnet.synthesis.pipeline import synthesise
@@ -50,6 +50,8 @@ AXES = (
     "size",
     "backend",
     "recast",
+    "layers",
+    "baseline",
 )
 
 
@@ -71,6 +73,10 @@ def _label(axis: str, value) -> str:
         return f"{value} backend"
     if axis == "recast":
         return "re-cast auto" if value == "auto" else f"re-cast {100 * float(value):g} %"
+    if axis == "layers":
+        return f"{value} layers"
+    if axis == "baseline":
+        return f"baseline {value:g}×"
     return str(value)
 
 
@@ -95,6 +101,8 @@ def expand_points(cfg: Mapping) -> list[dict]:
         "size": 64,
         "backend": "auto",
         "recast": 0,
+        "layers": 1,
+        "baseline": 1.0,
         **dict(cfg.get("base") or {}),
     }
     points = [{"family": "synthesis", "label": "base", "axis": "base", **base}]
@@ -127,8 +135,8 @@ def expand_points(cfg: Mapping) -> list[dict]:
     for budget in cfg.get("oracle") or []:  # re-cast the pixels with the largest true error: the best any mask does
         points.append({"family": "oracle", "label": f"oracle re-cast {100 * float(budget):g} %", "axis": "oracle",
                        **base, "recast": float(budget)})  # fmt: skip
-    for p in points:  # scores at another image size are against another exact light field
-        p["comparable"] = p["size"] == base["size"]
+    for p in points:  # scores at another image size or baseline are against another exact light field
+        p["comparable"] = p["size"] == base["size"] and float(p["baseline"]) == float(base["baseline"])
     return points
 
 
@@ -277,7 +285,7 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
     recast = 0 if p["family"] == "oracle" else p.get("recast", 0)
     fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
                            refine_steps=int(p["refine_steps"]), device=device, render_backend=backend,
-                           recast=recast)  # fmt: skip
+                           recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"))  # fmt: skip
     with torch.no_grad():
         reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
         wall, n_timed, st_list, res = _time_call(fn, reps, min_time)
@@ -315,22 +323,28 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         "cnn_repeats": int(cfg.get("cnn_repeats", 1)),
         "raycast_repeats": int(cfg.get("raycast_repeats", 1)),
         "min_time": float(cfg.get("min_time_s", 0.0)),
+        "layering": build_layering(cfg.get("layering")),
     }
     t_start = time.perf_counter()
     scenes = _load_scenes(cfg, device)
     exact_cfg = {**points[0], **dict(cfg.get("exact") or {})}
     exact: dict = {}
 
-    def truth(k: int, size: int) -> torch.Tensor:
-        if (k, size) not in exact:
+    def camera(k: int, p: Mapping):
+        cam = scenes[k]["camera"]
+        baseline = float(cam.get("baseline", 0.006)) * float(p.get("baseline", 1.0))
+        return build_camera({**cam, "width": int(p["size"]), "height": int(p["size"]), "baseline": baseline})
+
+    def truth(k: int, p: Mapping) -> torch.Tensor:
+        key = (k, int(p["size"]), float(p.get("baseline", 1.0)))
+        if key not in exact:
             sc = scenes[k]
-            cam = build_camera({**sc["camera"], "width": size, "height": size})
-            log(f"  exact light field: {sc['name']} at {size}² ...")
+            log(f"  exact light field: {sc['name']} at {key[1]}², baseline {key[2]:g}× ...")
             st = _settings(exact_cfg, sc["volume"].unit_distance)
-            exact[(k, size)] = render(
-                sc["volume"], sc["tf"], cam, views="all", heuristics=(), settings=st, device=device
+            exact[key] = render(
+                sc["volume"], sc["tf"], camera(k, p), views="all", heuristics=(), settings=st, device=device
             ).rgb.cpu()
-        return exact[(k, size)]
+        return exact[key]
 
     models = _Models(cfg, device)
     for n, p in enumerate(points):
@@ -340,12 +354,11 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         for k, sc in enumerate(scenes):
             if model is not None and not trained and k > 0:
                 break  # an untrained CNN: time only, on the first scene
-            size = int(p["size"])
-            cam = build_camera({**sc["camera"], "width": size, "height": size})
-            row, lf = _measure(p, sc, cam, model, timing, device, functools.partial(truth, k, size))
+            cam = camera(k, p)
+            row, lf = _measure(p, sc, cam, model, timing, device, functools.partial(truth, k, p))
             row = {"scene": sc["name"], **row, "psnr": None, "ssim": None}
             if model is None or trained:
-                s = lightfield_scores(lf.cpu(), truth(k, size), cam.reference_view)
+                s = lightfield_scores(lf.cpu(), truth(k, p), cam.reference_view)
                 row.update(psnr=s["psnr"]["mean"], ssim=s["ssim"]["mean"])
             per_scene.append(row)
         p["scenes"] = per_scene
@@ -354,7 +367,12 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         p["note"] = (
             "untrained CNN: time only, PSNR n/a"
             if model is not None and not trained
-            else ("" if p["comparable"] else f"scored against the exact light field at {p['size']}²: not comparable")
+            else (
+                ""
+                if p["comparable"]
+                else f"scored against the exact light field at {p['size']}², baseline "
+                f"{float(p['baseline']):g}×: not comparable"
+            )
         )
         psnr = "n/a" if p["psnr"] is None else f"{p['psnr']:.2f} dB"
         log(f"    {p['time_ms']:.1f} ms, PSNR {psnr}")

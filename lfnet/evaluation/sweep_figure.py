@@ -25,7 +25,7 @@ def speed_accuracy_plot(result: Mapping, path: Path) -> Path:
         mine = [p for p in scored if p["axis"] == a]
         if mine:
             marker = "s" if a == "raycast" else "^" if a == "size" else "o"
-            label = a if a != "size" else "size (vs its own exact LF; not in the front)"
+            label = f"{a} (vs its own exact LF; not in the front)" if a in ("size", "baseline") else a
             ax.scatter(
                 [p["time_ms"] for p in mine],
                 [p["psnr"] for p in mine],

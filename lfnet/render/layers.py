@@ -54,11 +54,11 @@ class LayerSettings:
     """
 
     max_layers: int = 4
-    tolerance_px: float = 0.5
+    tolerance_px: float = 1.0
     transmittance_floor: float | None = None
     min_alpha: float = 1e-3
     warp: str = "splat"
-    merge_px: float = 0.1
+    merge_px: float = 0.0
 
     def __post_init__(self) -> None:
         k = self.max_layers
