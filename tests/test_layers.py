@@ -228,8 +228,9 @@ def test_the_transmittance_floor_keeps_what_an_opaque_front_hides():
     )
     cam = slab_camera()
     plain = render(vol, tf, cam, views="reference")
-    stop = render(vol, tf, cam, views="reference", layers=LayerSettings(max_layers=4))
-    behind = render(vol, tf, cam, views="reference", layers=LayerSettings(max_layers=4, transmittance_floor=1e-6))
+    split = LayerSettings(max_layers=4, tolerance_px=0.2)
+    stop = render(vol, tf, cam, views="reference", layers=split)
+    behind = render(vol, tf, cam, views="reference", layers=replace(split, transmittance_floor=1e-6))
     assert stop.layers.count[0, 0, 32, 32] == 1 and behind.layers.count[0, 0, 32, 32] == 2
     # the ray's own colour, opacity and depths still stop at early termination
     assert torch.equal(plain.rgb, behind.rgb) and torch.equal(plain.depth["two_layer"], behind.depth["two_layer"])

@@ -177,18 +177,30 @@ def splat_kernel(planar, disp, count, shifts, refine_steps, bg, span, dmerge, ou
                     hi = max(span[k, 1, sy, sx], d)
                     for c in range(4):
                         frag[c] = planar[k, c, src]
-                    tx = np.float32(sx) - d * dc
+                    tx = np.float32(sx) - d * dc  # where it lands; its 2×2 bilinear footprint, unrolled
                     ty = np.float32(sy) - d * dr
-                    x0 = int(math.floor(tx))
-                    y0 = int(math.floor(ty))
-                    fx = tx - np.float32(x0)
-                    fy = ty - np.float32(y0)
-                    for t in range(4):
-                        xx = x0 + (t & 1)
-                        yy = y0 + (t >> 1)
-                        w = (fx if t & 1 else 1.0 - fx) * (fy if t >> 1 else 1.0 - fy)
-                        if w > 1e-6 and 0 <= xx < W and 0 <= yy < H:
-                            _splat(acc, stamp, ln, yy * W + xx, w, d, lo, hi, src, frag, dmerge)
+                    fx0 = math.floor(tx)
+                    fy0 = math.floor(ty)
+                    x0 = int(fx0)
+                    y0 = int(fy0)
+                    fx = np.float32(tx - fx0)
+                    fy = np.float32(ty - fy0)
+                    gx = np.float32(1.0) - fx
+                    gy = np.float32(1.0) - fy
+                    inx0 = 0 <= x0 < W
+                    inx1 = 0 <= x0 + 1 < W
+                    if 0 <= y0 < H:
+                        i = y0 * W + x0
+                        if inx0 and gx * gy > 1e-6:
+                            _splat(acc, stamp, ln, i, gx * gy, d, lo, hi, src, frag, dmerge)
+                        if inx1 and fx * gy > 1e-6:
+                            _splat(acc, stamp, ln, i + 1, fx * gy, d, lo, hi, src, frag, dmerge)
+                    if 0 <= y0 + 1 < H:
+                        i = (y0 + 1) * W + x0
+                        if inx0 and gx * fy > 1e-6:
+                            _splat(acc, stamp, ln, i, gx * fy, d, lo, hi, src, frag, dmerge)
+                        if inx1 and fx * fy > 1e-6:
+                            _splat(acc, stamp, ln, i + 1, fx * fy, d, lo, hi, src, frag, dmerge)
         for y in range(H):  # composite
             for x in range(W):
                 i = y * W + x
