@@ -6,8 +6,6 @@ own layers (:func:`backward_pixel`) and the front-to-back composite of a few sor
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
@@ -179,12 +177,12 @@ def splat_kernel(planar, disp, count, shifts, refine_steps, bg, span, dmerge, ou
                         frag[c] = planar[k, c, src]
                     tx = np.float32(sx) - d * dc  # where it lands; its 2×2 bilinear footprint, unrolled
                     ty = np.float32(sy) - d * dr
-                    fx0 = math.floor(tx)
-                    fy0 = math.floor(ty)
-                    x0 = int(fx0)
-                    y0 = int(fy0)
-                    fx = np.float32(tx - fx0)
-                    fy = np.float32(ty - fy0)
+                    # floor by truncating a shifted value (landings lie within a few pixels of the image; numba's
+                    # math.floor here cost a third of the kernel)
+                    x0 = np.int32(tx + np.float32(4096.0)) - 4096
+                    y0 = np.int32(ty + np.float32(4096.0)) - 4096
+                    fx = tx - np.float32(x0)
+                    fy = ty - np.float32(y0)
                     gx = np.float32(1.0) - fx
                     gy = np.float32(1.0) - fy
                     inx0 = 0 <= x0 < W
