@@ -9,6 +9,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from .warp import refined_read
+
 __all__ = ["backward_kernel", "splat_kernel"]
 
 _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
@@ -17,48 +19,35 @@ _FASTMATH = {"contract", "arcp", "nsz", "afn", "reassoc"}
 @numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
 def backward_pixel(planar, disp, count, x, y, dc, dr, refine_steps, buf):  # pragma: no cover - compiled
     """Backward reads of pixel (x, y)'s own layers (module docstring), composited: ``(r, g, b, transmittance)``."""
-    H, W = disp.shape[1], disp.shape[2]
-    zero = np.float32(0.0)
-    wmax = np.float32(W - 1)
-    hmax = np.float32(H - 1)
-    xf = np.float32(x)
-    yf = np.float32(y)
+    W = disp.shape[2]
     n = max(1, count[y, x])
     for k in range(n):
-        dmap = disp[k]
-        dd = dmap[y, x]
-        sx = min(max(xf + dd * dc, zero), wmax)
-        sy = min(max(yf + dd * dr, zero), hmax)
-        for _ in range(refine_steps):
-            x0 = min(np.int32(sx), W - 2)
-            y0 = min(np.int32(sy), H - 2)
-            fx = sx - np.float32(x0)
-            fy = sy - np.float32(y0)
-            top = dmap[y0, x0] + (dmap[y0, x0 + 1] - dmap[y0, x0]) * fx
-            bot = dmap[y0 + 1, x0] + (dmap[y0 + 1, x0 + 1] - dmap[y0 + 1, x0]) * fx
-            dd = top + (bot - top) * fy
-            sx = min(max(xf + dd * dc, zero), wmax)
-            sy = min(max(yf + dd * dr, zero), hmax)
-        x0 = np.int32(
-            sx
-        )  # not clamped: on the last column/row the fraction is 0 (see lfnet.synthesis.warp._store_sample)
+        sx, sy, dd = refined_read(disp[k], x, y, dc, dr, refine_steps)
+        x0 = np.int32(sx)  # not clamped: on the last column/row the fraction is 0 (see warp._store_sample)
         y0 = np.int32(sy)
         fx = sx - np.float32(x0)
         fy = sy - np.float32(y0)
         i = y0 * W + x0
-        # insertion by disparity, front (largest) first; equal disparities keep the layer order
-        j = k
-        while j > 0 and buf[j - 1, 0] < dd:
-            for c in range(5):
-                buf[j, c] = buf[j - 1, c]
-            j -= 1
-        buf[j, 0] = dd
+        j = sorted_slot(buf, k, dd)
         for c in range(4):
             r = planar[k, c]
             top = r[i] + (r[i + 1] - r[i]) * fx
             bot = r[i + W] + (r[i + W + 1] - r[i + W]) * fx
             buf[j, 1 + c] = top + (bot - top) * fy
     return composite(buf, n)
+
+
+@numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def sorted_slot(buf, n, key):  # pragma: no cover - compiled
+    """Make room for ``key`` in rows ``buf[:n + 1]`` kept in decreasing order of ``buf[:, 0]`` (front, the largest
+    disparity, first; equal keys keep their arrival order) and return its row, its key already written."""
+    j = n
+    while j > 0 and buf[j - 1, 0] < key:
+        for c in range(buf.shape[1]):
+            buf[j, c] = buf[j - 1, c]
+        j -= 1
+    buf[j, 0] = key
+    return j
 
 
 @numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
@@ -213,12 +202,7 @@ def splat_kernel(planar, disp, count, shifts, refine_steps, bg, span, dmerge, ou
                         wsum = acc[i, e, 0]
                         d = acc[i, e, 5]
                         cov = min(wsum, 1.0) / wsum  # the average, at the coverage its weights reach
-                        j = e
-                        while j > 0 and buf[j - 1, 0] < d:
-                            for c in range(5):
-                                buf[j, c] = buf[j - 1, c]
-                            j -= 1
-                        buf[j, 0] = d
+                        j = sorted_slot(buf, e, d)
                         for c in range(4):
                             buf[j, 1 + c] = acc[i, e, 1 + c] * cov
                     cr, cg, cb, trans = composite(buf, n)

@@ -135,6 +135,33 @@ def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - co
         _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
 
 
+@numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def refined_read(dmap, x, y, dc, dr, refine_steps):  # pragma: no cover - compiled
+    """Where pixel ``(x, y)`` of the view at offset ``(dc, dr)`` reads the reference: ``x + d·Δ`` with ``d`` read at
+    the pixel, then ``refine_steps`` times at the estimate (the fixed point ``x_ref = x + d(x_ref)·Δ``), clamped to
+    the image. Returns ``(sx, sy, d)``, ``d`` the disparity that placed the read."""
+    H, W = dmap.shape
+    zero = np.float32(0.0)
+    wmax = np.float32(W - 1)
+    hmax = np.float32(H - 1)
+    xf = np.float32(x)
+    yf = np.float32(y)
+    dd = dmap[y, x]
+    sx = min(max(xf + dd * dc, zero), wmax)
+    sy = min(max(yf + dd * dr, zero), hmax)
+    for _ in range(refine_steps):  # read the disparity where the estimate lands, again
+        x0 = min(np.int32(sx), W - 2)
+        y0 = min(np.int32(sy), H - 2)
+        fx = sx - np.float32(x0)
+        fy = sy - np.float32(y0)
+        top = dmap[y0, x0] + (dmap[y0, x0 + 1] - dmap[y0, x0]) * fx
+        bot = dmap[y0 + 1, x0] + (dmap[y0 + 1, x0 + 1] - dmap[y0 + 1, x0]) * fx
+        dd = top + (bot - top) * fy
+        sx = min(max(xf + dd * dc, zero), wmax)
+        sy = min(max(yf + dd * dr, zero), hmax)
+    return sx, sy, dd
+
+
 @numba.njit(parallel=True, fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False)
 def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  # pragma: no cover - compiled
     """As :func:`_warp_kernel`, with ``refine_steps`` fixed-point iterations ``x_ref = x + d(x_ref)·Δ``.
@@ -145,9 +172,6 @@ def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  #
     B = ref.shape[0]
     H, W = disp.shape[1], disp.shape[2]
     V = shifts.shape[0]
-    zero = np.float32(0.0)
-    wmax = np.float32(W - 1)
-    hmax = np.float32(H - 1)
     for job in numba.prange(B * V * H):
         tid = numba.get_thread_id()
         idx, fxs, fys = buf_i[tid], buf_f[tid, 0], buf_f[tid, 1]
@@ -155,23 +179,9 @@ def _warp_kernel_refined(ref, disp, shifts, refine_steps, out, buf_i, buf_f):  #
         v = (job - b * V * H) // H
         y = job - b * V * H - v * H
         dc, dr = shifts[v, 0], shifts[v, 1]
-        yf = np.float32(y)
         dmap = disp[b]
         for x in range(W):
-            xf = np.float32(x)
-            dd = dmap[y, x]
-            sx = min(max(xf + dd * dc, zero), wmax)
-            sy = min(max(yf + dd * dr, zero), hmax)
-            for _ in range(refine_steps):  # read the disparity where the estimate lands, again
-                x0 = min(np.int32(sx), W - 2)
-                y0 = min(np.int32(sy), H - 2)
-                fx = sx - np.float32(x0)
-                fy = sy - np.float32(y0)
-                top = dmap[y0, x0] + (dmap[y0, x0 + 1] - dmap[y0, x0]) * fx
-                bot = dmap[y0 + 1, x0] + (dmap[y0 + 1, x0 + 1] - dmap[y0 + 1, x0]) * fx
-                dd = top + (bot - top) * fy
-                sx = min(max(xf + dd * dc, zero), wmax)
-                sy = min(max(yf + dd * dr, zero), hmax)
+            sx, sy, _ = refined_read(dmap, x, y, dc, dr, refine_steps)
             _store_sample(x, sx, sy, W, H, idx, fxs, fys)
         _gather_rows(ref[b], out[b, v], y, idx, fxs, fys, W)
 
