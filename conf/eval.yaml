@@ -22,6 +22,8 @@ methods:                      # strings (see below) or mappings {name, heuristic
   - warp:two_layer+refine2    # with two fixed-point refinement steps
   # - ckpt:PATH               # a trained network after the two_layer warp (ckpt:PATH+threshold, +refine2 ...)
   # - model:lfnet.learn.models.Identity   # a network class built untrained (Identity: the zero residual)
+  # - warp:two_layer+recast0.05+learnedmask  # 5 % re-cast, ranked by the learned mask of mask_checkpoint
+mask_checkpoint: null         # the learned reliability mask (lfnet-train experiment=mask_head) of +learnedmask methods
 lpips: true                   # needs the cached AlexNet weights; otherwise reported unavailable with the reason
 st_lpips: true                # ST-LPIPS (alex) from the checkpoint in the stlpips-pytorch wheel; views >= 21x21 px
 examples:

@@ -15,6 +15,8 @@ refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's sing
 recast: 0             # ray-cast exactly where the warp is unreliable: 0 (off) | a fraction of the pixels | auto
 depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
 checkpoint: null      # a trained residual network (lfnet-train checkpoint); null = warping only
+mask: analytic        # what ranks the pixels to re-cast: analytic (the reliability score) | learned
+mask_checkpoint: null # the learned mask (lfnet-train experiment=mask_head checkpoint), with mask=learned
 exact: false          # also ray-cast every view: ground truth, metrics.json and the speed-up
 gif: true
 quilt_aspect: null    # null = width / height of a view

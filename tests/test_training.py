@@ -176,8 +176,11 @@ def test_zero_init_residual_starts_from_the_warp(make):
 def test_every_experiment_fast_dev_run(root, tmp_path, experiment):
     summary = train(run_cfg(root, tmp_path, f"experiment={experiment}", "debug=fdr"))
     assert summary["global_step"] == 1
+    # the learned reliability mask (tests/test_mask.py) logs re-cast PSNRs instead of a residual's
+    names = ("psnr", "psnr_analytic", "psnr_oracle", "psnr_warp") if experiment.startswith("mask_") else (
+        "psnr", "ssim", "psnr_warp", "residual_abs")  # fmt: skip
     for split in ("unseen_volume", "unseen_tf"):
-        for name in ("psnr", "ssim", "psnr_warp", "residual_abs"):
+        for name in names:
             assert math.isfinite(summary["metrics"][f"val/{split}/{name}"]), (split, name)
     assert math.isfinite(summary["metrics"]["train/loss"])
 

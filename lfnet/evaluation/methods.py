@@ -16,14 +16,18 @@ Method specs (strings; a dict with the fields of :class:`Method` does the same):
     model:lfnet.learn.models.Identity   a network class built untrained for the data set's grid
     warp:two_layer+recast0.05 ... then 5 % of the pixels ray-cast exactly, ranked by the reliability score
     warp:two_layer+recastauto ... every pixel whose score is >= 1 (lfnet.synthesis.recast)
+    warp:two_layer+recast0.05+learnedmask   ... ranked by the learned mask of ``mask_checkpoint`` (lfnet.learn.mask)
 
 Re-casting methods re-render the sample's scene from its ids (``timing.scenes``, as the timing does): the stored
 reference view, Z-buffers and camera give the score (without the transparency term: the data set stores no
-accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels.
+accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels. A learned
+mask (``+learnedmask``; the checkpoint is ``lfnet-eval mask_checkpoint=PATH``) ranks the pixels from the warp, the
+reference view and the ``two_layer``/``first_hit`` disparities instead.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,11 +35,12 @@ from pathlib import Path
 import torch
 
 from lfnet.render import HEURISTICS, render_rays
-from lfnet.synthesis.pipeline import warp_reference
+from lfnet.synthesis.disparity import zbuffer_to_disparity
+from lfnet.synthesis.pipeline import FRONT_HEURISTIC, warp_reference
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import reliability_score
 
-__all__ = ["Method", "build_model", "parse_method", "parse_methods", "predict"]
+__all__ = ["Method", "build_model", "mask_model", "parse_method", "parse_methods", "predict"]
 
 
 @dataclass(frozen=True)
@@ -49,6 +54,7 @@ class Method:
         checkpoint: a trained network's file (read with ``lfnet.learn.models.load_network``).
         model: a network class path or a Hydra node (``_target_``) built untrained; ``grid`` is filled in.
         recast: selective exact re-casting after the warp (:func:`lfnet.synthesis.recast.parse_recast`).
+        mask_checkpoint: a learned reliability mask that ranks the re-cast pixels (``None``: the analytic score).
     """
 
     name: str
@@ -57,6 +63,7 @@ class Method:
     checkpoint: str | None = None
     model: object = None
     recast: float | str = 0
+    mask_checkpoint: str | None = None
 
     @property
     def kind(self) -> str:
@@ -81,6 +88,7 @@ class Method:
             "checkpoint": self.checkpoint,
             "model": model,
             "recast": self.recast,
+            "mask_checkpoint": self.mask_checkpoint,
         }
 
 
@@ -95,18 +103,21 @@ def _check_method(m: Method) -> Method:
         parse_recast(m.recast)
     except ValueError as exc:
         raise ValueError(f"method {m.name!r}: {exc}") from None
+    if m.mask_checkpoint and not m.recast:
+        raise ValueError(f"method {m.name!r}: a learned mask ranks re-cast pixels; add +recastF")
     return m
 
 
-def parse_method(spec) -> Method:
-    """A :class:`Method` from a spec string (module docstring) or a mapping of its fields.
+def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
+    """A :class:`Method` from a spec string (module docstring) or a mapping of its fields; ``mask_checkpoint``
+    is the learned mask that ``+learnedmask`` uses.
 
     >>> parse_method("warp:threshold+refine2")
     Method(name='warp:threshold+refine2', heuristic='threshold', refine_steps=2, checkpoint=None, model=None, recast=0)
     """
     if isinstance(spec, Mapping):
         d = dict(spec)
-        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast"}
+        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast", "mask_checkpoint"}
         if unknown:
             raise ValueError(f"method {d}: unknown keys {sorted(unknown)}")
         if "name" not in d:
@@ -122,17 +133,24 @@ def parse_method(spec) -> Method:
         )
     first, *mods = rest.split("+")
     heuristic, refine, recast = ("two_layer", 0, 0) if kind != "warp" else (first, 0, 0)
+    learned = None
     for mod in mods:
         if mod.startswith("refine") and mod[6:].isdigit():
             refine = int(mod[6:])
         elif mod.startswith("recast") and kind == "warp":
             recast = parse_recast(mod[6:])
+        elif mod == "learnedmask" and kind == "warp":
+            if not mask_checkpoint:
+                raise ValueError(f"method {s!r}: +learnedmask needs mask_checkpoint=PATH (a mask_head checkpoint)")
+            learned = str(mask_checkpoint)
         elif mod in HEURISTICS and kind != "warp":
             heuristic = mod
         else:
-            raise ValueError(f"method {s!r}: cannot read {mod!r} (expected refineN, recastF or a depth heuristic)")
+            raise ValueError(
+                f"method {s!r}: cannot read {mod!r} (expected refineN, recastF, learnedmask or a depth heuristic)"
+            )
     if kind == "warp":
-        return _check_method(Method(s, heuristic, refine, recast=recast))
+        return _check_method(Method(s, heuristic, refine, recast=recast, mask_checkpoint=learned))
     if kind == "ckpt":
         name = "ckpt:" + "+".join([Path(first).stem, *mods])
         return _check_method(Method(name, heuristic, refine, checkpoint=first))
@@ -140,17 +158,17 @@ def parse_method(spec) -> Method:
     return _check_method(Method(name, heuristic, refine, model=first))
 
 
-def parse_methods(specs: Sequence) -> list[Method]:
+def parse_methods(specs: Sequence, mask_checkpoint: str | None = None) -> list[Method]:
     """Parse a list of specs; repeated names get ``#2``, ``#3`` … appended (``run.json`` maps them to files)."""
     if not specs:
         raise ValueError("no methods to evaluate: set methods=[warp:two_layer, ...]")
     out, seen = [], {}
     for spec in specs:
-        m = parse_method(spec)
+        m = parse_method(spec, mask_checkpoint)
         n = seen.get(m.name, 0) + 1
         seen[m.name] = n
         if n > 1:
-            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model, m.recast)
+            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model, m.recast, m.mask_checkpoint)
         out.append(m)
     return out
 
@@ -227,16 +245,29 @@ def predict(
 
             pred = apply_residual(warped, model(warped, disp))
         if m.recast:
-            pred = _recast(pred[0].clone(), ref[0], disp[0], camera, m, scene)[None]
+            front = item["depth"].get(FRONT_HEURISTIC)
+            front = None if front is None else zbuffer_to_disparity(front.to(device), camera).to(torch.float32)
+            pred = _recast(pred[0].clone(), ref[0], disp[0], camera, m, scene, warped[0], front)[None]
         out[m.name] = {"out": pred[0], "warped": warped[0]}
     return out
 
 
-def _recast(lightfield, reference, disparity, camera, m: Method, scene) -> torch.Tensor:
+@functools.lru_cache(maxsize=4)
+def mask_model(path: str):
+    """The learned mask at ``path`` (:func:`lfnet.learn.mask.load_mask`), loaded once per process."""
+    from lfnet.learn.mask import load_mask
+
+    return load_mask(path)
+
+
+def _recast(lightfield, reference, disparity, camera, m: Method, scene, warped, front) -> torch.Tensor:
     if scene is None:
         raise ValueError(f"method {m.name!r} re-casts pixels: it needs the data set's scenes (timing.scenes)")
     volume, tf, kw = scene
-    score = reliability_score(disparity, camera.grid, colour=reference)
+    if m.mask_checkpoint:
+        score = mask_model(m.mask_checkpoint).score(warped, reference, disparity, front, camera.grid)
+    else:
+        score = reliability_score(disparity, camera.grid, colour=reference)
     flat = select_pixels(score, parse_recast(m.recast), camera.reference_view)
     if flat.numel():
         backend = kw.get("backend", "auto") if lightfield.device.type == "cpu" else "auto"

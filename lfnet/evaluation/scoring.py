@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lfnet.evaluation.methods import Method, build_model, parse_methods, predict
+from lfnet.evaluation.methods import Method, build_model, mask_model, parse_methods, predict
 from lfnet.metrics import STLPIPS_MIN_SIZE, LpipsMetric, StLpipsMetric, lightfield_scores, summarise
 
 __all__ = ["PERCEPTUAL", "evaluate", "evaluate_split", "pick_indices"]
@@ -222,7 +222,10 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
 
     # check the inputs (and build the models) before scoring anything
     device = torch.device(str(cfg.get("device", "cpu")))
-    methods = parse_methods(list(cfg["methods"]))
+    methods = parse_methods(list(cfg["methods"]), cfg.get("mask_checkpoint"))
+    for m in methods:  # a bad learned-mask checkpoint fails before anything is scored
+        if m.mask_checkpoint:
+            mask_model(m.mask_checkpoint)
     root = Path(str(cfg["data"]["root"])).expanduser()
     splits = open_dataset(root)
     wanted = list(cfg.get("splits") or splits)

@@ -40,7 +40,7 @@ from lfnet.synthesis.pipeline import SynthesisResult, synthesise
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.timing import with_total
 
-__all__ = ["run_synthesis", "score_against_truth", "write_outputs"]
+__all__ = ["load_mask_model", "run_synthesis", "score_against_truth", "write_outputs"]
 
 
 def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
@@ -132,15 +132,47 @@ def display_camera(display: str, cfg: Mapping) -> LightFieldCamera:
 def _load_model(path: str | None, device):
     if not path:
         return None
+    from lfnet.learn.mask import MaskNet
     from lfnet.learn.models import load_network
 
-    return load_network(path, map_location=device)
+    net = load_network(path, map_location=device)
+    if isinstance(net, MaskNet):
+        raise ValueError(
+            f"{path} is a learned reliability mask, not a residual network: use mask=learned mask_checkpoint=PATH"
+        )
+    return net
+
+
+def load_mask_model(cfg: Mapping, grid: tuple[int, int] | None = None):
+    """The learned mask that ``mask=learned mask_checkpoint=PATH`` asks for, or ``None`` for ``mask=analytic``.
+
+    Raises:
+        ValueError: an unknown ``mask``, ``mask=learned`` without a checkpoint, without re-casting or for another
+            grid, a ``mask_checkpoint`` without ``mask=learned``, or a file that is not a mask checkpoint.
+        FileNotFoundError: no file at ``mask_checkpoint``.
+    """
+    from lfnet.learn.mask import MASKS, load_mask
+
+    mask, path = str(cfg.get("mask") or "analytic"), cfg.get("mask_checkpoint")
+    if mask not in MASKS:
+        raise ValueError(f"mask must be one of {', '.join(MASKS)}; got {mask!r}")
+    if mask == "analytic":
+        if path:
+            raise ValueError(f"mask_checkpoint={path} is set but mask=analytic: add mask=learned to use it")
+        return None
+    if not parse_recast(cfg.get("recast", 0)):
+        raise ValueError("mask=learned ranks the pixels to re-cast: set recast=F (a fraction) or recast=auto too")
+    net = load_mask(path)
+    if grid is not None and tuple(net.grid) != tuple(grid):
+        raise ValueError(f"the learned mask is for a {net.grid} grid, the camera has {tuple(grid)}")
+    return net
 
 
 def run_synthesis(cfg: Mapping) -> dict:
     """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
     (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
     parse_recast(cfg.get("recast", 0))  # a bad value fails before the scene is built
+    mask_model = load_mask_model(cfg)  # so does a bad mask
     out = output_dir(cfg)
     device = torch.device(cfg.get("device", "cpu"))
     print(f"building the scene ({describe_volume(cfg['volume'])}) ...", flush=True)
@@ -152,6 +184,8 @@ def run_synthesis(cfg: Mapping) -> dict:
     model = _load_model(cfg.get("checkpoint"), device)
     if model is not None and tuple(model.grid) != camera.grid:
         raise ValueError(f"the checkpoint's network is for a {model.grid} grid, the camera has {camera.grid}")
+    if mask_model is not None and tuple(mask_model.grid) != camera.grid:
+        raise ValueError(f"the learned mask is for a {mask_model.grid} grid, the camera has {camera.grid}")
 
     # the first call compiles the CPU kernels; time a second, warm call as an interactive viewer would see
     # (which also reuses its output buffer for the warp)
@@ -161,7 +195,8 @@ def run_synthesis(cfg: Mapping) -> dict:
     call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
                              model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
                              depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
-                             recast=cfg.get("recast", 0), reliability=reliability)  # fmt: skip
+                             recast=cfg.get("recast", 0), reliability=reliability,
+                             mask_model=mask_model)  # fmt: skip
     t0 = time.perf_counter()
     call()
     first_ms = 1e3 * (time.perf_counter() - t0)

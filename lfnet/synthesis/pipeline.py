@@ -100,6 +100,7 @@ def synthesise(
     warp_out: torch.Tensor | None = None,
     recast: float | str = 0,
     reliability: ReliabilitySettings | None = None,
+    mask_model=None,
 ) -> SynthesisResult:
     """Synthesise the light field of ``camera`` from one ray-cast reference view.
 
@@ -119,6 +120,8 @@ def synthesise(
             highest reliability score first (``1.0`` ray-casts every view), or ``"auto"`` (every pixel whose score
             is ≥ 1); see :mod:`lfnet.synthesis.recast`.
         reliability: the thresholds of the reliability terms (:class:`ReliabilitySettings`).
+        mask_model: a learned reliability mask (:func:`lfnet.learn.mask.load_mask`) that ranks the pixels to
+            re-cast instead of the analytic score (``None``: the analytic score).
     """
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
@@ -152,7 +155,10 @@ def synthesise(
     if recast:
         with timer("recast"):
             front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
-            score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
+            if mask_model is None:
+                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
+            else:
+                score = mask_model.score(warped, ref.rgb[0], disparity, front, camera.grid)
             flat = select_pixels(score, recast, camera.reference_view)
             if flat.numel():
                 exact = render_rays(volume, tf, camera, flat, settings=settings, backend=render_backend,

@@ -44,7 +44,14 @@ import torch
 
 from lfnet.lightfield import view_offsets
 
-__all__ = ["TERMS", "ReliabilitySettings", "contrast_weight", "reliability_score", "reliability_terms"]
+__all__ = [
+    "TERMS",
+    "ReliabilitySettings",
+    "contrast_weight",
+    "reliability_score",
+    "reliability_score_and_terms",
+    "reliability_terms",
+]
 
 #: the named terms, in the order of :func:`reliability_terms`' first axis
 TERMS = ("disocclusion", "footprint", "transparency", "outside")
@@ -262,3 +269,16 @@ def reliability_score(
     (computed in the same pass, without storing the terms); ``colour``: the reference view ``[3, H, W]`` (``None``:
     no contrast weighting)."""
     return _run(disparity, grid, front_disparity, alpha, colour, settings, False)[0]
+
+
+def reliability_score_and_terms(
+    disparity: torch.Tensor,
+    grid: tuple[int, int],
+    front_disparity: torch.Tensor | None = None,
+    alpha: torch.Tensor | None = None,
+    settings: ReliabilitySettings | None = None,
+    colour: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`reliability_score` and :func:`reliability_terms` from one pass (the learned mask's features):
+    ``(score [V, H, W], terms [4, V, H, W])``, float32 on the CPU; the terms in pixels, as there."""
+    return _run(disparity, grid, front_disparity, alpha, colour, settings, True)
