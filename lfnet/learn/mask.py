@@ -10,7 +10,9 @@ the warped colour; the disparity the warp used ``d(t)`` and the ray's front ``d_
 heuristic); at the position the warp reads (the same backward warp applied to ``d``, ``d_front`` and the
 reference's colour contrast) those two disparities and the contrast; the analytic terms (disocclusion,
 footprint, outside, each over its threshold, ``log1p``), a front-to-depth misplacement ``|d_front − d|·|Δ|``
-at the read, the analytic score (``log1p``); and the view's offset ``(Δcol, Δrow, |Δ|)``. No accumulated
+at the read, the analytic score (``log1p``), the view's offset ``(Δcol, Δrow, |Δ|)``, and how much the colour
+depends on the depth: the largest channel difference between the warp and the same warp with ``d_front``, and
+with two fixed-point refinement steps. No accumulated
 opacity: the data sets store none, so the transparency term (which needs it) is left out here.
 
 The network (:class:`MaskNet`: a few 3×3 convolutions over each view next to a per-pixel linear model that
@@ -38,7 +40,7 @@ __all__ = ["FEATURES", "MASKS", "MaskNet", "load_mask", "mask_features", "psnr_a
 FEATURES = (
     "warped_r", "warped_g", "warped_b", "disparity", "front_disparity", "read_disparity", "read_front_disparity",
     "read_contrast", "disocclusion", "footprint", "outside", "front_misplacement", "analytic_score",
-    "offset_col", "offset_row", "offset_norm",
+    "offset_col", "offset_row", "offset_norm", "front_warp_difference", "refined_warp_difference",
 )  # fmt: skip
 #: ``mask=`` values of ``lfnet-synth``
 MASKS = ("analytic", "learned")
@@ -77,7 +79,12 @@ def mask_features(
     score, terms = reliability_score_and_terms(d, grid, f, None, s, ref)
     contrast = torch.from_numpy(contrast_weight(ref, s.contrast_min, (H, W)))[None]
     aux = torch.cat([d, f, contrast])[None]  # [1, 3, H, W]: what the warp reads, warped like the colour
-    read = warp_light_field(aux, d[None], grid=grid, ref_index=reference_index(grid))[0]  # [V, 3, H, W]
+    rix = reference_index(grid)
+    read = warp_light_field(aux, d[None], grid=grid, ref_index=rix)[0]  # [V, 3, H, W]
+    w = warped.detach().to(**cpu).reshape(V, 3, H, W)
+    # how much the colour depends on the depth: the warp with the ray's front, and with two refinement steps
+    by_front = warp_light_field(ref[None], f[None], grid=grid, ref_index=rix)[0]
+    refined = warp_light_field(ref[None], d[None], grid=grid, ref_index=rix, refine_steps=2)[0]
     shifts = view_offsets(grid, dtype=torch.float32)  # [V, 2]
     mag = shifts.norm(dim=1)
     th = torch.tensor(s.thresholds(), dtype=torch.float32)
@@ -86,7 +93,7 @@ def mask_features(
     scale = max(1.0, float(mag.max()))
     feats = torch.cat(
         [
-            warped.detach().to(**cpu).reshape(V, 3, H, W),
+            w,
             disp_scale * d.expand(V, 1, H, W),
             disp_scale * f.expand(V, 1, H, W),
             disp_scale * read[:, :2],
@@ -97,6 +104,8 @@ def mask_features(
             plane * (shifts[:, 0] / scale)[:, None, None, None],
             plane * (shifts[:, 1] / scale)[:, None, None, None],
             plane * (mag / scale)[:, None, None, None],
+            (by_front - w).abs().amax(dim=1, keepdim=True),
+            (refined - w).abs().amax(dim=1, keepdim=True),
         ],
         dim=1,
     )
