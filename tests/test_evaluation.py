@@ -440,3 +440,26 @@ def test_recast_method_reaches_the_stored_truth_at_full_budget(tiny_data):
     got = out["warp:two_layer+recast1.0"]["out"]
     target = item["lightfield"].float() / 255.0
     assert (got - target).abs().max() <= 0.5 / 255 + 1e-6  # the stored light field is the same render, quantised
+
+
+def test_sweep_scores_st_lpips_from_21_pixels(tmp_path):
+    """ST-LPIPS per sweep point against the exact light field's cached features: 0 for the exact render itself,
+    positive for the warp, None with the reason below 21² px; in sweep.csv and the table."""
+    from lfnet.evaluation.sweep import run_sweep, sweep_table
+
+    sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
+    sweep.scenes[0].volume.shape = [24, 24, 24]
+    sweep.base.size, sweep.axes, sweep.oracle = 24, {"size": [16]}, []
+    for key in ("step_voxels", "early_termination", "empty_space_skipping", "dtype"):  # the exact settings ...
+        sweep.base[key] = sweep.exact[key]
+    sweep.raycast.step_voxels = [float(sweep.exact.step_voxels)]  # ... so this point is the exact light field
+    res = run_sweep(sweep, tmp_path, log=lambda *a: None)
+    by = {p["label"]: p for p in res["points"]}
+    if not res["st_lpips"]["available"]:
+        pytest.skip(res["st_lpips"]["reason"])
+    base, small = by["base"], next(p for p in res["points"] if p["size"] == 16)
+    cast = next(p for p in res["points"] if p["family"] == "raycast")
+    assert base["st_lpips"] > 0 and cast["st_lpips"] == pytest.approx(0.0, abs=1e-6)
+    assert small["st_lpips"] is None and "21" in small["st_lpips_note"]
+    rows = _csv(tmp_path / "sweep.csv")
+    assert "st_lpips" in rows[0] and "ST-LPIPS" in sweep_table(res)

@@ -47,4 +47,5 @@ checkpoints: {}               # CNN size -> a trained checkpoint: then its PSNR 
 repeats: 5                    # median of at least this many calls after a warm-up ...
 min_time_s: 0.5               # ... and of more for fast points, until the timed calls add up to this
 cnn_repeats: 1                # CNN points (a 16x64 CNN takes seconds per call on a CPU)
+st_lpips: true                # ST-LPIPS (alex) per point against the exact light field (views >= 21² px)
 rule_db: 0.5                  # recommended = the fastest synthesis point within rule_db of the best PSNR

@@ -11,6 +11,11 @@ termination) at the point's image size. Scores exclude the reference view (DESIG
 Points at another image size than the base are scored against the exact light field at *their* size, so they are
 left out of the Pareto front and the recommendation (``comparable`` false).
 
+ST-LPIPS (alex, :class:`lfnet.metrics.StLpipsMetric`; ``st_lpips: true`` in the config) is scored with the
+network built once and the exact light field's features computed once per scene and size; it needs views of at
+least 21² pixels (:data:`lfnet.metrics.STLPIPS_MIN_SIZE`): smaller points get ``None`` and the reason in
+``st_lpips_note``, as do all points when the metric is unavailable or off (``sweep.json``'s ``st_lpips`` says why).
+
 Honesty: a CNN point without a checkpoint is an *untrained* network, so only its time is meaningful; its PSNR and
 SSIM are reported as n/a (``None``). CNN points are timed on the first scene only (a CNN's cost does not depend on
 the content).
@@ -31,7 +36,7 @@ from pathlib import Path
 import torch
 
 from lfnet.config.scene import build_camera, build_tf, build_volume
-from lfnet.metrics import lightfield_scores
+from lfnet.metrics import STLPIPS_MIN_SIZE, StLpipsMetric, lightfield_scores, summarise
 from lfnet.render import RenderSettings, render, render_rays
 from lfnet.synthesis.pipeline import synthesise
 from lfnet.synthesis.recast import oracle_pixels, write_pixels
@@ -295,6 +300,28 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
     return row, lf
 
 
+class _StLpips:
+    """ST-LPIPS of a point's light field against the exact one: the metric built once, the exact light field's
+    features cached per scene and size; ``None`` and a reason when it cannot be scored."""
+
+    def __init__(self, enabled: bool, device: torch.device) -> None:
+        self.metric = StLpipsMetric.create(device) if enabled else StLpipsMetric(None, "disabled (st_lpips=false)")
+        self.features: dict = {}
+
+    def __call__(self, key, lf: torch.Tensor, truth: torch.Tensor, ref_view: int) -> tuple[float | None, str]:
+        if not self.metric.available:
+            return None, f"ST-LPIPS unavailable: {self.metric.reason}"
+        if min(lf.shape[-2:]) < STLPIPS_MIN_SIZE:
+            return (
+                None,
+                f"ST-LPIPS needs views of at least {STLPIPS_MIN_SIZE}² px; these are {lf.shape[-2]}×{lf.shape[-1]}",
+            )
+        if key not in self.features:
+            self.features[key] = self.metric.reference(truth)
+        per_view = self.metric(lf, b_features=self.features[key])
+        return summarise(per_view, exclude=ref_view).mean, ""
+
+
 def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
     """Run the sweep described by ``cfg`` (``conf/speed_accuracy/default.yaml``) and write ``sweep.json``, ``sweep.csv``
     and ``figures/speed_accuracy.png`` to ``out``.
@@ -333,6 +360,7 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         return exact[(k, size)]
 
     models = _Models(cfg, device)
+    st_lpips = _StLpips(bool(cfg.get("st_lpips", True)), device)
     for n, p in enumerate(points):
         log(f"[{n + 1}/{len(points)}] {p['label']}")
         model, trained = models.get(p.get("cnn") or "none")
@@ -343,14 +371,19 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
             size = int(p["size"])
             cam = build_camera({**sc["camera"], "width": size, "height": size})
             row, lf = _measure(p, sc, cam, model, timing, device, functools.partial(truth, k, size))
-            row = {"scene": sc["name"], **row, "psnr": None, "ssim": None}
+            row = {"scene": sc["name"], **row, "psnr": None, "ssim": None, "st_lpips": None}
             if model is None or trained:
                 s = lightfield_scores(lf.cpu(), truth(k, size), cam.reference_view)
                 row.update(psnr=s["psnr"]["mean"], ssim=s["ssim"]["mean"])
+                row["st_lpips"], row["st_lpips_note"] = st_lpips(
+                    (k, size), lf.cpu(), truth(k, size), cam.reference_view
+                )
             per_scene.append(row)
         p["scenes"] = per_scene
         p["time_ms"] = _mean([r["time_ms"] for r in per_scene])
         p["psnr"], p["ssim"] = _mean([r["psnr"] for r in per_scene]), _mean([r["ssim"] for r in per_scene])
+        p["st_lpips"] = _mean([r["st_lpips"] for r in per_scene])
+        p["st_lpips_note"] = next((r["st_lpips_note"] for r in per_scene if r.get("st_lpips_note")), "")
         p["note"] = (
             "untrained CNN: time only, PSNR n/a"
             if model is not None and not trained
@@ -381,6 +414,7 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
             }
             for s in scenes
         ],
+        "st_lpips": {"available": st_lpips.metric.available, "reason": st_lpips.metric.reason},
         "exact": {k: exact_cfg[k] for k in ("step_voxels", "early_termination", "empty_space_skipping", "dtype")},
         "repeats": timing["repeats"],
         "cnn_repeats": timing["cnn_repeats"],
@@ -389,7 +423,8 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         "config": _plain(cfg),
     }
     (out / "sweep.json").write_text(json.dumps(result, indent=2, default=str))
-    cols = ["label", "family", "axis", *AXES, "time_ms", "psnr", "ssim", "comparable", "pareto", "recommended", "note"]
+    cols = ["label", "family", "axis", *AXES, "time_ms", "psnr", "ssim", "st_lpips", "comparable", "pareto",
+            "recommended", "note", "st_lpips_note"]  # fmt: skip
     write_csv(out / "sweep.csv", points, cols)
     speed_accuracy_plot(result, out / "figures" / "speed_accuracy.png")
     log(sweep_table(result))
@@ -408,17 +443,18 @@ def _plain(cfg):
 
 
 def sweep_table(result: Mapping) -> str:
-    """A markdown table of the sweep's points (time, PSNR, SSIM, Pareto, recommended)."""
+    """A markdown table of the sweep's points (time, PSNR, SSIM, ST-LPIPS, Pareto, recommended)."""
     lines = [
-        "| configuration | family | time (ms) | PSNR (dB) | SSIM | Pareto | note |",
-        "|---|---|---:|---:|---:|:-:|---|",
+        "| configuration | family | time (ms) | PSNR (dB) | SSIM | ST-LPIPS | Pareto | note |",
+        "|---|---|---:|---:|---:|---:|:-:|---|",
     ]
     for p in sorted(result["points"], key=lambda p: p["time_ms"]):
         psnr = "n/a" if p["psnr"] is None else f"{p['psnr']:.2f}"
         ssim = "n/a" if p["ssim"] is None else f"{p['ssim']:.4f}"
+        stl = "n/a" if p.get("st_lpips") is None else f"{p['st_lpips']:.4f}"
         star = " **(recommended)**" if p.get("recommended") else ""
         lines.append(
-            f"| {p['label']}{star} | {p['family']} | {p['time_ms']:.1f} | {psnr} | {ssim} | "
+            f"| {p['label']}{star} | {p['family']} | {p['time_ms']:.1f} | {psnr} | {ssim} | {stl} | "
             f"{'●' if p.get('pareto') else ''} | {p.get('note', '')} |"
         )
     return "\n".join(lines)

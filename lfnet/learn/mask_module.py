@@ -45,7 +45,8 @@ VAL_KEYS = ("psnr", "psnr_analytic", "psnr_oracle", "psnr_warp", "gap_closed", "
 
 def mask_item(base: LightFieldDataset, index: int, heuristic: str = "two_layer", disp_scale: float = 1.0) -> dict:
     """One light field of ``base`` as the mask sees it: ``features [V, F, H, W]``, ``error [V, H, W]``,
-    ``analytic [V, H, W]`` (the analytic score), ``warped``/``target [V, 3, H, W]``, ``reference_view``."""
+    ``analytic [V, H, W]`` (the analytic score), ``warped``/``target [V, 3, H, W]``, ``reference_view``, and the
+    ``disparity`` and ``front`` ``[1, H, W]`` it came from."""
     item = base.get(index, heuristics=sorted({heuristic, FRONT_HEURISTIC}))
     camera = item["camera"]
     target = item["lightfield"].float().div_(255.0)
@@ -55,7 +56,8 @@ def mask_item(base: LightFieldDataset, index: int, heuristic: str = "two_layer",
         front = zbuffer_to_disparity(item["depth"][FRONT_HEURISTIC].float(), camera).to(torch.float32)
         feats, analytic = mask_features(warped[0], target[rv], disp[0], front, camera.grid, disp_scale)
     return {"features": feats, "error": view_error(warped[0], target), "analytic": analytic,
-            "warped": warped[0], "target": target, "reference_view": rv}  # fmt: skip
+            "warped": warped[0], "target": target, "reference_view": rv, "disparity": disp[0],
+            "front": front}  # fmt: skip
 
 
 class MaskSamples(Dataset):
