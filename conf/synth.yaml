@@ -17,6 +17,8 @@ recast: 0             # ray-cast exactly where the warp is unreliable: 0 (off) |
 layers: 1             # depth layers per reference ray, 1-8 (1 = single-depth synthesis; layering/ tunes them)
 depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
 checkpoint: null      # a trained residual network (lfnet-train checkpoint); null = warping only
+mask: analytic        # what ranks the pixels to re-cast: analytic (the reliability score) | learned
+mask_checkpoint: null # the learned mask (lfnet-train experiment=mask_head checkpoint), with mask=learned
 exact: false          # also ray-cast every view: ground truth, metrics.json and the speed-up
 gif: true
 quilt_aspect: null    # null = width / height of a view

@@ -109,6 +109,7 @@ def synthesise(
     reliability: ReliabilitySettings | None = None,
     layers: int = 1,
     layering: LayerSettings | None = None,
+    mask_model=None,
 ) -> SynthesisResult:
     """Synthesise the light field of ``camera`` from one ray-cast reference view.
 
@@ -133,6 +134,8 @@ def synthesise(
             and the layers are composited in each view (:mod:`lfnet.synthesis.layered_warp`); the re-cast score's
             transparency term then sees only what the layers leave: each pixel's largest in-layer disparity span.
         layering: the other layer settings (tolerance, transmittance floor; ``max_layers`` is set from ``layers``).
+        mask_model: a learned reliability mask (:func:`lfnet.learn.mask.load_mask`) that ranks the pixels to
+            re-cast instead of the analytic score (``None``: the analytic score).
     """
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
@@ -180,9 +183,12 @@ def synthesise(
     if recast:
         with timer("recast"):
             front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
-            if layering is not None:  # what the layers leave misplaced: their largest in-layer span
-                front = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
-            score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
+            if mask_model is not None:  # trained on single-depth warps: it sees the heuristic's front
+                score = mask_model.score(warped, ref.rgb[0], disparity, front, camera.grid)
+            else:
+                if layering is not None:  # what the layers leave misplaced: their largest in-layer span
+                    front = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
+                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
             flat = select_pixels(score, recast, camera.reference_view)
             if flat.numel():
                 exact = render_rays(volume, tf, camera, flat, settings=settings, backend=render_backend,
