@@ -210,6 +210,7 @@ def eval_run(tiny_data, trained_ckpt, tmp_path_factory) -> Path:
     sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
     sweep.scenes[0].volume.shape = [24, 24, 24]
     sweep.base.size, sweep.axes, sweep.raycast.step_voxels = 16, {"heuristic": ["peak"], "cnn": ["4x8"]}, [2.0]
+    sweep.extra = []
     run_sweep(sweep, out / "sweep", log=lambda *a: None)
     script = Path(__file__).parents[1] / "scripts" / "residual_diagnostics.py"
     cmd = [sys.executable, str(script), str(tiny_data), str(trained_ckpt), "--max-samples", "2"]

@@ -171,6 +171,7 @@ def test_sweep_draws_the_recast_and_oracle_curves(tmp_path):
     sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
     sweep.scenes[0].volume.shape = [24, 24, 24]
     sweep.base.size, sweep.axes, sweep.raycast.step_voxels = 16, {"recast": [0.05, 1.0, "auto"]}, [0.5]
+    sweep.extra = []  # only the points this test names
     sweep.oracle = [0.05]
     res = run_sweep(sweep, tmp_path, log=lambda *a: None)
     by = {p["label"]: p for p in res["points"]}
