@@ -8,7 +8,11 @@ ray-cast with the same settings; ray-casting all views is timed in the same run.
 kept and, for K = 4, the cost of going on behind early termination (``transmittance_floor``) and of the
 ``backward`` layer warp.
 
-    python scripts/bench_layers.py --out runs/bench_layers.json [--size 256] [--repeats 3]
+    python scripts/bench_layers.py --out runs/bench_layers.json [--size 256] [--repeats 3] [--threads N]
+
+``--threads`` sets torch's and numba's thread counts (default: as they are); on a machine shared with another job,
+one thread per process keeps the thread pools from waiting on each other (each torch call then costs what it
+costs, not a scheduler round).
 """
 
 from __future__ import annotations
@@ -148,10 +152,17 @@ def main() -> None:
     ap.add_argument("--out", default="runs/bench_layers.json")
     ap.add_argument("--size", type=int, default=256)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=None)
     args = ap.parse_args()
+    if args.threads:
+        import numba
+
+        torch.set_num_threads(args.threads)
+        numba.set_num_threads(args.threads)
     t0 = time.perf_counter()
     result = {"command": "scripts/bench_layers.py", "size": args.size, "repeats": args.repeats,
-              "environment": environment(torch.device("cpu")), "scenes": {}}  # fmt: skip
+              "threads": torch.get_num_threads(), "environment": environment(torch.device("cpu")),
+              "scenes": {}}  # fmt: skip
     for name, overrides in SCENES.items():
         for bname, baseline in BASELINES.items():
             result["scenes"][f"{name}_{bname}"] = bench_scene(f"{name}_{bname}",
