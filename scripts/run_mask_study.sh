@@ -38,4 +38,7 @@ for s in $SEEDS; do
 done
 $BIN/lfnet-eval data.root="$DATA/head" out="$RUNS/seeds/eval" splits=[unseen_volume,unseen_tf] timing.enabled=false \
   lpips=false "methods=[$specs]"
-$BIN/lfnet-report eval.dir="$RUNS/seeds/eval" out="$RUNS/seeds/report" "title=ours (Adam) over seeds on the small head data set"
+$BIN/lfnet-report eval.dir="$RUNS/seeds/eval" out="$RUNS/seeds/report" "title=ours with Adam over three seeds on the small head data set"
+mkdir -p docs/results/seeds
+cp "$RUNS/seeds/report/report.md" docs/results/seeds/
+rm -rf docs/results/seeds/figures && cp -r "$RUNS/seeds/report/figures" docs/results/seeds/
