@@ -22,6 +22,11 @@ def options(group: str) -> list[str]:
     return sorted(p.stem for p in (conf_dir() / group).glob("*.yaml"))
 
 
+#: the learned reliability mask's model and experiments (tested below, apart from the residual networks')
+RESIDUAL_MODELS = [m for m in options("model") if m != "mask"]
+RESIDUAL_EXPERIMENTS = [e for e in options("experiment") if not e.startswith("mask_")]
+
+
 def cfg_with(*overrides: str, out: str = "/tmp/lfnet-test-configs"):
     return compose("train", ["data.root=/nonexistent", f"out={out}", *overrides])
 
@@ -50,7 +55,7 @@ def test_defaults_are_the_papers_procedure_but_adam():
 
 
 @pytest.mark.parametrize("optim", options("optim"))
-@pytest.mark.parametrize("model", options("model"))
+@pytest.mark.parametrize("model", RESIDUAL_MODELS)
 def test_every_model_and_optimiser_instantiates(model, optim):
     cfg = cfg_with(f"model={model}", f"optim={optim}")
     module = instantiate(cfg.model)
@@ -138,7 +143,7 @@ def test_the_experiments_listed_in_the_issue_exist():
     assert set(EXPECTED_NETS) <= set(options("experiment"))
 
 
-@pytest.mark.parametrize("experiment", options("experiment"))
+@pytest.mark.parametrize("experiment", RESIDUAL_EXPERIMENTS)
 def test_every_experiment_composes_for_the_small_data_set(experiment):
     cfg = compose("train", [f"experiment={experiment}"])
     check_targets(cfg)
@@ -149,3 +154,21 @@ def test_every_experiment_composes_for_the_small_data_set(experiment):
     assert isinstance(instantiate(cfg.model), LightFieldModule)
     # the data root given on the command line wins over the experiment's
     assert compose("train", [f"experiment={experiment}", "data.root=/x"]).data.root == "/x"
+
+
+@pytest.mark.parametrize("family", ["head", "heart"])
+def test_the_mask_experiments_compose_and_instantiate(family):
+    from lfnet.learn.mask import MaskNet
+    from lfnet.learn.mask_module import MaskDataModule, MaskModule
+
+    cfg = compose("train", [f"experiment=mask_{family}"])
+    check_targets(cfg)
+    assert cfg.data.root == f"data/small/{family}" and cfg.data.disp_scale == cfg.model.net.disp_scale
+    module = instantiate(cfg.model)
+    assert isinstance(module, MaskModule) and isinstance(module.net, MaskNet) and module.grid == (8, 8)
+    opt = module.configure_optimizers()
+    assert type(opt["optimizer"]).__name__ == "Adam" and opt["optimizer"].defaults["lr"] == 3.0e-3
+    dm = instantiate(compose("train", [f"experiment=mask_{family}", "data.root=/x"]).data)
+    assert isinstance(dm, MaskDataModule) and dm.root == "/x" and dm.train_set is None
+    sgd = instantiate(compose("train", [f"experiment=mask_{family}", "optim=sgd"]).model).configure_optimizers()
+    assert type(sgd["optimizer"]).__name__ == "SGD"
