@@ -2,7 +2,7 @@
 
 python scripts/sweep.py out=outputs/sweep                # the default sweep (a few minutes on 2 cores)
 python scripts/sweep.py speed_accuracy=fast out=/tmp/sweep          # a smoke run
-python scripts/sweep.py speed_accuracy.checkpoints.4x8=runs/a/last.ckpt   # score a trained CNN too
+python scripts/sweep.py '+speed_accuracy.checkpoints={4x8:runs/a/last.ckpt}'   # score a trained CNN too
 """
 
 import sys
