@@ -32,6 +32,7 @@ from torchmetrics import MeanMetric
 from lfnet.dataset.reader import LightFieldDataset, open_dataset
 from lfnet.learn.datamodule import LightFieldDataModule, crop_box
 from lfnet.learn.mask import MaskNet, mask_features, psnr_after_recast, view_error
+from lfnet.learn.module import RecordsNetConfig
 from lfnet.lightfield import reference_view
 from lfnet.synthesis.disparity import zbuffer_to_disparity
 from lfnet.synthesis.pipeline import FRONT_HEURISTIC, warp_reference
@@ -139,7 +140,7 @@ class MaskDataModule(LightFieldDataModule):
         self.val_sets = {s: MaskSamples(splits[s], views_per_lf=None, **kw) for s in self.val_splits}
 
 
-class MaskModule(L.LightningModule):
+class MaskModule(RecordsNetConfig, L.LightningModule):
     """Trains a :class:`lfnet.learn.mask.MaskNet` (module docstring).
 
     Args:
@@ -190,19 +191,6 @@ class MaskModule(L.LightningModule):
         self.val_metrics = torch.nn.ModuleDict(
             {s: torch.nn.ModuleDict({k: MeanMetric(nan_strategy="ignore") for k in VAL_KEYS}) for s in self.val_splits}
         )
-
-    def record_net_config(self, net_config: Mapping) -> None:
-        """Store the network's Hydra config as hyper-parameter ``net`` (:func:`lfnet.learn.mask.load_mask` reads it)."""
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.to_container(OmegaConf.create(dict(net_config)), resolve=True)
-        if "_target_" not in cfg:
-            raise ValueError(f"the network config needs a _target_; got keys {sorted(cfg)}")
-        self.hparams["net"] = cfg
-
-    @property
-    def grid(self) -> tuple[int, int]:
-        return tuple(self.net.grid)
 
     def loss(self, log_pred: torch.Tensor, error: torch.Tensor) -> torch.Tensor:
         """The configured loss between the predicted ``log`` error and the true squared error (same shape)."""

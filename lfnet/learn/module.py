@@ -50,7 +50,27 @@ def per_lightfield_mean(per_view: torch.Tensor, reference_view: torch.Tensor) ->
     return torch.tensor(means, dtype=torch.float64, device=per_view.device)
 
 
-class LightFieldModule(L.LightningModule):
+class RecordsNetConfig:
+    """For a Lightning module that holds its network as ``self.net``: the network's Hydra config stored as
+    hyper-parameter ``net`` (how checkpoints rebuild it: :func:`lfnet.learn.models.load_network`,
+    :func:`lfnet.learn.mask.load_mask`) and the network's grid."""
+
+    def record_net_config(self, net_config: Mapping) -> None:
+        """Store the network's Hydra config (plain containers) as hyper-parameter ``net``."""
+        from omegaconf import OmegaConf
+
+        cfg = OmegaConf.to_container(OmegaConf.create(dict(net_config)), resolve=True)
+        if "_target_" not in cfg:
+            raise ValueError(f"the network config needs a _target_; got keys {sorted(cfg)}")
+        self.hparams["net"] = cfg
+
+    @property
+    def grid(self) -> tuple[int, int]:
+        """The network's ``(rows, cols)``."""
+        return tuple(self.net.grid)
+
+
+class LightFieldModule(RecordsNetConfig, L.LightningModule):
     """Trains ``net`` so that ``clamp(warped + net(warped, disparity), 0, 1)`` matches the ray-cast views.
 
     Args:
@@ -115,20 +135,6 @@ class LightFieldModule(L.LightningModule):
         self.val_metrics = nn.ModuleDict(
             {s: nn.ModuleDict({m: MeanMetric(nan_strategy="ignore") for m in VAL_METRICS}) for s in self.val_splits}
         )
-
-    def record_net_config(self, net_config: Mapping) -> None:
-        """Store the network's Hydra config (plain containers) as hyper-parameter ``net``."""
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.to_container(OmegaConf.create(dict(net_config)), resolve=True)
-        if "_target_" not in cfg:
-            raise ValueError(f"the network config needs a _target_; got keys {sorted(cfg)}")
-        self.hparams["net"] = cfg
-
-    @property
-    def grid(self) -> tuple[int, int]:
-        """The network's ``(rows, cols)``."""
-        return tuple(self.net.grid)
 
     def forward(self, warped: torch.Tensor, disparity: torch.Tensor | None = None) -> torch.Tensor:
         """The corrected light field ``[N, V, 3, h, w]`` (the network's residual applied and clamped)."""
