@@ -124,7 +124,7 @@ def synthesise(
             ``"auto"`` (Z-buffer unless its float32 precision would cost more than 0.05 px; then warn and
             use linear depth).
         device: where to run (default: the volume's device).
-        warp_out: a preallocated ``[1, V, 3, H, W]`` buffer for the CPU warp (interactive use).
+        warp_out: a preallocated ``[1, V, 3, H, W]`` buffer for the CPU warp (interactive use; single depth only).
         recast: ``0`` (the warp alone), a fraction in (0, 1] of the non-reference pixels to ray-cast exactly,
             highest reliability score first (``1.0`` ray-casts every view), or ``"auto"`` (every pixel whose score
             is ≥ 1); see :mod:`lfnet.synthesis.recast`.
@@ -177,8 +177,7 @@ def synthesise(
             bg = (settings or RenderSettings()).background
             merge = layering.merge_px / max(grid_reach(camera), 1e-12)
             warped = warp_layers(ref.layers, layer_disp, camera.grid, camera.reference_index, refine_steps, bg,
-                                 method=layering.warp, span=layer_span, merge=merge,
-                                 backend="auto" if warp_backend == "auto" else warp_backend)  # fmt: skip
+                                 method=layering.warp, span=layer_span, merge=merge, backend=warp_backend)  # fmt: skip
     flat, exact = torch.empty(0, dtype=torch.int64), None
     if recast:
         with timer("recast"):
