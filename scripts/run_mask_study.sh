@@ -38,7 +38,10 @@ for s in $SEEDS; do
 done
 $BIN/lfnet-eval data.root="$DATA/head" out="$RUNS/seeds/eval" splits=[unseen_volume,unseen_tf] timing.enabled=false \
   lpips=false "methods=[$specs]"
-$BIN/lfnet-report eval.dir="$RUNS/seeds/eval" out="$RUNS/seeds/report" "title=ours with Adam over three seeds on the small head data set"
+# the speed/accuracy sweep (layers, baselines) with seed 0's network as the trained 4x8 point
+first=$(echo $SEEDS | cut -d' ' -f1)
+$BIN/python scripts/sweep.py out="$RUNS/seeds/sweep_run" "+speed_accuracy.checkpoints={4x8:$M/ours_s$first.ckpt}"
+$BIN/lfnet-report eval.dir="$RUNS/seeds/eval" sweep.dir="$RUNS/seeds/sweep_run/sweep" out="$RUNS/seeds/report" "title=ours with Adam over three seeds on the small head data set"
 mkdir -p docs/results/seeds
 cp "$RUNS/seeds/report/report.md" docs/results/seeds/
 rm -rf docs/results/seeds/figures && cp -r "$RUNS/seeds/report/figures" docs/results/seeds/
