@@ -32,7 +32,7 @@ from torchmetrics import MeanMetric
 from lfnet.dataset.reader import LightFieldDataset, open_dataset
 from lfnet.learn.datamodule import LightFieldDataModule, crop_box
 from lfnet.learn.mask import MaskNet, mask_features, psnr_after_recast, view_error
-from lfnet.learn.module import RecordsNetConfig
+from lfnet.learn.module import NetworkModule
 from lfnet.lightfield import reference_view
 from lfnet.synthesis.disparity import zbuffer_to_disparity
 from lfnet.synthesis.pipeline import FRONT_HEURISTIC, warp_reference
@@ -140,7 +140,7 @@ class MaskDataModule(LightFieldDataModule):
         self.val_sets = {s: MaskSamples(splits[s], views_per_lf=None, **kw) for s in self.val_splits}
 
 
-class MaskModule(RecordsNetConfig, L.LightningModule):
+class MaskModule(NetworkModule, L.LightningModule):
     """Trains a :class:`lfnet.learn.mask.MaskNet` (module docstring).
 
     Args:
@@ -242,12 +242,3 @@ class MaskModule(RecordsNetConfig, L.LightningModule):
                 metric.reset()
         if means:
             self.log("val/psnr", torch.stack(means).mean(), sync_dist=True)
-
-    def configure_optimizers(self):
-        if self.optimizer_factory is None:
-            raise ValueError("no optimizer configured (model.optimizer is null): this module cannot train")
-        optimizer = self.optimizer_factory(params=self.net.parameters())
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer=optimizer)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}

@@ -50,10 +50,21 @@ def per_lightfield_mean(per_view: torch.Tensor, reference_view: torch.Tensor) ->
     return torch.tensor(means, dtype=torch.float64, device=per_view.device)
 
 
-class RecordsNetConfig:
-    """For a Lightning module that holds its network as ``self.net``: the network's Hydra config stored as
+class NetworkModule:
+    """What the Lightning modules that train ``self.net`` share: the network's Hydra config stored as
     hyper-parameter ``net`` (how checkpoints rebuild it: :func:`lfnet.learn.models.load_network`,
-    :func:`lfnet.learn.mask.load_mask`) and the network's grid."""
+    :func:`lfnet.learn.mask.load_mask`), the network's grid, and the optimiser (and scheduler) built from
+    ``optimizer_factory`` / ``scheduler_factory`` / ``scheduler_interval``."""
+
+    def configure_optimizers(self):
+        """The configured optimiser over the network's parameters, and the scheduler if one is set."""
+        if self.optimizer_factory is None:
+            raise ValueError("no optimizer configured (model.optimizer is null): this module cannot train")
+        optimizer = self.optimizer_factory(params=self.net.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        scheduler = self.scheduler_factory(optimizer=optimizer)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
 
     def record_net_config(self, net_config: Mapping) -> None:
         """Store the network's Hydra config (plain containers) as hyper-parameter ``net``."""
@@ -70,7 +81,7 @@ class RecordsNetConfig:
         return tuple(self.net.grid)
 
 
-class LightFieldModule(RecordsNetConfig, L.LightningModule):
+class LightFieldModule(NetworkModule, L.LightningModule):
     """Trains ``net`` so that ``clamp(warped + net(warped, disparity), 0, 1)`` matches the ray-cast views.
 
     Args:
@@ -190,13 +201,3 @@ class LightFieldModule(RecordsNetConfig, L.LightningModule):
         for name, values in means.items():
             if values:
                 self.log(f"val/{name}", torch.stack(values).mean(), sync_dist=True)
-
-    def configure_optimizers(self):
-        """The configured optimiser over the network's parameters, and the scheduler if one is set."""
-        if self.optimizer_factory is None:
-            raise ValueError("no optimizer configured (model.optimizer is null): this module cannot train")
-        optimizer = self.optimizer_factory(params=self.net.parameters())
-        if self.scheduler_factory is None:
-            return optimizer
-        scheduler = self.scheduler_factory(optimizer=optimizer)
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": self.scheduler_interval}}
