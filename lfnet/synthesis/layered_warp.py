@@ -21,8 +21,9 @@ Two methods (``LayerSettings.warp``), both measured in ``docs/benchmarks.md``:
     placed them. A slot a ray does not use takes the disparity of the ray's last layer (a ray that met nothing:
     the single-depth disparity). Cheaper per pixel and differentiable (kornia path), but a layer slot means
     different surfaces in neighbouring rays, so where the layering changes between pixels it reads the wrong
-    surface: measured, it gains little over single-depth on the head and loses on two slabs, where ``splat`` gains
-    9 dB.
+    surface, and it keeps the backward warp's silhouette error. Measured (``docs/benchmarks.md``, 256², K = 4):
+    +1.1 dB over single depth on ``head_mixed`` (``splat``: +3.1) and nothing on the opaque head and heart
+    (``splat``: +4 to +17 dB); on the two-slab test it removes 18 % of the single-depth MSE, ``splat`` 54 %.
 
 The splat runs in the compiled CPU kernel (:mod:`lfnet.synthesis.layer_kernels`); on a CUDA device its inputs go
 to the host and the light field comes back. The backward method also runs on kornia's ``remap`` on any device.
