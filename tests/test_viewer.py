@@ -7,7 +7,6 @@ import io
 import json
 import re
 import shutil
-import tempfile
 import time
 
 import numpy as np
@@ -16,6 +15,8 @@ import torch
 from PIL import Image
 
 from lfnet.display.viewer import shift_and_add, write_viewer
+
+from .browser import start_chromium
 
 GRID = (2, 3)
 
@@ -75,23 +76,7 @@ def test_shift_and_add_focuses_a_plane_of_known_disparity():
 
 # ------------------------------------------------------------------------------------ headless Chromium
 def _browser():
-    try:
-        from selenium import webdriver
-        from selenium.webdriver.chrome.service import Service
-    except ImportError:
-        pytest.skip("selenium is not installed (pip install selenium)")
-    chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    driver = shutil.which("chromedriver")
-    if not chromium or not driver:
-        pytest.skip("no Chromium/ChromeDriver installed (Debian: apt-get install chromium chromium-driver)")
-    opts = webdriver.ChromeOptions()
-    opts.binary_location = chromium
-    profile = tempfile.mkdtemp(prefix="lfnet-chromium-")
-    for arg in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                "--disable-component-update", "--disable-sync", "--no-first-run", f"--user-data-dir={profile}",
-                "--window-size=800,600"):  # fmt: skip
-        opts.add_argument(arg)
-    return webdriver.Chrome(service=Service(driver), options=opts), profile
+    return start_chromium()
 
 
 _CANVAS = (

@@ -29,7 +29,7 @@ import torch
 from lfnet.images import quantise
 from lfnet.lightfield import check_lightfield, reference_index
 
-__all__ = ["shift_and_add", "write_viewer"]
+__all__ = ["shift_and_add", "view_picking_script", "write_viewer"]
 
 
 def _png_data_uri(img: np.ndarray) -> str:
@@ -80,6 +80,12 @@ def shift_and_add(views: np.ndarray, grid: tuple[int, int], shift: float, ref: t
         xx = np.clip(xs - sx, 0, w - 1)
         acc += arr[i][yy][:, xx]
     return np.floor(acc / v + 0.5).astype(np.uint8)
+
+
+def view_picking_script() -> str:
+    """``static/lfpick.js``: how a pointer, a key or a drag picks a view and where a view sits in a quilt — the
+    one script that ``viewer.html`` (inlined) and the ``lfnet-serve`` page (served) share."""
+    return (Path(__file__).with_name("static") / "lfpick.js").read_text(encoding="utf-8")
 
 
 def _round_half_up(x: float) -> int:
@@ -133,7 +139,8 @@ def write_viewer(
         "refocus": refocus,
         "views": [_png_data_uri(views[i]) for i in range(v)],
     }
-    page = _TEMPLATE.replace("__TITLE__", html.escape(title)).replace("__CONFIG__", json.dumps(config))
+    page = (_TEMPLATE.replace("__TITLE__", html.escape(title)).replace("__LFPICK__", view_picking_script())
+            .replace("__CONFIG__", json.dumps(config)))  # fmt: skip
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(page, encoding="utf-8")
@@ -163,6 +170,9 @@ _TEMPLATE = """<!DOCTYPE html>
     <input type="range" id="refocus" step="0.05"> <span id="refocus-value"></span> px/step</label>
   <span>drag, arrow keys or swipe to move; Home: reference view</span>
 </div>
+<script>
+__LFPICK__
+</script>
 <script>
 "use strict";
 (function () {
@@ -250,10 +260,7 @@ _TEMPLATE = """<!DOCTYPE html>
   });
   canvas.addEventListener("pointermove", function (e) {
     if (!drag) return;
-    const r0 = Math.floor(drag.view / cfg.cols), c0 = drag.view % cfg.cols;
-    const c = Math.max(0, Math.min(cfg.cols - 1, c0 + Math.round((e.clientX - drag.x) / drag.stepX)));
-    const r = Math.max(0, Math.min(cfg.rows - 1, r0 + Math.round((e.clientY - drag.y) / drag.stepY)));
-    const i = r * cfg.cols + c;
+    const i = LFPick.dragView(cfg, drag.view, e.clientX - drag.x, e.clientY - drag.y, drag.stepX, drag.stepY);
     if (i !== state.view || state.focus !== null) setView(i);
   });
   function endDrag(e) {
@@ -264,13 +271,7 @@ _TEMPLATE = """<!DOCTYPE html>
   canvas.addEventListener("pointerup", endDrag);
   canvas.addEventListener("pointercancel", endDrag);
   window.addEventListener("keydown", function (e) {
-    const r = Math.floor(state.view / cfg.cols), c = state.view % cfg.cols;
-    let i = null;
-    if (e.key === "ArrowLeft" && c > 0) i = state.view - 1;
-    else if (e.key === "ArrowRight" && c < cfg.cols - 1) i = state.view + 1;
-    else if (e.key === "ArrowUp" && r > 0) i = state.view - cfg.cols;
-    else if (e.key === "ArrowDown" && r < cfg.rows - 1) i = state.view + cfg.cols;
-    else if (e.key === "Home") i = cfg.ref[0] * cfg.cols + cfg.ref[1];
+    const i = LFPick.keyView(cfg, state.view, e.key, cfg.ref);
     if (i !== null) { setView(i); e.preventDefault(); }
   });
 

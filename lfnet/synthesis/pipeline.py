@@ -75,6 +75,7 @@ class SynthesisResult:
         cast (for medians over calls).
     layers: the reference view's depth layers (:class:`lfnet.render.Layers`) with ``layers > 1``, else ``None``.
     layer_disparity: ``[K, 1, H, W]`` their disparities (unused slots filled), or ``None``.
+    reference_render: the reference cast (:class:`lfnet.render.RenderResult`), for ``synthesise(reference=...)``.
     """
 
     lightfield: torch.Tensor
@@ -89,6 +90,7 @@ class SynthesisResult:
     reference_casts: list[tuple[float, ...]] = field(default_factory=list)
     layers: object | None = None
     layer_disparity: torch.Tensor | None = None
+    reference_render: object | None = None
 
 
 def synthesise(
@@ -110,6 +112,9 @@ def synthesise(
     layers: int = 1,
     layering: LayerSettings | None = None,
     mask_model=None,
+    reference=None,
+    track_front: bool = False,
+    split_timing: bool = True,
 ) -> SynthesisResult:
     """Synthesise the light field of ``camera`` from one ray-cast reference view.
 
@@ -136,6 +141,16 @@ def synthesise(
         layering: the other layer settings (tolerance, transmittance floor; ``max_layers`` is set from ``layers``).
         mask_model: a learned reliability mask (:func:`lfnet.learn.mask.load_mask`) that ranks the pixels to
             re-cast instead of the analytic score (``None``: the analytic score).
+        reference: the :class:`lfnet.render.RenderResult` of an earlier call's reference cast
+            (``SynthesisResult.reference_render``) of the same volume, TF, camera and settings, to reuse instead
+            of casting again (``render_reference`` is then 0). It must hold what this call needs: the
+            heuristic's depth, the front (``first_hit``) when re-casting, the layers when ``layers > 1`` and eye
+            depths on the linear depth path.
+        track_front: also track the front (``first_hit``) without re-casting, so that a later call with
+            ``recast`` can reuse this call's reference cast (interactive refinement).
+        split_timing: cast the reference a second time, colour only, to split ``depth_heuristic`` out of
+            ``render_reference`` (the benchmarks); ``False`` casts once and reports the whole cast as
+            ``render_reference`` (interactive use).
     """
     if heuristic not in HEURISTICS:
         raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
@@ -147,17 +162,22 @@ def synthesise(
     timer = StageTimer(device)
     path = choose_depth_path(camera, torch.float32) if depth_path == "auto" else depth_path
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
-    tracked = (heuristic,) if not recast or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
+    front = bool(recast) or track_front
+    tracked = (heuristic,) if not front or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
     def cast(heuristics, split=None):
         eye = path == "linear" and bool(heuristics)
         return render(volume, tf, camera, views="reference", heuristics=heuristics, settings=settings,
                       backend=render_backend, device=device, return_eye_depth=eye, layers=split)  # fmt: skip
 
-    if layering is None:
-        ref = timer.reference_cast(lambda: cast(tracked), lambda: cast(()))
+    colour_only = (lambda: cast(())) if split_timing else None
+    if reference is not None:
+        ref = _check_reuse(reference, tracked, layering, path)
+    elif layering is None:
+        ref = timer.reference_cast(lambda: cast(tracked), colour_only)
     else:
-        ref = timer.reference_cast(lambda: cast(tracked, layering), lambda: cast(()), lambda: cast(tracked))
+        heuristic_only = (lambda: cast(tracked)) if split_timing else None
+        ref = timer.reference_cast(lambda: cast(tracked, layering), colour_only, heuristic_only)
     zb = ref.depth[heuristic][0]  # [1, H, W]
     layer_disp = None
     with timer("disparity"):
@@ -218,7 +238,22 @@ def synthesise(
         reference_casts=list(timer.casts),
         layers=None if layering is None else ref.layers,
         layer_disparity=layer_disp,
+        reference_render=ref,
     )
+
+
+def _check_reuse(ref, tracked: tuple[str, ...], layering: LayerSettings | None, path: str):
+    """``ref`` (an earlier reference cast) when it holds what this synthesis needs, else a ``ValueError``."""
+    missing = [h for h in tracked if h not in ref.depth]
+    if missing:
+        raise ValueError(f"the reused reference cast lacks the depth of {missing} (cast it with track_front=True)")
+    if layering is not None and ref.layers is None:
+        raise ValueError("the reused reference cast has no layers, but layers > 1 was asked for")
+    if layering is None and ref.layers is not None:
+        raise ValueError("the reused reference cast has layers, but layers=1 was asked for")
+    if path == "linear" and any(h not in ref.eye_depth for h in tracked[:1]):
+        raise ValueError("the reused reference cast has no eye depth for the linear depth path")
+    return ref
 
 
 def _layering(layers: int, layering: LayerSettings | None) -> LayerSettings | None:

@@ -98,7 +98,7 @@ class StageTimer:
     def reference_cast(
         self,
         with_heuristic: Callable[[], object],
-        colour_only: Callable[[], object],
+        colour_only: Callable[[], object] | None,
         heuristic_only: Callable[[], object] | None = None,
     ):
         """Run the reference ray cast ``with_heuristic()`` (its result is returned) and split its time into
@@ -106,7 +106,8 @@ class StageTimer:
         ``colour_only()`` (see the module docstring). With layers, ``with_heuristic`` is the layered cast and
         ``heuristic_only()`` the same cast without layers, which splits out ``layers``."""
         res, t_with = self.clock(with_heuristic)
-        _, t_plain = self.clock(colour_only)
+        # without a colour-only cast (interactive use: one cast per frame) the whole cast is render_reference
+        t_plain = self.clock(colour_only)[1] if colour_only is not None else t_with
         t_heur = t_with if heuristic_only is None else self.clock(heuristic_only)[1]
         self.casts.append((t_with, t_plain, t_heur))  # raw: medians over calls split more robustly (median_stages)
         layers = min(max(0.0, t_with - t_heur), t_with)  # noise can make one call's difference negative

@@ -1,0 +1,121 @@
+"""The ASGI app of ``lfnet-serve`` (Starlette): the page, its scripts, ``/healthz``, ``/stats`` and ``/ws``.
+
+Routes (DESIGN §6):
+
+- ``GET /`` the page; ``GET /serve.js`` and ``GET /lfpick.js`` its scripts (the view picking shared with
+  ``viewer.html``); all read into memory when the app is made, so no request makes the server open a file;
+- ``GET /healthz`` → ``{"status": "ok"}``;
+- ``GET /stats`` → ``frames`` (counts by stage), ``fps`` (warp frames per second over the last 10 s), ``last``
+  (the last frame's stage times in ms with ``encode`` and ``send``), ``median`` (per stage, last 100 frames);
+- ``GET /config`` → what the page needs to start: grid, quilt layout, view size, initial pose and settings, the
+  TF presets with their control points (for the opacity window) and the bounds;
+- ``WS /ws`` → :class:`lfnet.serve.session.Session`, one per connection, at most ``max_clients`` at once.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict
+from pathlib import Path
+
+from starlette.applications import Starlette
+from starlette.responses import JSONResponse, Response
+from starlette.routing import Route, WebSocketRoute
+from starlette.websockets import WebSocket, WebSocketDisconnect
+
+from lfnet.display.viewer import view_picking_script
+from lfnet.transfer import TransferFunction
+
+from .protocol import LIMITS, SETTINGS, Limits
+from .scene import LiveScene
+from .session import ServeStats, Session
+
+__all__ = ["create_app"]
+
+STATIC = Path(__file__).with_name("static")
+
+
+def _presets() -> dict[str, list[list[float]]]:
+    out = {}
+    for name in TransferFunction.presets():
+        tf = TransferFunction.preset(name)
+        out[name] = [[float(x), *map(float, c)] for x, c in zip(tf.positions, tf.rgba)]
+    return out
+
+
+def page_config(scene: LiveScene, limits: Limits, refine_after_ms: float) -> dict:
+    cam = scene.base_camera
+    state = scene.initial_state()
+    return {
+        "rows": cam.rows,
+        "cols": cam.cols,
+        "width": cam.width,
+        "height": cam.height,
+        "ref": list(cam.reference_index),
+        "quilt": {"cols": scene.layout[0], "rows": scene.layout[1]},
+        "pose": state.pose.to_dict(),
+        "settings": asdict(state.settings),
+        "setting_keys": list(SETTINGS),
+        "tf": state.tf.name,
+        "presets": _presets(),
+        "limits": {"elevation": list(limits.elevation), "distance": list(limits.distance)},
+        "refine_after_ms": refine_after_ms,
+    }
+
+
+def create_app(
+    scene: LiveScene,
+    *,
+    refine_after_ms: float = 150.0,
+    max_clients: int = 8,
+    limits: Limits = LIMITS,
+    executor: ThreadPoolExecutor | None = None,
+) -> Starlette:
+    """The app serving ``scene``; synthesis runs on ``executor`` (default: one thread, shared by all clients)."""
+    executor = executor or ThreadPoolExecutor(max_workers=1, thread_name_prefix="lfnet-synthesis")
+    stats = ServeStats()
+    files = {
+        "/": ((STATIC / "index.html").read_bytes(), "text/html; charset=utf-8"),
+        "/serve.js": ((STATIC / "serve.js").read_bytes(), "text/javascript; charset=utf-8"),
+        "/lfpick.js": (view_picking_script().encode("utf-8"), "text/javascript; charset=utf-8"),
+    }
+    config = page_config(scene, limits, refine_after_ms)
+
+    async def static(request):
+        body, media = files[request.url.path]
+        return Response(body, media_type=media, headers={"Cache-Control": "no-cache"})
+
+    async def healthz(request):
+        return JSONResponse({"status": "ok"})
+
+    async def stats_route(request):
+        return JSONResponse(stats.to_dict())
+
+    async def config_route(request):
+        return JSONResponse(config)
+
+    async def ws_route(websocket: WebSocket):
+        await websocket.accept()
+        if stats.clients >= max_clients:
+            await websocket.send_json({"type": "error", "message": f"too many clients: at most {max_clients}"})
+            await websocket.close(code=1013)
+            return
+        stats.clients += 1
+        try:
+            await Session(websocket, scene, executor, stats, refine_after_ms, limits).run()
+        except (WebSocketDisconnect, asyncio.CancelledError, RuntimeError, OSError):
+            pass  # the client went away: its session ends, the others go on
+        finally:
+            stats.clients -= 1
+
+    routes = [Route(path, static) for path in files]
+    routes += [
+        Route("/healthz", healthz),
+        Route("/stats", stats_route),
+        Route("/config", config_route),
+        WebSocketRoute("/ws", ws_route),
+    ]
+    app = Starlette(routes=routes)
+    app.state.stats, app.state.scene, app.state.executor = stats, scene, executor
+    return app

@@ -1,0 +1,60 @@
+"""Frame encoding for ``lfnet-serve``: a light field → one quilt image (JPEG with simplejpeg, PNG with Pillow).
+
+The quilt follows :func:`lfnet.lightfield.quilt`: view 0 is the bottom-left tile, views run to the right, then
+upwards. The views are quantised exactly as every PNG lfnet writes (:func:`lfnet.images.quantise`: round half to
+even of ``255·x``, clamped), so a ``png`` frame decodes to the same bytes as ``quantise`` of the light field.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import torch
+
+__all__ = ["decode_quilt", "encode_quilt", "quilt_u8"]
+
+
+def quilt_u8(lightfield: torch.Tensor, layout: tuple[int, int]) -> np.ndarray:
+    """``[V, 3, H, W]`` floats in [0, 1] → the ``[rows·H, cols·W, 3]`` uint8 quilt for ``layout = (cols, rows)``.
+
+    Raises:
+        ValueError: when ``cols · rows`` is not the view count.
+    """
+    cols, rows = layout
+    v, c, h, w = lightfield.shape
+    if cols * rows != v or c != 3:
+        raise ValueError(f"a {cols}x{rows} quilt holds {cols * rows} RGB views; got {tuple(lightfield.shape)}")
+    u8 = torch.round(lightfield.detach().float().cpu().clamp(0.0, 1.0) * 255.0).to(torch.uint8)
+    # tile k sits in quilt column k % cols and in quilt row k // cols counted from the bottom
+    tiles = u8.reshape(rows, cols, 3, h, w).flip(0).permute(0, 3, 1, 4, 2)  # [rows, H, cols, W, 3]
+    return np.ascontiguousarray(tiles.reshape(rows * h, cols * w, 3).numpy())
+
+
+def encode_quilt(lightfield: torch.Tensor, layout: tuple[int, int], fmt: str = "jpeg", quality: int = 85) -> bytes:
+    """The quilt of ``lightfield`` as ``fmt`` (``"jpeg"`` at ``quality``, or lossless ``"png"``) bytes."""
+    img = quilt_u8(lightfield, layout)
+    if fmt == "jpeg":
+        import simplejpeg
+
+        return simplejpeg.encode_jpeg(img, quality=int(quality), colorspace="RGB", colorsubsampling="420")
+    if fmt == "png":
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(img, "RGB").save(buf, format="PNG", compress_level=1)
+        return buf.getvalue()
+    raise ValueError(f"format must be 'jpeg' or 'png'; got {fmt!r}")
+
+
+def decode_quilt(data: bytes, layout: tuple[int, int], view_size: tuple[int, int]) -> np.ndarray:
+    """The inverse for tests and benchmarks: quilt bytes → ``[V, H, W, 3]`` uint8 views in view order."""
+    from PIL import Image
+
+    cols, rows = layout
+    w, h = view_size
+    img = np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
+    if img.shape[:2] != (rows * h, cols * w):
+        raise ValueError(f"quilt is {img.shape[1]}x{img.shape[0]}, expected {cols * w}x{rows * h}")
+    tiles = img.reshape(rows, h, cols, w, 3)[::-1].transpose(0, 2, 1, 3, 4)  # [rows from bottom, cols, H, W, 3]
+    return np.ascontiguousarray(tiles.reshape(rows * cols, h, w, 3))

@@ -1,0 +1,137 @@
+"""``lfnet-serve`` as a plain function: build the scene from the config, warm the kernels, serve on uvicorn.
+
+The address line ``http://HOST:PORT/`` is printed on stdout, on a line of its own, once the server accepts
+connections (``port=0`` binds a free port first, so the line names the real one).
+"""
+
+from __future__ import annotations
+
+import socket
+import sys
+import time
+from collections.abc import Mapping
+
+from lfnet.config.scene import (
+    build_camera,
+    build_layering,
+    build_reliability,
+    build_settings,
+    build_tf,
+    build_volume,
+    describe_volume,
+)
+from lfnet.synthesis.recast import parse_recast
+
+from .protocol import ProtocolError, Settings, parse_settings
+from .scene import LiveScene
+
+__all__ = ["LOOPBACK", "build_scene", "check_host", "serve"]
+
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+def check_host(host: str) -> str | None:
+    """A warning for a non-loopback bind address, else ``None``."""
+    if host in LOOPBACK or host.startswith("127."):
+        return None
+    return (f"warning: lfnet-serve binds {host}: anyone who can reach this address can drive the server "
+            f"(it has no authentication); the default is host=127.0.0.1")  # fmt: skip
+
+
+def _initial_settings(cfg: Mapping) -> Settings:
+    keys = {k: cfg[k] for k in ("recast", "layers", "heuristic", "quality", "format", "exact") if k in cfg}
+    if "recast" in keys:
+        parse_recast(keys["recast"])  # the synthesis's own message for a bad value
+        keys["recast"] = keys["recast"] if keys["recast"] == "auto" else float(keys["recast"])
+    try:
+        return Settings(**parse_settings(keys))
+    except ProtocolError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def build_scene(cfg: Mapping) -> LiveScene:
+    """The :class:`LiveScene` of a ``conf/serve.yaml`` config (the same scene groups as ``lfnet-synth``)."""
+    from lfnet.synthesis.outputs import display_camera
+
+    settings = _initial_settings(cfg)
+    volume = build_volume(cfg["volume"])
+    tf = build_tf(cfg.get("tf") or {}, volume)
+    display = cfg.get("display")
+    layout = None
+    if display:
+        from lfnet.display.looking_glass import device
+
+        camera = display_camera(display, cfg)
+        layout = (device(display).cols, device(display).rows)
+    else:
+        camera = build_camera(cfg["camera"])
+    return LiveScene(
+        volume,
+        tf,
+        camera,
+        build_settings(cfg.get("render")),
+        layout=layout,
+        keep_cone=bool(display),
+        settings=settings,
+        layering=build_layering(cfg.get("layering"), settings.layers),
+        reliability=build_reliability(cfg.get("reliability")),
+        refine_steps=int(cfg.get("refine_steps", 0)),
+        depth_path=str(cfg.get("depth_path", "auto")),
+        exact_chunk=int(cfg.get("exact_chunk", 8)),
+        max_pixels=int(cfg.get("max_pixels", 1 << 24)),
+    )
+
+
+def warm_up(scene: LiveScene) -> float:
+    """One warp, one refinement and the reference view's exact cast, so that the first frame does not pay for
+    compiling the kernels; returns the ms it took."""
+    t0 = time.perf_counter()
+    state = scene.initial_state()
+    warped = scene.warp(state)
+    if state.settings.recast:
+        scene.refine(state, warped)
+    scene.exact(state, scene.exact_chunks(state)[0][:1])
+    return 1e3 * (time.perf_counter() - t0)
+
+
+def serve(cfg: Mapping) -> None:
+    """Run ``lfnet-serve`` until interrupted (Ctrl-C)."""
+    import uvicorn
+
+    from .app import create_app
+
+    host, port = str(cfg.get("host", "127.0.0.1")), int(cfg.get("port", 8765))
+    if not 0 <= port < 65536:
+        raise ValueError(f"port must lie in [0, 65535]; got {port}")
+    _initial_settings(cfg)  # bad settings fail before the scene is built
+    warning = check_host(host)
+    if warning:
+        print(warning, file=sys.stderr, flush=True)
+    print(f"building the scene ({describe_volume(cfg['volume'])}) ...", file=sys.stderr, flush=True)
+    scene = build_scene(cfg)
+    if cfg.get("warmup", True):
+        ms = warm_up(scene)
+        print(f"kernels warm ({ms:.0f} ms)", file=sys.stderr, flush=True)
+    app = create_app(scene, refine_after_ms=float(cfg.get("refine_after_ms", 150)),
+                     max_clients=int(cfg.get("max_clients", 8)))  # fmt: skip
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise ValueError(f"cannot bind {host}:{port}: {exc.strerror or exc}") from None
+    bound = sock.getsockname()[1]
+    shown = f"[{host}]" if ":" in host else host
+    # messages are bounded by the protocol (16 KiB); the transport refuses anything past 1 MiB outright
+    config = uvicorn.Config(app, log_level=str(cfg.get("log_level", "warning")), ws_max_size=1 << 20,
+                            ws="websockets", lifespan="off")  # fmt: skip
+
+    class _Server(uvicorn.Server):
+        async def startup(self, sockets=None):
+            await super().startup(sockets=sockets)
+            if not self.should_exit:
+                print(f"http://{shown}:{bound}/", flush=True)
+
+    _Server(config).run(sockets=[sock])

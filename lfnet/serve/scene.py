@@ -1,0 +1,198 @@
+"""The scene ``lfnet-serve`` explores: one volume, a camera that orbits it, and the three stages of a frame.
+
+A client's view of the scene is a :class:`ViewState` (pose, transfer function, settings); :class:`LiveScene`
+turns one into
+
+- a ``warp`` light field: one reference cast (colour, the heuristic's depth and the front, no second cast for
+  timing), disparity and the backward warp — the fastest answer;
+- a ``refined`` one: the same reference cast *reused*, with selective exact re-casting (``recast``, default
+  ``auto``) and the client's layers;
+- the ``exact`` one: every view ray-cast, a chunk of views at a time so that new input cancels it within one
+  chunk. It is :func:`lfnet.render.render` of all views of the same camera, as ``lfnet-synth exact=true``
+  writes for ground truth (rays are independent, so chunks change no pixel).
+
+Camera orbit (the page's drag and wheel): the pose ``(azimuth, elevation, distance)`` rotates the configured
+camera about the volume centre (its target): ``elevation`` about the camera's right axis (positive: the camera
+moves up), then ``azimuth`` about its up axis (positive: the camera moves right); ``distance`` is the eye's
+distance to the target, and near, far and the convergence plane move with it. ``(0, 0, D0)`` is the configured
+camera. A Looking Glass sweep (``display=lkg_*``) scales its baseline with the distance, so it keeps the
+device's view cone.
+
+TF edits reuse what the volume alone determines: the per-brick intensity ranges behind the occupancy grid and
+the gradient volume stay cached on the volume (:func:`lfnet.render.prepare`); only the TF tables and the
+occupancy bits are rebuilt.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+import torch
+
+from lfnet.camera import LightFieldCamera
+from lfnet.render import LayerSettings, RenderSettings, render
+from lfnet.synthesis.pipeline import SynthesisResult, synthesise
+from lfnet.synthesis.reliability import ReliabilitySettings
+from lfnet.synthesis.timing import with_total
+from lfnet.transfer import TransferFunction
+from lfnet.volume import Volume
+
+from .protocol import Settings
+
+__all__ = ["LiveScene", "Pose", "ViewState", "orbit_camera"]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Degrees and world units (see the module docstring)."""
+
+    azimuth: float = 0.0
+    elevation: float = 0.0
+    distance: float = 1.9
+
+    def to_dict(self) -> dict[str, float]:
+        return {"azimuth": self.azimuth, "elevation": self.elevation, "distance": self.distance}
+
+
+@dataclass(frozen=True)
+class ViewState:
+    """Everything one client's frames depend on (immutable: a worker thread reads a snapshot)."""
+
+    pose: Pose
+    tf: TransferFunction
+    settings: Settings
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, deg: float) -> np.ndarray:
+    """Rodrigues' rotation of ``v`` about the unit ``axis`` by ``deg`` degrees (right-handed)."""
+    a = math.radians(deg)
+    return v * math.cos(a) + np.cross(axis, v) * math.sin(a) + axis * float(axis @ v) * (1.0 - math.cos(a))
+
+
+def orbit_camera(base: LightFieldCamera, pose: Pose, keep_cone: bool = False) -> LightFieldCamera:
+    """``base`` moved to ``pose`` around its target (module docstring); ``keep_cone`` scales the baseline with
+    the distance (a Looking Glass sweep)."""
+    target = np.asarray(base.target)
+    d0 = np.asarray(base.eye) - target
+    dist0 = float(np.linalg.norm(d0))
+    d0 = d0 / dist0
+    up0, right0 = base.true_up, base.right
+    # elevation about the right axis moves the eye towards up; azimuth about up moves it towards right
+    d = _rotate(d0, right0, -pose.elevation)
+    up = _rotate(up0, right0, -pose.elevation)
+    d = _rotate(d, up0, pose.azimuth)
+    up = _rotate(up, up0, pose.azimuth)
+    shift = pose.distance - dist0
+    far = base.far + shift
+    near = max(base.near + shift, 1e-3)
+    near = near if near < far else 0.5 * far
+    return base.with_(
+        eye=tuple(float(x) for x in target + pose.distance * d),
+        up=tuple(float(x) for x in up),
+        near=near,
+        far=far,
+        convergence=None if base.convergence is None else max(base.convergence + shift, 1e-3),
+        baseline=base.baseline * pose.distance / dist0 if keep_cone else base.baseline,
+    )
+
+
+class LiveScene:
+    """One volume and its configured camera, rendered in the three stages (module docstring).
+
+    Args:
+        volume, tf, camera: the scene as configured (``camera`` is the pose ``(0, 0, D0)``).
+        render_settings: the marcher's settings (every stage).
+        layout: ``(cols, rows)`` of the quilt a frame is sent as (a Looking Glass device's, or the grid's).
+        keep_cone: scale the baseline with the distance (a Looking Glass sweep).
+        settings: the initial :class:`Settings` of every client.
+        layering, reliability, refine_steps, depth_path: as :func:`lfnet.synthesis.pipeline.synthesise`.
+        exact_chunk: views ray-cast per step of the exact stage.
+        max_pixels: the most light-field pixels (views × width × height) a scene may have.
+
+    Raises:
+        ValueError: for a camera over ``max_pixels`` or a layout that does not hold the views.
+    """
+
+    def __init__(
+        self,
+        volume: Volume,
+        tf: TransferFunction,
+        camera: LightFieldCamera,
+        render_settings: RenderSettings,
+        *,
+        layout: tuple[int, int] | None = None,
+        keep_cone: bool = False,
+        settings: Settings | None = None,
+        layering: LayerSettings | None = None,
+        reliability: ReliabilitySettings | None = None,
+        refine_steps: int = 0,
+        depth_path: str = "auto",
+        exact_chunk: int = 8,
+        max_pixels: int = 1 << 24,
+    ) -> None:
+        pixels = camera.n_views * camera.width * camera.height
+        if pixels > max_pixels:
+            raise ValueError(f"the light field has {camera.n_views} views of {camera.width}x{camera.height} = "
+                             f"{pixels} pixels, over max_pixels={max_pixels}: lower camera.width/height or the "
+                             f"grid, or raise max_pixels")  # fmt: skip
+        self.layout = tuple(layout) if layout is not None else (camera.cols, camera.rows)
+        if self.layout[0] * self.layout[1] != camera.n_views:
+            raise ValueError(f"a {self.layout[0]}x{self.layout[1]} quilt does not hold {camera.n_views} views")
+        if exact_chunk < 1:
+            raise ValueError(f"exact_chunk must be >= 1; got {exact_chunk}")
+        self.volume, self.tf, self.base_camera = volume, tf, camera
+        self.render_settings = render_settings
+        self.keep_cone = keep_cone
+        self.settings = settings or Settings()
+        self.layering = layering or LayerSettings()
+        self.reliability = reliability
+        self.refine_steps = int(refine_steps)
+        self.depth_path = depth_path
+        self.exact_chunk = int(exact_chunk)
+        self.pose0 = Pose(0.0, 0.0, float(np.linalg.norm(np.asarray(camera.eye) - np.asarray(camera.target))))
+        # one warp buffer for every client: synthesis is serialised and a frame is encoded before the next
+        self._buffer = torch.empty(1, camera.n_views, 3, camera.height, camera.width)
+
+    def initial_state(self) -> ViewState:
+        return ViewState(self.pose0, self.tf, self.settings)
+
+    def camera(self, pose: Pose) -> LightFieldCamera:
+        return orbit_camera(self.base_camera, pose, self.keep_cone)
+
+    def _synthesise(self, state: ViewState, **kwargs) -> SynthesisResult:
+        s = state.settings
+        layering = replace(self.layering, max_layers=int(s.layers))
+        warp_out = self._buffer if s.layers == 1 else None
+        return synthesise(self.volume, state.tf, self.camera(state.pose),
+                          heuristic=s.heuristic, settings=self.render_settings, refine_steps=self.refine_steps,
+                          depth_path=self.depth_path, reliability=self.reliability, layers=int(s.layers),
+                          layering=layering, warp_out=warp_out, split_timing=False, **kwargs)  # fmt: skip
+
+    def warp(self, state: ViewState) -> SynthesisResult:
+        """The warp-only light field; its reference cast also tracks the front, for :meth:`refine`."""
+        return self._synthesise(state, recast=0, track_front=True)
+
+    def refine(self, state: ViewState, warped: SynthesisResult) -> SynthesisResult:
+        """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`) is unreliable, reusing its
+        reference cast."""
+        return self._synthesise(state, recast=state.settings.recast, reference=warped.reference_render)
+
+    def exact_chunks(self, state: ViewState) -> list[list[int]]:
+        """The view chunks of the exact stage, the reference view first (it is already known exactly)."""
+        cam = self.camera(state.pose)
+        order = [cam.reference_view] + [v for v in range(cam.n_views) if v != cam.reference_view]
+        return [order[i : i + self.exact_chunk] for i in range(0, len(order), self.exact_chunk)]
+
+    def exact(self, state: ViewState, views: list[int]) -> tuple[torch.Tensor, float]:
+        """``(rgb [len(views), 3, H, W], ms)``: those views ray-cast."""
+        t0 = time.perf_counter()
+        res = render(self.volume, state.tf, self.camera(state.pose), views=views, settings=self.render_settings)
+        return res.rgb, 1e3 * (time.perf_counter() - t0)
+
+    @staticmethod
+    def stage_ms(res: SynthesisResult) -> dict[str, float]:
+        """The synthesis stages of a frame (ms) with their ``total``."""
+        return with_total(res.timings)

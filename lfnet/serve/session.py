@@ -1,0 +1,232 @@
+"""One WebSocket client of ``lfnet-serve``: its own view state and the latest-wins progressive scheduler.
+
+Two tasks per client share the state:
+
+- the *receiver* parses each message (:func:`lfnet.serve.protocol.parse_message`); a bad one gets the one-line
+  error reply and changes nothing; a good one replaces the state and bumps its version. Nothing queues: the
+  newest state simply overwrites the one waiting, so at most one pose waits.
+- the *worker* answers the newest state: a ``warp`` frame at once; then, after ``refine_after_ms`` without
+  input, a ``refined`` frame; then the ``exact`` frame, a chunk of views per step. Any new input abandons the
+  rest (between chunks for the exact stage) and starts again with a warp frame.
+
+Synthesis runs on one worker thread that every client shares (two cores: frames are serialised, never
+interleaved), so the event loop keeps answering ``/healthz`` and new input during a frame. A client that goes
+away mid-frame only loses its own frame.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import statistics
+import time
+from collections import Counter, deque
+from collections.abc import Callable
+from concurrent.futures import Executor
+from dataclasses import dataclass, replace
+
+import torch
+
+from .encode import encode_quilt
+from .protocol import Limits, Message, ProtocolError, parse_message
+from .scene import LiveScene, Pose, ViewState
+
+__all__ = ["ServeStats", "Session", "apply_message"]
+
+
+class ServeStats:
+    """What ``GET /stats`` reports: frames by stage, warp frames per second over the last 10 s, the last frame's
+    stage times, and per-stage medians over the last 100 frames (``median``)."""
+
+    def __init__(self) -> None:
+        self.frames: Counter[str] = Counter()
+        self._warp_times: deque[float] = deque(maxlen=1000)
+        self.last: dict[str, float] = {}
+        self.last_stage: str | None = None
+        self._history: dict[str, deque[dict[str, float]]] = {}
+        self.clients = 0
+
+    def record(self, stage: str, ms: dict[str, float]) -> None:
+        self.frames[stage] += 1
+        if stage == "warp":
+            self._warp_times.append(time.monotonic())
+        self.last, self.last_stage = dict(ms), stage
+        self._history.setdefault(stage, deque(maxlen=100)).append(dict(ms))
+
+    def fps(self, window_s: float = 10.0) -> float:
+        now = time.monotonic()
+        return sum(1 for t in self._warp_times if now - t <= window_s) / window_s
+
+    def to_dict(self) -> dict:
+        median = {
+            stage: {k: statistics.median(r[k] for r in rows if k in r) for k in sorted({k for r in rows for k in r})}
+            for stage, rows in self._history.items()
+        }
+        return {"frames": dict(self.frames), "fps": self.fps(), "last": self.last, "last_stage": self.last_stage,
+                "median": median, "clients": self.clients}  # fmt: skip
+
+
+def apply_message(state: ViewState, msg: Message) -> ViewState:
+    """The state after a checked message (a new object; ``state`` is unchanged)."""
+    if msg.kind == "camera":
+        return replace(state, pose=Pose(**{**state.pose.to_dict(), **msg.camera}))
+    if msg.kind == "tf":
+        return replace(state, tf=msg.tf)
+    return replace(state, settings=replace(state.settings, **msg.settings))
+
+
+@dataclass
+class _Frame:
+    stage: str
+    header: dict
+    data: bytes
+
+
+class Session:
+    """One client (module docstring).
+
+    Args:
+        websocket: an accepted Starlette WebSocket.
+        scene: the shared scene.
+        executor: the one-thread executor every client's synthesis runs on.
+        stats: the server's counters.
+        refine_after_ms: quiet time before the refined frame.
+        limits: the message bounds.
+    """
+
+    def __init__(self, websocket, scene: LiveScene, executor: Executor, stats: ServeStats,
+                 refine_after_ms: float = 150.0, limits: Limits | None = None) -> None:  # fmt: skip
+        self.ws, self.scene, self.executor, self.stats = websocket, scene, executor, stats
+        self.refine_after = max(0.0, float(refine_after_ms)) / 1e3
+        self.limits = limits or Limits()
+        self.state = scene.initial_state()
+        self.version = 0
+        self.seq: int | None = None
+        self.frame_id = 0
+        self._wake = asyncio.Event()
+        self._send_lock = asyncio.Lock()
+
+    # ------------------------------------------------------------------ I/O
+    async def _send_json(self, obj: dict) -> None:
+        async with self._send_lock:
+            await self.ws.send_text(json.dumps(obj, allow_nan=False))
+
+    async def _send_frame(self, frame: _Frame) -> None:
+        t0 = time.perf_counter()
+        async with self._send_lock:  # the header and its image go out together, never split by an error reply
+            await self.ws.send_text(json.dumps(frame.header, allow_nan=False))
+            await self.ws.send_bytes(frame.data)
+        ms = {**frame.header["ms"], "send": 1e3 * (time.perf_counter() - t0)}
+        self.stats.record(frame.stage, ms)
+
+    async def run(self) -> None:
+        """Serve the client until it disconnects."""
+        self._wake.set()  # the first frame: the initial state
+        worker = asyncio.create_task(self._work())
+        try:
+            await self._receive()
+        finally:
+            worker.cancel()
+            try:
+                await worker
+            except (asyncio.CancelledError, Exception):  # a worker that failed on a closed socket: nothing to do
+                pass
+
+    async def _receive(self) -> None:
+        while True:
+            message = await self.ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+            data = message.get("text")
+            if data is None:
+                data = message.get("bytes")
+            try:
+                msg = parse_message(data, self.limits)
+            except ProtocolError as exc:
+                await self._send_json({"type": "error", "message": str(exc)})
+                continue
+            self.state = apply_message(self.state, msg)
+            if msg.seq is not None:
+                self.seq = msg.seq
+            self.version += 1
+            self._wake.set()
+
+    # ------------------------------------------------------------------ the scheduler
+    async def _job(self, fn: Callable[[], object]):
+        return await asyncio.get_running_loop().run_in_executor(self.executor, fn)
+
+    def _stale(self, version: int) -> bool:
+        return self.version != version
+
+    async def _quiet_for(self, seconds: float) -> bool:
+        """True when no input arrives within ``seconds``."""
+        try:
+            await asyncio.wait_for(self._wake.wait(), timeout=seconds)
+        except TimeoutError:
+            return True
+        return False
+
+    async def _work(self) -> None:
+        while True:
+            await self._wake.wait()
+            self._wake.clear()
+            try:
+                await self._answer(self.version, self.state, self.seq)
+            except (asyncio.CancelledError, RuntimeError, OSError):
+                raise  # cancelled, or the socket is gone
+            except Exception as exc:  # a frame that failed: say so in one line, keep serving
+                message = " ".join(f"frame failed: {type(exc).__name__}: {exc}".split())[:500]
+                await self._send_json({"type": "error", "message": message})
+
+    async def _answer(self, version: int, state: ViewState, seq: int | None) -> None:
+        """The stages for one state, until they are done or new input makes them stale."""
+        warped, frame = await self._job(lambda: self._warp_frame(state, seq))
+        await self._send_frame(frame)
+        if self._stale(version) or not await self._quiet_for(self.refine_after):
+            return
+        if state.settings.recast:
+            frame = await self._job(lambda: self._refined_frame(state, seq, warped))
+            if self._stale(version):
+                return
+            await self._send_frame(frame)
+        if state.settings.exact:
+            await self._exact(state, seq, version)
+
+    async def _exact(self, state: ViewState, seq: int | None, version: int) -> None:
+        cam = self.scene.camera(state.pose)
+        lf = torch.empty(cam.n_views, 3, cam.height, cam.width)
+        render_ms = 0.0
+        for chunk in self.scene.exact_chunks(state):
+            rgb, ms = await self._job(lambda chunk=chunk: self.scene.exact(state, chunk))
+            if self._stale(version):  # new input: abandon within one chunk
+                return
+            lf[chunk] = rgb.cpu()
+            render_ms += ms
+        frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
+                                                                             "total": render_ms}))  # fmt: skip
+        if not self._stale(version):
+            await self._send_frame(frame)
+
+    # ------------------------------------------------------------------ frames (worker thread)
+    def _frame(self, stage: str, state: ViewState, seq: int | None, lightfield: torch.Tensor, ms: dict,
+               extra: dict | None = None) -> _Frame:  # fmt: skip
+        t0 = time.perf_counter()
+        s = state.settings
+        data = encode_quilt(lightfield, self.scene.layout, s.format, s.quality)
+        ms = {**ms, "encode": 1e3 * (time.perf_counter() - t0)}
+        cam = self.scene.base_camera
+        self.frame_id += 1
+        header = {"type": "frame", "id": self.frame_id, "stage": stage, "rows": cam.rows, "cols": cam.cols,
+                  "width": cam.width, "height": cam.height, "format": s.format, "ms": ms,
+                  "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]},
+                  "seq": seq, "camera": state.pose.to_dict(), **(extra or {})}  # fmt: skip
+        return _Frame(stage, header, data)
+
+    def _warp_frame(self, state: ViewState, seq: int | None):
+        res = self.scene.warp(state)
+        return res, self._frame("warp", state, seq, res.lightfield, self.scene.stage_ms(res))
+
+    def _refined_frame(self, state: ViewState, seq: int | None, warped):
+        res = self.scene.refine(state, warped)
+        extra = {"recast_fraction": res.recast_fraction}
+        return self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra)
