@@ -375,8 +375,10 @@ def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
             canvas = drv.find_element("id", "lf")
             ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(30, 10).release().perform()
             # the drag's last pose (−0.4°/px across, +0.4°/px down) is answered by a warp frame first
-            wait(f"return window.lfServe.frames.slice({n}).some(f => f.stage === 'warp' && "
-                 "Math.abs(f.camera.azimuth + 12) < 1e-9 && Math.abs(f.camera.elevation - 4) < 1e-9)")
+            wait(
+                f"return window.lfServe.frames.slice({n}).some(f => f.stage === 'warp' && "
+                "Math.abs(f.camera.azimuth + 12) < 1e-9 && Math.abs(f.camera.elevation - 4) < 1e-9)"
+            )
             assert status.text != before
             wait("return document.body.dataset.stage === 'exact'")
             # the pointer's position picks the view: the top-left cell is view 0
