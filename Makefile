@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 PYTEST_ARGS ?= -m "not slow"
 
-.PHONY: run test test-all lint bench clean
+.PHONY: run serve test test-all lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -15,6 +15,10 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(VENV)/bin/lfnet-synth $(ARGS)
+
+# live exploration in the browser: open the address it prints (docs/serve.md)
+serve: $(STAMP)
+	$(VENV)/bin/lfnet-serve $(ARGS)
 
 # pytest exits 5 when no test is collected: that is not a failure of the code
 test: $(STAMP)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 
+import numba
 import numpy as np
 import torch
 
@@ -25,10 +26,25 @@ def quilt_u8(lightfield: torch.Tensor, layout: tuple[int, int]) -> np.ndarray:
     v, c, h, w = lightfield.shape
     if cols * rows != v or c != 3:
         raise ValueError(f"a {cols}x{rows} quilt holds {cols * rows} RGB views; got {tuple(lightfield.shape)}")
-    u8 = torch.round(lightfield.detach().float().cpu().clamp(0.0, 1.0) * 255.0).to(torch.uint8)
-    # tile k sits in quilt column k % cols and in quilt row k // cols counted from the bottom
-    tiles = u8.reshape(rows, cols, 3, h, w).flip(0).permute(0, 3, 1, 4, 2)  # [rows, H, cols, W, 3]
-    return np.ascontiguousarray(tiles.reshape(rows * h, cols * w, 3).numpy())
+    src = lightfield.detach().to("cpu", torch.float32).contiguous().numpy()
+    out = np.empty((rows * h, cols * w, 3), np.uint8)
+    _quilt_kernel(src, cols, rows, out)
+    return out
+
+
+@numba.njit(cache=True, parallel=True)
+def _quilt_kernel(src, cols, rows, out):  # pragma: no cover - compiled
+    # one pass: clamp, 255·x rounded half to even (np.rint, as quantise), and the tile placement; a torch
+    # version spent ~75 ms of a 256² 8×8 frame waking its thread pool for each element-wise step
+    v, _, h, w = src.shape
+    for k in numba.prange(v):
+        y0 = (rows - 1 - k // cols) * h  # tile k: quilt column k % cols, quilt row k // cols from the bottom
+        x0 = (k % cols) * w
+        for y in range(h):
+            for x in range(w):
+                for ch in range(3):
+                    val = min(max(src[k, ch, y, x], np.float32(0.0)), np.float32(1.0)) * np.float32(255.0)
+                    out[y0 + y, x0 + x, ch] = np.uint8(np.rint(val))
 
 
 def encode_quilt(lightfield: torch.Tensor, layout: tuple[int, int], fmt: str = "jpeg", quality: int = 85) -> bytes:

@@ -126,7 +126,7 @@ def serve(cfg: Mapping) -> None:
     shown = f"[{host}]" if ":" in host else host
     # messages are bounded by the protocol (16 KiB); the transport refuses anything past 1 MiB outright
     config = uvicorn.Config(app, log_level=str(cfg.get("log_level", "warning")), ws_max_size=1 << 20,
-                            ws="websockets", lifespan="off")  # fmt: skip
+                            ws="websockets-sansio", lifespan="off")  # fmt: skip
 
     class _Server(uvicorn.Server):
         async def startup(self, sockets=None):
