@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -37,34 +36,15 @@ sys.path.insert(0, str(ROOT))
 from lfnet.evaluation.provenance import environment  # noqa: E402
 from lfnet.metrics import lightfield_scores  # noqa: E402
 from lfnet.serve.encode import decode_quilt  # noqa: E402
-from tests.browser import chromium, missing_browser  # noqa: E402
+from lfnet.serve.run import launch  # noqa: E402
+from tests.browser import chromium, missing_browser, wait_for  # noqa: E402
 
 TARGETS = {"fps_warp": 10.0, "latency_p95_ms": 150.0, "refined_ms": 1000.0, "exact_ms": 5000.0,
            "encode_send_share": 0.25}  # fmt: skip
 
 
-def start_server(overrides: list[str], timeout: float = 600.0):
-    cmd = [sys.executable, "-m", "lfnet.cli.serve", "port=0", "hydra.run.dir=/tmp/lfnet-bench-serve", *overrides]
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("http://"):
-            return proc, line.strip()
-        if not line and proc.poll() is not None:
-            break
-    proc.kill()
-    raise RuntimeError("lfnet-serve printed no address line")
-
-
-def wait_for(drv, script: str, seconds: float):
-    deadline = time.monotonic() + seconds
-    while time.monotonic() < deadline:
-        value = drv.execute_script(script)
-        if value:
-            return value
-        time.sleep(0.02)
-    raise TimeoutError(script)
+def start_server(overrides: list[str]):
+    return launch(["hydra.run.dir=/tmp/lfnet-bench-serve", *overrides])
 
 
 def orbit(url: str, poses: int, rate: float, window=(1400, 1000)) -> dict:

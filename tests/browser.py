@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+import time
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -57,3 +58,14 @@ def chromium(window=(800, 600), screenshot_on_failure: Path | None = None):
     finally:
         drv.quit()
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def wait_for(drv, script: str, seconds: float = 60.0, poll: float = 0.02):
+    """Poll the page until ``script`` returns something truthy (returned); ``TimeoutError`` after ``seconds``."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        value = drv.execute_script(script)
+        if value:
+            return value
+        time.sleep(poll)
+    raise TimeoutError(f"timed out after {seconds:g} s waiting for: {script}")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -311,18 +310,12 @@ def test_default_bind_is_loopback_and_others_warn():
 
 
 def _start_server(*args: str, timeout: float = 120.0):
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "lfnet.cli.serve", "port=0", *args], cwd=ROOT, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if line.startswith("http://"):
-            return proc, line.strip()
-        if not line and proc.poll() is not None:
-            break
-    proc.kill()
-    pytest.fail(f"lfnet-serve printed no address line: {proc.stderr.read()[-2000:]}")
+    from lfnet.serve.run import launch
+
+    try:
+        return launch(args, timeout=timeout, stderr=subprocess.PIPE)
+    except RuntimeError as exc:
+        pytest.fail(str(exc))
 
 
 def test_real_uvicorn_at_port_0_prints_its_address_and_answers(tmp_path):
@@ -350,7 +343,7 @@ def test_serve_refuses_bad_config_in_one_line():
 def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
 
-    from .browser import chromium
+    from .browser import chromium, wait_for
 
     proc, url = _start_server("volume.shape=[32,32,32]", "camera.width=64", "camera.height=64", "camera.rows=4",
                               "camera.cols=4", f"hydra.run.dir={tmp_path}", timeout=300)  # fmt: skip
@@ -358,14 +351,8 @@ def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
         with chromium(screenshot_on_failure=tmp_path / "serve-page.png") as drv:
             drv.get(url)
 
-            def wait(cond: str, seconds: float = 60.0):
-                deadline = time.monotonic() + seconds
-                while time.monotonic() < deadline:
-                    value = drv.execute_script(cond)
-                    if value:
-                        return value
-                    time.sleep(0.05)
-                pytest.fail(f"timed out waiting for: {cond}")
+            def wait(cond: str):
+                return wait_for(drv, cond, 120.0)
 
             wait("return document.body.dataset.stage === 'exact'")
             status = drv.find_element("id", "status")

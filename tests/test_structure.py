@@ -204,6 +204,10 @@ def test_the_wheel_carries_the_configs_and_runs_lfnet_synth(tmp_path):
     yamls = [n for n in names if n.endswith(".yaml")]
     assert "lfnet/conf/synth.yaml" in yamls and "lfnet/conf/volume/head.yaml" in yamls
     assert len(yamls) == len(list((ROOT / "conf").rglob("*.yaml")))
+    # lfnet-serve's page and the view-picking script it shares with viewer.html
+    assert {"lfnet/serve/static/index.html", "lfnet/serve/static/serve.js", "lfnet/display/static/lfpick.js"} <= set(
+        names
+    )
     target = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(target), str(whl)],
                    check=True, timeout=600)  # fmt: skip

@@ -7,6 +7,7 @@ connections (``port=0`` binds a free port first, so the line names the real one)
 from __future__ import annotations
 
 import socket
+import subprocess
 import sys
 import time
 from collections.abc import Mapping
@@ -25,7 +26,7 @@ from lfnet.synthesis.recast import parse_recast
 from .protocol import ProtocolError, Settings, parse_settings
 from .scene import LiveScene
 
-__all__ = ["LOOPBACK", "build_scene", "check_host", "serve"]
+__all__ = ["LOOPBACK", "build_scene", "check_host", "launch", "serve"]
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -135,3 +136,25 @@ def serve(cfg: Mapping) -> None:
                 print(f"http://{shown}:{bound}/", flush=True)
 
     _Server(config).run(sockets=[sock])
+
+
+def launch(overrides=(), timeout: float = 600.0, stderr=None) -> tuple[subprocess.Popen, str]:
+    """Start ``lfnet-serve port=0 OVERRIDES`` in a child process and wait for its address line (tests, benchmarks,
+    notebooks); returns ``(process, "http://127.0.0.1:PORT/")``. Stop it with ``process.terminate()``.
+
+    Raises:
+        RuntimeError: when the server exits, or prints no address within ``timeout`` seconds (with its stderr,
+            when ``stderr=subprocess.PIPE``).
+    """
+    cmd = [sys.executable, "-m", "lfnet.cli.serve", "port=0", *overrides]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=stderr, text=True)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith("http://"):
+            return proc, line.strip()
+        if not line and proc.poll() is not None:
+            break
+    proc.kill()
+    err = proc.stderr.read()[-2000:] if proc.stderr is not None else ""
+    raise RuntimeError(f"lfnet-serve printed no address line {err}".strip())
