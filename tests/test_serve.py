@@ -192,7 +192,7 @@ def test_twenty_poses_at_once_give_at_most_three_warp_frames_the_last_one_exact(
     real_warp = scene.warp
 
     def warp(state):  # a frame as slow as a real one (the tiny scene warps in ~1 ms, faster than 20 sends)
-        time.sleep(0.05)
+        time.sleep(0.1)
         return real_warp(state)
 
     monkeypatch.setattr(scene, "warp", warp)
