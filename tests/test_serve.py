@@ -294,6 +294,21 @@ def test_a_tf_edit_reuses_the_volumes_brick_ranges(client, monkeypatch):
     assert calls == []  # the occupancy was rebuilt from the cached ranges, not from the voxels
 
 
+def test_synthesis_reuses_a_reference_cast_only_when_it_holds_what_is_needed(scene):
+    cam, kw = scene.base_camera, {"settings": scene.render_settings}
+    plain = synthesise(scene.volume, scene.tf, cam, **kw)  # no front tracked
+    with pytest.raises(ValueError, match=r"lacks the depth of \['first_hit'\]"):
+        synthesise(scene.volume, scene.tf, cam, recast="auto", reference=plain.reference_render, **kw)
+    with pytest.raises(ValueError, match="has no layers"):
+        synthesise(scene.volume, scene.tf, cam, layers=2, reference=plain.reference_render, **kw)
+    tracked = synthesise(scene.volume, scene.tf, cam, track_front=True, split_timing=False, **kw)
+    torch.testing.assert_close(tracked.lightfield, plain.lightfield, rtol=0, atol=0)  # tracking changes no pixel
+    reused = synthesise(scene.volume, scene.tf, cam, recast="auto", reference=tracked.reference_render, **kw)
+    fresh = synthesise(scene.volume, scene.tf, cam, recast="auto", **kw)
+    torch.testing.assert_close(reused.lightfield, fresh.lightfield, rtol=0, atol=0)
+    assert reused.timings["render_reference"] == 0.0 and reused.reference_render is tracked.reference_render
+
+
 def test_scene_over_the_pixel_bound_is_refused():
     with pytest.raises(ValueError, match="over max_pixels=100"):
         tiny_scene(max_pixels=100)

@@ -251,7 +251,7 @@ def _check_reuse(ref, tracked: tuple[str, ...], layering: LayerSettings | None, 
         raise ValueError("the reused reference cast has no layers, but layers > 1 was asked for")
     if layering is None and ref.layers is not None:
         raise ValueError("the reused reference cast has layers, but layers=1 was asked for")
-    if path == "linear" and any(h not in ref.eye_depth for h in tracked[:1]):
+    if path == "linear" and tracked[0] not in ref.eye_depth:
         raise ValueError("the reused reference cast has no eye depth for the linear depth path")
     return ref
 
