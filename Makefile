@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 PYTEST_ARGS ?= -m "not slow"
 
-.PHONY: run serve test test-all lint bench clean
+.PHONY: run serve test test-all test-slow ci ci-deps lint bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -22,10 +22,20 @@ serve: $(STAMP)
 
 # pytest exits 5 when no test is collected: that is not a failure of the code
 test: $(STAMP)
-	$(PY) -m pytest $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
+	$(PY) -m pytest --durations=15 $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
 
 test-all: $(STAMP)
 	$(PY) -m pytest
+
+# what CI runs (.ci/run): the fast suite, then the slow tests after installing what they need (Chromium, the
+# real volumes: .ci/deps.sh); there a slow test that skips fails the run (tests/conftest.py, LFNET_NO_SLOW_SKIPS)
+ci: test test-slow
+
+ci-deps: $(STAMP)
+	bash .ci/deps.sh $(PY)
+
+test-slow: ci-deps
+	LFNET_NO_SLOW_SKIPS=1 $(PY) -m pytest -m slow --durations=15; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .

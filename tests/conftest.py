@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 import torch
@@ -71,3 +73,19 @@ def small_camera() -> LightFieldCamera:
         far=3.2,
         eye=(0.1, 0.05, 2.2),
     )
+
+
+# ------------------------------------------------------------------------------------ CI: no silent skips
+#: set by ``make ci`` (what ``.ci/run`` runs): CI installs every dependency the slow tests need (Chromium, the
+#: real volumes, the wheel toolchain), so a slow test that skips there hides a broken install step
+STRICT_SLOW_ENV = "LFNET_NO_SLOW_SKIPS"
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if os.environ.get(STRICT_SLOW_ENV) == "1" and report.skipped and item.get_closest_marker("slow") is not None:
+        reason = report.longrepr[-1] if isinstance(report.longrepr, tuple) else str(report.longrepr)
+        report.outcome = "failed"
+        report.longrepr = f"a slow test skipped where CI should have all it needs ({STRICT_SLOW_ENV}=1): {reason}"

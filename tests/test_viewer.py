@@ -6,7 +6,6 @@ import base64
 import io
 import json
 import re
-import shutil
 import time
 
 import numpy as np
@@ -16,7 +15,7 @@ from PIL import Image
 
 from lfnet.display.viewer import shift_and_add, write_viewer
 
-from .browser import start_chromium
+from .browser import chromium
 
 GRID = (2, 3)
 
@@ -75,10 +74,6 @@ def test_shift_and_add_focuses_a_plane_of_known_disparity():
 
 
 # ------------------------------------------------------------------------------------ headless Chromium
-def _browser():
-    return start_chromium()
-
-
 _CANVAS = (
     "const c = document.getElementById('lf');"
     "return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data);"
@@ -99,8 +94,7 @@ def test_viewer_in_headless_chromium(tmp_path):
     disparity = torch.full((1, h, w), 1.5)
     path = write_viewer(lf, GRID, tmp_path / "viewer.html", disparity=disparity)
     views = as_uint8(lf)
-    drv, profile = _browser()
-    try:
+    with chromium(screenshot_on_failure=tmp_path / "viewer.png") as drv:
         drv.get(path.resolve().as_uri())
         for _ in range(100):
             if drv.execute_script("return !!(window.lfViewer && window.lfViewer.ready)"):
@@ -132,6 +126,3 @@ def test_viewer_in_headless_chromium(tmp_path):
         )
         assert "refocused at 1.50" in info.text
         np.testing.assert_array_equal(_canvas_rgb(drv, h, w), shift_and_add(views, GRID, 1.5))
-    finally:
-        drv.quit()
-        shutil.rmtree(profile, ignore_errors=True)
