@@ -21,8 +21,9 @@ Convention (``docs/conventions.md``):
     :data:`SAME_VALUE` (interpolating a constant volume can change its value in the last bit), so a constant
     volume renders identically with and without pre-integration.
 
-    Shading uses the mean of the gradients at a slab's two ends (≈ the gradient at its sample) on the slab's
-    mean colour ``C / α``. Depth heuristics: a crossing of an opacity level inside a slab is located by
+    Shading is applied to the slab's mean colour ``C / α`` with the gradient where the slab absorbs its light:
+    the centroid of its absorption under the same linear model (:func:`preintegration_centroid`), moved onto the
+    data's own crossing for steep slabs (:mod:`lfnet.render.shading`). Depth heuristics: a crossing of an opacity level inside a slab is located by
     linear interpolation of the accumulated opacity between the slab's ends; ``peak``, ``gradient`` and
     ``expected`` put a slab at its sample.
 
@@ -50,7 +51,7 @@ import numpy as np
 
 from lfnet.transfer import TransferFunction, correct_opacity
 
-__all__ = ["SAME_VALUE", "TAU_CAP", "preintegration_table", "square_has_opacity"]
+__all__ = ["SAME_VALUE", "TAU_CAP", "preintegration_centroid", "preintegration_table", "square_has_opacity"]
 
 #: Extinction per unit distance used where ``α_tf = 1`` (``e^−TAU_CAP`` ≈ 0 for any segment ≥ 0.02 unit).
 TAU_CAP = 2000.0
@@ -153,6 +154,101 @@ def preintegration_table(tf: TransferFunction, length: float, size: int = 256) -
     table[i, i, :3] = nodes[:, :3] * a[:, None]
     table[i, i, 3] = a
     return table.astype(np.float32)
+
+
+def _diagonal_moments(tau: np.ndarray, ks: np.ndarray, ell: float, n: int, q: int):
+    """Transmittance and absorption moment ``[len(ks), n]`` of the segments from node ``i`` across ``k`` cells
+    (as :func:`_diagonals`, without colour): the moment is ``∫ x dA(x)``, ``x`` the distance from the segment's
+    front in cells and ``dA`` the light absorbed there (``∫ dA = α``)."""
+    nk = len(ks)
+    cells = n - 1
+    depth = np.cumsum(tau.reshape(cells, q), axis=1)
+    trans = np.ones((nk, cells, q + 1))
+    np.exp(-(ell / (ks * q))[:, None, None] * depth, out=trans[..., 1:])
+    w = trans[..., :-1] - trans[..., 1:]
+    lvl_t = np.concatenate([trans[..., -1], np.ones((nk, 1))], axis=1)
+    lvl_m = np.concatenate([w @ ((np.arange(q) + 0.5) / q), np.zeros((nk, 1))], axis=1)
+    acc_t = np.ones((nk, n))
+    acc_m = np.zeros((nk, n))
+    pos = np.broadcast_to(np.arange(n), (nk, n)).copy()
+    p = 0
+    while (1 << p) <= ks[-1]:
+        r0 = int(np.searchsorted(ks, 1 << p))
+        lvl_t, lvl_m = lvl_t[r0 - (nk - len(lvl_t)) :], lvl_m[r0 - (nk - len(lvl_m)) :]
+        rows = np.arange(nk - r0)[:, None]
+        bit = ((ks[r0:] >> p) & 1).astype(bool)
+        if bit.any():
+            at = np.minimum(pos[r0:], n - 1)
+            bt, bm = lvl_t[rows, at], lvl_m[rows, at]
+            done = pos[r0:] - np.arange(n)  # cells composited so far: the block starts that far behind the front
+            nm = acc_m[r0:] + acc_t[r0:] * (bm + done * (1.0 - bt))
+            acc_m[r0:] = np.where(bit[:, None], nm, acc_m[r0:])
+            acc_t[r0:] = np.where(bit[:, None], acc_t[r0:] * bt, acc_t[r0:])
+            pos[r0:] += bit[:, None] << p
+        shifted = np.minimum(np.arange(n) + (1 << p), n - 1)
+        bt, bm = lvl_t[:, shifted], lvl_m[:, shifted]
+        lvl_m = lvl_m + lvl_t * (bm + (1 << p) * (1.0 - bt))
+        lvl_t = lvl_t * bt
+        p += 1
+    return acc_t, acc_m
+
+
+def _constant_centroid(alpha: np.ndarray) -> np.ndarray:
+    """Centroid of the light a constant slab of opacity ``α`` absorbs, a fraction of its length from its front:
+    with optical depth ``x = −ln(1 − α)``, ``∫₀¹ u·x·e^{−xu} du / α = 1/x − (1 − α)/α`` (½ − x/12 for small x)."""
+    a = np.clip(np.asarray(alpha, dtype=np.float64), 0.0, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = np.minimum(-np.log1p(-a), 1e300)
+        exact = 1.0 / x - (1.0 - a) / a
+    return np.where(x < 1e-4, 0.5 - x / 12.0, exact)
+
+
+@functools.lru_cache(maxsize=32)
+def preintegration_centroid(tf: TransferFunction, length: float, size: int = 256) -> np.ndarray:
+    """Where inside a segment its light is absorbed: the shading point of a pre-integrated slab.
+
+    Under the same model as :func:`preintegration_table` (the scalar linear from ``s_f`` to ``s_b``), the
+    absorption-weighted mean position ``u* = ∫₀¹ u·dA(u) / α`` (``dA`` the light absorbed at ``u``), a fraction of
+    the segment from its front. A slab that crosses a steep opacity edge absorbs, and so emits, its light at the
+    crossing; shading it with the gradient there, instead of at its ends, puts the lighting on the surface.
+
+    Args:
+        tf, length, size: as :func:`preintegration_table`.
+
+    Returns:
+        ``[N, N]`` float32 in ``[0, 1]``, ``[i_front, j_back] → u*`` (½ where the segment is transparent).
+
+    >>> tf = TransferFunction.from_points([0, 0.5, 0.5, 1], [(1, 1, 1, 0), (1, 1, 1, 0), (1, 1, 1, 1), (1, 1, 1, 1)])
+    >>> c = preintegration_centroid(tf, 40.0, 5)  # from 0 to 1: opaque from the middle on
+    >>> bool(abs(c[0, 4] - 0.5) < 0.01 and abs(c[4, 0] - 0.0) < 0.01 and c[0, 1] == 0.5)
+    True
+    """
+    if not (math.isfinite(length) and length > 0):
+        raise ValueError(f"segment length must be a positive number of opacity units; got {length}")
+    if size < 2:
+        raise ValueError(f"preintegration_size must be >= 2; got {size}")
+    n = int(size)
+    q = max(1, -(-_FINE // (n - 1)))
+    mids = (np.arange((n - 1) * q) + 0.5) / ((n - 1) * q)
+    with np.errstate(divide="ignore"):
+        tau = np.minimum(-np.log1p(-np.minimum(tf(mids)[:, 3], 1.0)), TAU_CAP)
+    cent = np.full((n, n), 0.5)
+    i = np.arange(n)
+    for k0 in range(1, n, _CHUNK):
+        ks = np.arange(k0, min(n, k0 + _CHUNK))
+        for descending in (False, True):
+            t, m = _diagonal_moments(tau[::-1] if descending else tau, ks, length, n, q)
+            for r, k in enumerate(ks):
+                front = i[: n - k]
+                back = front + k
+                if descending:
+                    front, back = n - 1 - front, n - 1 - back
+                a = 1.0 - t[r, : n - k]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    cent[front, back] = np.where(a > 1e-12, m[r, : n - k] / (k * a), 0.5)
+    nodes = tf(np.linspace(0.0, 1.0, n))
+    cent[i, i] = _constant_centroid(correct_opacity(nodes[:, 3], length, 1.0))
+    return np.clip(cent, 0.0, 1.0).astype(np.float32)
 
 
 def square_has_opacity(alpha_table: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
