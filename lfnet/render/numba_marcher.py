@@ -6,7 +6,8 @@ to the near/far planes and to the box of visible bricks, then marches the fixed 
 accumulated opacity reaches the termination threshold. Every depth heuristic is tracked in the same loop.
 With pre-integration each sample stands for the slab ``[t − Δs/2, t + Δs/2]``: the kernel reads the value at
 the slab's back end (carried over as the next slab's front when the next sample is marched) and looks the
-pair up in the segment table. The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same
+pair up in the segment table; a lit slab is shaded where it absorbs its light (:mod:`lfnet.render.shading`).
+The torch backend (:mod:`lfnet.render.torch_marcher`) implements the same
 semantics and is the reference this kernel is tested against.
 
 The kernel stays one long loop rather than the torch backend's sampler → volume query → compositor split:
@@ -25,33 +26,18 @@ import numpy as np
 
 from lfnet.camera import LightFieldCamera
 
+from ._kernels import trilinear as _trilinear
+from ._kernels import voxel as _voxel
 from .preintegration import SAME_VALUE
 from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
+from .shading import blinn_phong, shading_fraction
 
 __all__ = ["march_numba"]
 
 # Output depth planes, in this order (eye depths; +inf where a heuristic is never met)
 _FIRST, _THRESH, _TWO, _PEAK, _GRAD, _EXP = range(6)
 _NAMES = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expected")
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _trilinear(vol, ux, uy, uz):
-    D, H, W = vol.shape
-    ix = min(int(ux), W - 2)
-    iy = min(int(uy), H - 2)
-    iz = min(int(uz), D - 2)
-    fx = ux - ix
-    fy = uy - iy
-    fz = uz - iz
-    c00 = vol[iz, iy, ix] * (1.0 - fx) + vol[iz, iy, ix + 1] * fx
-    c01 = vol[iz, iy + 1, ix] * (1.0 - fx) + vol[iz, iy + 1, ix + 1] * fx
-    c10 = vol[iz + 1, iy, ix] * (1.0 - fx) + vol[iz + 1, iy, ix + 1] * fx
-    c11 = vol[iz + 1, iy + 1, ix] * (1.0 - fx) + vol[iz + 1, iy + 1, ix + 1] * fx
-    c0 = c00 * (1.0 - fy) + c01 * fy
-    c1 = c10 * (1.0 - fy) + c11 * fy
-    return c0 * (1.0 - fz) + c1 * fz
 
 
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
@@ -85,15 +71,6 @@ def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_mi
     elif dz < -1e-15:
         t_exit = min(t_exit, ((bz - lk + 1) * bw[2] + box_min[2] - oz) * idz)
     return t_exit
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D):
-    """Voxel coordinates ``(x, y, z)`` of the ray point at ``t``, clamped to the grid."""
-    x = min(max((ox + t * dx - box_min[0]) * vpw[0], 0.0), W - 1.0)
-    y = min(max((oy + t * dy - box_min[1]) * vpw[1], 0.0), H - 1.0)
-    z = min(max((oz + t * dz - box_min[2]) * vpw[2], 0.0), D - 1.0)
-    return x, y, z
 
 
 @numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
@@ -203,9 +180,9 @@ def _layer_finish(lay, n, lmin):
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, empty_dist, brick, use_ess, preint, jit,
+    vol, lut, grad, empty_dist, brick, use_ess, preint, cent, jit,
     step, term, fh_alpha, thr, low, high, want,
-    shade, ka, kd, ks, shin, headlight, light, bg,
+    shade, ka, kd, ks, shin, headlight, light, n_surf, bg,
     out_rgb, out_alpha, out_depth, out_samples,
     lay, lay_n, ltol, lterm, lmin,
 ):  # fmt: skip
@@ -271,10 +248,6 @@ def _march_kernel(
             jr = jit[r]
         k_known = -(2**62)  # lattice index whose value (and gradient) the previous slab's back end left
         v_known = 0.0
-        k_gknown = -(2**62)
-        gkx = 0.0
-        gky = 0.0
-        gkz = 0.0
         # layers (lay is not None): the open segment lives in registers, closed ones in lay[r] (see layers.py)
         acc_all = 0.0  # accumulated opacity, continued past early termination down to the transmittance floor
         gdone = False  # the colour, opacity and heuristics stopped at early termination
@@ -371,43 +344,16 @@ def _march_kernel(
                         sb = lut[il, 2] * (1.0 - fl) + lut[il + 1, 2] * fl
                 if a > 0.0:
                     if shade:
-                        if preint is not None:  # the slab's normal: the mean of the gradients at its two ends
-                            if k == k_gknown:
-                                gx, gy, gz = gkx, gky, gkz
-                            else:
-                                fx, fy, fz = _voxel(
-                                    ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
-                                )
-                                gx = _trilinear(grad[0], fx, fy, fz)
-                                gy = _trilinear(grad[1], fx, fy, fz)
-                                gz = _trilinear(grad[2], fx, fy, fz)
-                            gkx = _trilinear(grad[0], vx, vy, vz)
-                            gky = _trilinear(grad[1], vx, vy, vz)
-                            gkz = _trilinear(grad[2], vx, vy, vz)
-                            k_gknown = k + 1
-                            gx = 0.5 * (gx + gkx)
-                            gy = 0.5 * (gy + gky)
-                            gz = 0.5 * (gz + gkz)
-                        else:
-                            gx = _trilinear(grad[0], ux, uy, uz)
-                            gy = _trilinear(grad[1], ux, uy, uz)
-                            gz = _trilinear(grad[2], ux, uy, uz)
-                        gl = math.sqrt(gx * gx + gy * gy + gz * gz)
-                        if gl > 1e-6:
-                            nx, ny, nz = -gx / gl, -gy / gl, -gz / gl
-                            if headlight:
-                                lx, ly, lz = -dx, -dy, -dz
-                            else:
-                                lx, ly, lz = light[0], light[1], light[2]
-                            hx, hy, hz = lx - dx, ly - dy, lz - dz
-                            hl = math.sqrt(hx * hx + hy * hy + hz * hz)
-                            ndl = abs(nx * lx + ny * ly + nz * lz)
-                            ndh = abs(nx * hx + ny * hy + nz * hz) / hl if hl > 1e-12 else 1.0
-                            spec = ks * ndh**shin
-                            diff = ka + kd * ndl
-                            sr = min(sr * diff + spec, 1.0)
-                            sg = min(sg * diff + spec, 1.0)
-                            sb = min(sb * diff + spec, 1.0)
+                        if cent is not None:  # a slab: at the centroid of its absorption (lfnet.render.shading)
+                            tf_ = max((k + jr - 0.5) * step, t_lo)
+                            tb_ = min((k + 1 + jr - 0.5) * step, t_hi)
+                            uc = shading_fraction(cent, vol, val, vb, a, ox, oy, oz, dx, dy, dz, tf_, tb_, n_surf,
+                                                  box_min, vpw, W, H, D)  # fmt: skip
+                            vx, vy, vz = _voxel(ox, oy, oz, dx, dy, dz, tf_ + uc * (tb_ - tf_), box_min, vpw, W, H, D)
+                        gx = _trilinear(grad[0], vx, vy, vz)
+                        gy = _trilinear(grad[1], vx, vy, vz)
+                        gz = _trilinear(grad[2], vx, vy, vz)
+                        sr, sg, sb = blinn_phong(sr, sg, sb, gx, gy, gz, dx, dy, dz, headlight, light, ka, kd, ks, shin)
                     z = t * zpt
                     if not gdone:
                         # ---- compositor: front to back
@@ -584,6 +530,7 @@ def march_numba(
     # None (not a dummy array) for the modes that are off: numba compiles a specialisation per argument
     # type and prunes the branches on ``is None``, so point sampling pays nothing for the slab or jitter code
     preint = inputs.preint
+    cent = inputs.centroid if shading is not None else None
     old = numba.get_parallel_chunksize()
     numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
     try:
@@ -596,11 +543,12 @@ def march_numba(
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
                 inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-                bool(settings.empty_space_skipping), preint, None if jit is None else jit[r0:r1],
+                bool(settings.empty_space_skipping), preint, cent, None if jit is None else jit[r0:r1],
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
-                float(sh.shininess), headlight, light, np.asarray(settings.background, dtype=np.float64),
+                float(sh.shininess), headlight, light, int(getattr(sh, "surface_steps", 0)),
+                np.asarray(settings.background, dtype=np.float64),
                 out_rgb[g0:g1], out_alpha[g0:g1], out_depth[r0:r1] if want else out_depth, out_samples[r0:r1],
                 None if seg is None else seg[r0:r1], None if seg is None else seg_n[r0:r1],
                 float(ltol), float(lterm), float(lmin),

@@ -32,8 +32,9 @@ import torch.nn.functional as F
 from lfnet.transfer import TransferFunction, correct_opacity
 from lfnet.volume import Volume
 
-from .preintegration import preintegration_table, square_has_opacity
+from .preintegration import preintegration_centroid, preintegration_table, square_has_opacity
 from .settings import RenderSettings
+from .shading import gradient_volume
 
 __all__ = ["MarchInputs", "brick_ranges", "jitter_offsets", "occupancy_grid", "prepare"]
 
@@ -61,6 +62,9 @@ class MarchInputs:
         gradient: ``[3, D, H, W]`` intensity gradient (world units, components x, y, z) or ``None``.
         preint: ``[N, N, 4]`` pre-integrated segment table (``[front, back] → premultiplied RGB, α``) for
             this step, or ``None`` for plain sampling.
+        centroid: ``[N, N]`` where inside a slab its light is absorbed (the shading point,
+            :func:`~lfnet.render.preintegration.preintegration_centroid`), with pre-integration and shading; else
+            ``None``.
     """
 
     volume: np.ndarray
@@ -79,6 +83,7 @@ class MarchInputs:
     first_hit_alpha: float
     gradient: np.ndarray | None
     preint: np.ndarray | None = None
+    centroid: np.ndarray | None = None
 
 
 def default_step(volume: Volume) -> float:
@@ -167,13 +172,6 @@ def jitter_offsets(seed: int, views: list[int], n_pixels: int) -> np.ndarray:
     return out
 
 
-def _gradient_world(data: torch.Tensor, voxel_world: tuple[float, float, float]) -> np.ndarray:
-    """Central-difference gradient (one-sided at the borders), components ``(x, y, z)``, world units."""
-    d = data.float()
-    gz, gy, gx = torch.gradient(d, spacing=(voxel_world[0], voxel_world[1], voxel_world[2]))
-    return torch.stack([gx, gy, gz]).contiguous().numpy()
-
-
 def _cached(volume: Volume, key, make):
     """Per-volume cache: brick ranges and gradients depend on the volume only, not on the TF or camera."""
     cache = volume.__dict__.setdefault("_render_cache", {})
@@ -248,8 +246,12 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     fh = settings.first_hit_eps
     first_hit_alpha = float(correct_opacity(np.array(fh), step, unit)) if fh > 0 else 0.0
     gradient = None
+    centroid = None
     if settings.shading is not None:
-        gradient = _cached(volume, "gradient", lambda: _gradient_world(data, volume.voxel_size_world))
+        kind = settings.shading.gradient
+        gradient = _cached(volume, ("gradient", kind), lambda: gradient_volume(data, volume.voxel_size_world, kind))
+        if preint is not None:
+            centroid = preintegration_centroid(tf, step / unit, settings.preintegration_size)
     return MarchInputs(
         volume=data.numpy(),
         box_min=box_min,
@@ -267,4 +269,5 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
         first_hit_alpha=first_hit_alpha,
         gradient=gradient,
         preint=preint,
+        centroid=centroid,
     )

@@ -27,13 +27,26 @@ HEURISTICS = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expect
 class Shading:
     """Blinn-Phong shading from the intensity gradient (two-sided; samples with a vanishing gradient stay
     unshaded). ``light=None`` is a headlight (light along each ray); otherwise a fixed world direction
-    *towards* the light."""
+    *towards* the light. With pre-integration a slab is shaded where it absorbs its light, and
+    ``surface_steps`` regula-falsi steps (one scalar read each) move that point onto the data's own crossing
+    (:mod:`lfnet.render.shading`); 0 keeps the linear model's centroid. ``gradient``: the estimator,
+    ``"sobel"`` (the default: half the normal error of ``"central"`` differences on sharp edges, measured in
+    ``docs/benchmarks.md``) or ``"central"`` (:data:`lfnet.render.shading.GRADIENTS`)."""
 
     ambient: float = 0.3
     diffuse: float = 0.7
     specular: float = 0.2
     shininess: float = 16.0
     light: tuple[float, float, float] | None = None
+    surface_steps: int = 2
+    gradient: str = "sobel"
+
+    def __post_init__(self) -> None:
+        n = self.surface_steps
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not (0 <= n <= 8):
+            raise ValueError(f"surface_steps must be an integer in [0, 8]; got {n!r}")
+        if self.gradient not in ("central", "sobel"):
+            raise ValueError(f"gradient must be 'central' or 'sobel'; got {self.gradient!r}")
 
 
 @dataclass(frozen=True)

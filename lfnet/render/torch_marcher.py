@@ -28,6 +28,7 @@ from lfnet.camera import LightFieldCamera
 from .preintegration import SAME_VALUE
 from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings, Shading
+from .shading import SURFACE_MIN_ALPHA, SURFACE_MIN_DV
 from .torch_layers import LayerTracker
 
 __all__ = ["HeuristicTracker", "RaySamples", "composite_block", "march_torch", "query_volume", "sample_block"]
@@ -141,6 +142,8 @@ class VolumeFields:
         lut: ``[L, 4]`` opacity-corrected RGBA table (accumulation dtype).
         preint: ``[N·N, 4]`` pre-integrated segment table, row ``i_front·N + j_back``, premultiplied colour;
             ``None`` for point sampling.
+        centroid: ``[N·N, 1]`` each slab's shading point, a fraction of the slab from its front (rows as
+            ``preint``); ``None`` without pre-integration or shading.
         box_min: ``[3]`` world position of voxel ``(0, 0, 0)``.
         to_norm: ``[3]`` world → ``grid_sample`` scale (``align_corners=True``).
         shading: :class:`Shading` or ``None``; light: ``[3]`` unit direction towards a fixed light or ``None``.
@@ -150,6 +153,7 @@ class VolumeFields:
     gradient: torch.Tensor | None
     lut: torch.Tensor
     preint: torch.Tensor | None
+    centroid: torch.Tensor | None
     box_min: torch.Tensor
     to_norm: torch.Tensor
     shading: Shading | None
@@ -231,8 +235,8 @@ def query_volume(samples: RaySamples, fields: VolumeFields, cdtype: torch.dtype)
 
     A slab's colour is its pre-integrated colour divided by its opacity (its mean colour), so that shading
     and compositing treat samples and slabs alike; slabs whose end values differ by at most ``SAME_VALUE``
-    use the 1-D table at their front value. Shading uses the gradient at the sample, or for a slab the mean
-    of the gradients at its two ends.
+    use the 1-D table at their front value. Shading uses the gradient at the sample, or for a slab at the
+    centroid of its absorption (:mod:`lfnet.render.shading`).
 
     Returns:
         ``(alpha [m, S], colour [m, S, 3])``, zero opacity for invalid samples.
@@ -254,12 +258,44 @@ def query_volume(samples: RaySamples, fields: VolumeFields, cdtype: torch.dtype)
     a = torch.where(samples.valid, rgba[..., 3], torch.zeros_like(front))
     c = rgba[..., :3]
     if fields.shading is not None:
-        gv = F.grid_sample(fields.gradient, grid, mode="bilinear", padding_mode="border", align_corners=True)
-        gv = gv.view(3, m, P).permute(1, 2, 0).to(cdtype)  # [m, P, 3]
-        if samples.slabs:
-            gv = 0.5 * (gv[:, :S] + gv[:, 1:])
+        gpts = g
+        if samples.slabs:  # where each slab absorbs its light, on the data's crossing (lfnet.render.shading)
+            u = _shading_fraction(samples, fields, front, back, rgba[..., 3], cdtype)
+            pts = samples.points[:, :S] + u[..., None] * (samples.points[:, 1:] - samples.points[:, :S])
+            gpts = ((pts - fields.box_min) * fields.to_norm - 1.0).clamp(-1.0, 1.0).to(fields.volume.dtype)
+        gv = F.grid_sample(fields.gradient, gpts.view(1, -1, 1, 1, 3), mode="bilinear", padding_mode="border",
+                           align_corners=True)  # fmt: skip
+        gv = gv.view(3, m, -1).permute(1, 2, 0).to(cdtype)  # [m, S, 3]
         c = _shade(c, gv, samples.directions, fields.shading, fields.light)
     return a, c
+
+
+def _shading_fraction(samples: RaySamples, fields: VolumeFields, front: torch.Tensor, back: torch.Tensor,
+                      alpha: torch.Tensor, cdtype: torch.dtype) -> torch.Tensor:  # fmt: skip
+    """``[m, S]`` each slab's shading point, a fraction of the slab from its front: the centroid of its absorption,
+    then ``surface_steps`` regula-falsi steps onto the data's crossing for steep slabs of opacity ``alpha [m, S]``
+    (as :func:`lfnet.render.shading.shading_fraction`)."""
+    S = front.shape[1]
+    u = _bilerp_table(fields.centroid, front, back)[..., 0]
+    steps = fields.shading.surface_steps
+    if steps == 0:
+        return u
+    steep = ((back - front).abs() > SURFACE_MIN_DV) & (alpha >= SURFACE_MIN_ALPHA)
+    target = front + u * (back - front)
+    ua, sa = torch.zeros_like(u), front - target
+    ub, sb = torch.ones_like(u), back - target
+    pf, pb = samples.points[:, :S], samples.points[:, 1:]
+    for _ in range(steps):
+        g = ((pf + u[..., None] * (pb - pf) - fields.box_min) * fields.to_norm - 1.0).clamp(-1.0, 1.0)
+        sc = F.grid_sample(fields.volume, g.to(fields.volume.dtype).view(1, -1, 1, 1, 3), mode="bilinear",
+                           padding_mode="border", align_corners=True)  # fmt: skip
+        sc = sc.view_as(u).to(cdtype) - target
+        left = (sc < 0.0) == (sa < 0.0)  # the crossing lies behind u: keep [u, ub]
+        ua, sa = torch.where(left, u, ua), torch.where(left, sc, sa)
+        ub, sb = torch.where(left, ub, u), torch.where(left, sb, sc)
+        nxt = torch.where(sa != sb, ua + sa / torch.where(sa != sb, sa - sb, 1.0) * (ub - ua), 0.5 * (ua + ub))
+        u = torch.where(steep, nxt, u)
+    return u
 
 
 def composite_block(acc: torch.Tensor, alpha: torch.Tensor, colour: torch.Tensor, valid: torch.Tensor,
@@ -373,14 +409,17 @@ def _volume_fields(inputs: MarchInputs, settings: RenderSettings, device, sdtype
     if shading is not None and shading.light is not None:
         light = torch.as_tensor(np.asarray(shading.light) / np.linalg.norm(shading.light), dtype=cdtype,
                                 device=device)  # fmt: skip
-    preint = None
+    preint = centroid = None
     if inputs.preint is not None:
         preint = torch.as_tensor(inputs.preint, device=device).to(cdtype).reshape(-1, 4)
+    if inputs.centroid is not None:
+        centroid = torch.as_tensor(inputs.centroid, device=device).to(cdtype).reshape(-1, 1)
     return VolumeFields(
         volume=torch.as_tensor(inputs.volume, device=device).to(sdtype)[None, None],
         gradient=None if shading is None else torch.as_tensor(inputs.gradient, device=device).to(sdtype)[None],
         lut=torch.as_tensor(inputs.lut, device=device).to(cdtype),
         preint=preint,
+        centroid=centroid,
         box_min=torch.as_tensor(inputs.box_min, dtype=cdtype, device=device),
         # world → grid_sample's normalised coordinates (align_corners=True: -1 and 1 are the end voxel centres)
         to_norm=torch.as_tensor(2.0 / (inputs.box_max - inputs.box_min), dtype=cdtype, device=device),
