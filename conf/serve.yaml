@@ -4,8 +4,7 @@ defaults:
   - camera: default
   - render: default
   - tf: default
-  - reliability: default
-  - layering: default
+  - synthesis: default   # heuristic, recast, layers, references, ... (conf/synthesis/default.yaml)
   - _self_
 
 render:
@@ -17,11 +16,7 @@ refine_after_ms: 150  # quiet time after the last input before the refined frame
 exact_chunk: 8        # views ray-cast per step of the exact frame (new input cancels within one step)
 max_clients: 8
 max_pixels: 16777216  # views x width x height at most (the scene is refused above it)
-heuristic: two_layer
-refine_steps: 0
-depth_path: auto
 recast: auto          # what the refined frame re-casts: auto | a fraction | 0 (no refined frame)
-layers: 1             # depth layers per reference ray, 1-8
 quality: 85           # JPEG quality of the frames
 format: jpeg          # jpeg | png (lossless)
 exact: true           # send the exact frame once the user holds still

@@ -24,9 +24,8 @@ from lfnet.camera import LightFieldCamera
 from lfnet.config.hydra import output_dir
 from lfnet.config.scene import (
     build_camera,
-    build_layering,
-    build_reliability,
     build_settings,
+    build_synthesis,
     build_tf,
     build_volume,
     describe_volume,
@@ -183,7 +182,7 @@ def load_mask_model(cfg: Mapping, grid: tuple[int, int] | None = None):
 def run_synthesis(cfg: Mapping) -> dict:
     """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
     (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
-    parse_recast(cfg.get("recast", 0))  # a bad value fails before the scene is built
+    build_synthesis(cfg)  # a bad option fails before the scene is built
     mask_model = load_mask_model(cfg)  # so does a bad mask
     out = output_dir(cfg)
     device = torch.device(cfg.get("device", "cpu"))
@@ -203,13 +202,9 @@ def run_synthesis(cfg: Mapping) -> dict:
     # (which also reuses its output buffer for the warp)
     print("synthesising ...", flush=True)
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
-    reliability = build_reliability(cfg.get("reliability"))
-    layering = build_layering(cfg.get("layering"), cfg.get("layers", 1))
-    call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
-                             model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
-                             depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
-                             recast=cfg.get("recast", 0), reliability=reliability,
-                             layers=layering.max_layers, layering=layering, mask_model=mask_model)  # fmt: skip
+    options = build_synthesis(cfg, mask=mask_model)
+    call = functools.partial(synthesise, volume, tf, camera, model=model, settings=options, device=device,
+                             warp_out=buf)  # fmt: skip
     t0 = time.perf_counter()
     call()
     first_ms = 1e3 * (time.perf_counter() - t0)
@@ -221,6 +216,7 @@ def run_synthesis(cfg: Mapping) -> dict:
         "first_call_ms": first_ms,
         "recast_fraction": res.recast_fraction,
         "layer_count": layer_count(res),
+        "references": res.references,
     }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
 

@@ -9,21 +9,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import HEURISTICS, LayerSettings, RenderSettings, render, render_rays
+from lfnet.render import LayerSettings, RenderSettings, render, render_rays
 from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
-from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
-from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
+from lfnet.synthesis.recast import select_pixels, write_pixels
+from lfnet.synthesis.references import ReferencePlan, auto_references, place_references
+from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
 from lfnet.synthesis.warp import warp_light_field
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
-__all__ = ["TIMING_KEYS", "SynthesisResult", "synthesise", "time_synthesis", "warp_reference"]
+__all__ = ["TIMING_KEYS", "SynthesisResult", "SynthesisSettings", "synthesise", "time_synthesis", "warp_reference"]
 
 #: the heuristic whose depth is the ray's front for the reliability score's transparency term
 FRONT_HEURISTIC = "first_hit"
@@ -76,6 +79,11 @@ class SynthesisResult:
     layers: the reference view's depth layers (:class:`lfnet.render.Layers`) with ``layers > 1``, else ``None``.
     layer_disparity: ``[K, 1, H, W]`` their disparities (unused slots filled), or ``None``.
     reference_render: the reference cast (:class:`lfnet.render.RenderResult`), for ``synthesise(reference=...)``.
+    references: the reference views and the rule that chose them (``timings.json["references"]``).
+    reference_views: their indices; with several references ``reference``, ``disparity`` and ``zbuffer`` are
+        those of the one nearest the grid's centre.
+    blend_score: ``[V, H, W]`` with several references: the blended reliability score (the smallest of each
+        pixel's candidates; ``None`` with one reference).
     """
 
     lightfield: torch.Tensor
@@ -91,39 +99,41 @@ class SynthesisResult:
     layers: object | None = None
     layer_disparity: torch.Tensor | None = None
     reference_render: object | None = None
+    references: dict = field(default_factory=dict)
+    reference_views: tuple[int, ...] = ()
+    blend_score: torch.Tensor | None = None
 
 
 def synthesise(
     volume: Volume,
     tf: TransferFunction,
     camera: LightFieldCamera,
-    heuristic: str = "two_layer",
+    heuristic: str | None = None,
     model: torch.nn.Module | None = None,
     *,
-    settings: RenderSettings | None = None,
-    refine_steps: int = 0,
-    depth_path: str = "auto",
+    settings: SynthesisSettings | RenderSettings | None = None,
     device: torch.device | str | None = None,
-    render_backend: str = "auto",
-    warp_backend: str = "auto",
     warp_out: torch.Tensor | None = None,
-    recast: float | str = 0,
-    reliability: ReliabilitySettings | None = None,
-    layers: int = 1,
-    layering: LayerSettings | None = None,
-    mask_model=None,
     reference=None,
     track_front: bool = False,
     split_timing: bool = True,
+    **options,
 ) -> SynthesisResult:
-    """Synthesise the light field of ``camera`` from one ray-cast reference view.
+    """Synthesise the light field of ``camera`` from one ray-cast reference view (or several: ``references``).
+
+    The options are the fields of :class:`lfnet.synthesis.settings.SynthesisSettings`, given as ``settings=`` or,
+    as before, as keywords (which replace the fields of a ``settings`` given beside them); ``settings`` may also be
+    a :class:`RenderSettings` (the older form: the render settings alone).
 
     Args:
         volume, tf, camera: the scene (see :func:`lfnet.render.render`).
         heuristic: the depth heuristic (one of :data:`lfnet.render.HEURISTICS`).
         model: an optional residual network (``lfnet.learn.models``): ``out = clamp(warped + model(warped, d), 0, 1)``,
             run after re-casting; re-cast pixels keep their exact colour.
-        settings: render settings for the reference view (and the re-cast rays).
+        settings: the synthesis options, or the render settings of the reference view (and the re-cast rays).
+
+    Options (keywords or fields of ``settings``):
+        render: render settings for the reference view(s) and the re-cast rays.
         refine_steps: fixed-point refinement steps of the warp (0: the paper's single read).
         depth_path: ``"zbuffer"`` (the paper's eqs. 1–3), ``"linear"`` (eye depth straight from the marcher) or
             ``"auto"`` (Z-buffer unless its float32 precision would cost more than 0.05 px; then warn and
@@ -139,7 +149,11 @@ def synthesise(
             and the layers are composited in each view (:mod:`lfnet.synthesis.layered_warp`); the re-cast score's
             transparency term then sees only what the layers leave: each pixel's largest in-layer disparity span.
         layering: the other layer settings (tolerance, transmittance floor; ``max_layers`` is set from ``layers``).
-        mask_model: a learned reliability mask (:func:`lfnet.learn.mask.load_mask`) that ranks the pixels to
+        references: ``1`` (one reference view, the synthesis above, unchanged), ``N`` reference views placed to
+            minimise the largest distance from a view to its nearest one, or ``"auto"`` (N from the scene's
+            disparity spread); each target view blends the warps of its nearest references by their reliability
+            (:mod:`lfnet.synthesis.references`, :mod:`lfnet.synthesis.blend`).
+        mask (``mask_model``): a learned reliability mask (:func:`lfnet.learn.mask.load_mask`) that ranks the pixels to
             re-cast instead of the analytic score (``None``: the analytic score).
         reference: the :class:`lfnet.render.RenderResult` of an earlier call's reference cast
             (``SynthesisResult.reference_render``) of the same volume, TF, camera and settings, to reuse instead
@@ -152,15 +166,21 @@ def synthesise(
             ``render_reference`` (the benchmarks); ``False`` casts once and reports the whole cast as
             ``render_reference`` (interactive use).
     """
-    if heuristic not in HEURISTICS:
-        raise ValueError(f"unknown depth heuristic {heuristic!r}; known: {', '.join(HEURISTICS)}")
-    if depth_path not in ("auto", "zbuffer", "linear"):
-        raise ValueError(f"depth_path must be 'auto', 'zbuffer' or 'linear'; got {depth_path!r}")
-    recast = parse_recast(recast)
-    layering = _layering(layers, layering)
+    s = resolve_settings(settings, heuristic, options)
     device = torch.device(device) if device is not None else volume.data.device
     timer = StageTimer(device)
-    path = choose_depth_path(camera, torch.float32) if depth_path == "auto" else depth_path
+    path = choose_depth_path(camera, torch.float32) if s.depth_path == "auto" else s.depth_path
+    plan = plan_references(volume, tf, camera, s, device, timer)
+    if plan.count > 1:
+        if reference is not None:
+            raise ValueError("reusing a reference cast (reference=...) needs references=1")
+        from lfnet.synthesis.multi_reference import synthesise_references
+
+        return synthesise_references(volume, tf, camera, s, plan, model=model, device=device, timer=timer,
+                                     path=path, split_timing=split_timing)  # fmt: skip
+    heuristic, settings, refine_steps, recast = s.heuristic, s.render, s.refine_steps, s.recast
+    render_backend, warp_backend, reliability, mask_model = s.render_backend, s.warp_backend, s.reliability, s.mask
+    layering = s.layer_settings()
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
     front = bool(recast) or track_front
     tracked = (heuristic,) if not front or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
@@ -239,6 +259,8 @@ def synthesise(
         layers=None if layering is None else ref.layers,
         layer_disparity=layer_disp,
         reference_render=ref,
+        references=plan.to_dict(),
+        reference_views=plan.views,
     )
 
 
@@ -256,14 +278,42 @@ def _check_reuse(ref, tracked: tuple[str, ...], layering: LayerSettings | None, 
     return ref
 
 
-def _layering(layers: int, layering: LayerSettings | None) -> LayerSettings | None:
-    """The layer settings for ``layers`` (``None``: single-depth synthesis)."""
-    if isinstance(layers, bool) or not isinstance(layers, int) or not (1 <= layers <= 8):
-        raise ValueError(f"layers must be an integer in [1, 8]; got {layers!r}")
-    if layers == 1:
-        return None
-    base = layering or LayerSettings()
-    return LayerSettings(**{**base.__dict__, "max_layers": layers})
+def resolve_settings(settings, heuristic: str | None, options: dict) -> SynthesisSettings:
+    """The :class:`SynthesisSettings` of one call: ``settings`` (or the defaults, or a :class:`RenderSettings` as
+    the ``render`` field), with ``heuristic`` and the keyword ``options`` replacing its fields."""
+    if isinstance(settings, SynthesisSettings):
+        base = settings
+    elif settings is None or isinstance(settings, RenderSettings):
+        base = SynthesisSettings(render=settings)
+    else:
+        raise TypeError(f"settings must be a SynthesisSettings or a RenderSettings; got {type(settings).__name__}")
+    changes = dict(options)
+    if "mask_model" in changes:  # the older keyword's name
+        changes["mask"] = changes.pop("mask_model")
+    if heuristic is not None:
+        changes["heuristic"] = heuristic
+    return base.replace(**changes) if changes else base
+
+
+def plan_references(volume, tf, camera: LightFieldCamera, s: SynthesisSettings, device, timer: StageTimer):
+    """The reference views of one synthesis (:mod:`lfnet.synthesis.references`); ``auto`` first casts a probe of
+    the centre reference at a quarter of the resolution (timed as ``render_reference``)."""
+    if s.references == 1:
+        return ReferencePlan((camera.reference_view,), (1, 1), {"mode": "fixed", "max_distance": None})
+    if s.references != "auto":
+        return place_references(camera.grid, s.references)
+    probe = camera.with_(width=max(8, camera.width // 4), height=max(8, camera.height // 4))
+    with timer("render_reference"):
+        cast = render(volume, tf, probe, views="reference", heuristics=(s.heuristic,), settings=s.render,
+                      backend=s.render_backend, device=device)  # fmt: skip
+    zb = cast.depth[s.heuristic][0]
+    met = zb < 1.0
+    spread = 0.0
+    if int(met.sum()) >= 2:
+        d = zbuffer_to_disparity(zb[met].double(), probe).cpu().numpy() * (camera.width / probe.width)
+        lo, hi = np.percentile(d, [1.0, 99.0])
+        spread = float(hi - lo)
+    return auto_references(camera.grid, spread)
 
 
 def time_synthesis(volume: Volume, tf: TransferFunction, camera: LightFieldCamera, repeats: int = 3, **kwargs):

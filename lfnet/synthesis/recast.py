@@ -50,21 +50,23 @@ def _budget(recast: float, n_candidates: int) -> int:
     return min(n_candidates, int(round(recast * n_candidates)))
 
 
-def select_pixels(score: torch.Tensor, recast: float | str, reference_view: int) -> torch.Tensor:
+def select_pixels(score: torch.Tensor, recast: float | str, reference_view) -> torch.Tensor:
     """Flat indices ``v·H·W + y·W + x`` (int64, ascending) of the pixels to re-cast.
 
     Args:
         score: ``[V, H, W]`` reliability score (higher = less reliable).
         recast: a parsed :func:`parse_recast` value.
-        reference_view: never re-cast (it is the ray-cast reference).
+        reference_view: never re-cast (it is the ray-cast reference); a list of views with several references.
     """
     V, H, W = score.shape
     s = score.reshape(-1).to("cpu", torch.float32).clone()
-    s[reference_view * H * W : (reference_view + 1) * H * W] = -math.inf
+    refs = sorted({int(r) for r in np.atleast_1d(np.asarray(reference_view)).tolist()})
+    for r in refs:
+        s[r * H * W : (r + 1) * H * W] = -math.inf
     if recast == "auto":
         idx = torch.nonzero(s >= 1.0).reshape(-1)
     else:
-        k = _budget(float(recast), (V - 1) * H * W)
+        k = _budget(float(recast), (V - len(refs)) * H * W)
         if k == 0:
             return torch.empty(0, dtype=torch.int64)
         a = s.numpy()  # numpy's introselect: several times faster than torch.topk for k in the 10⁵ here

@@ -209,14 +209,16 @@ def contrast_weight(colour: torch.Tensor | None, contrast_min: float, shape: tup
     return ((hi - lo).amax(dim=1)[0] / contrast_min).clamp(max=1.0).contiguous().numpy()
 
 
-def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms):
+def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None):
     s = settings or ReliabilitySettings()
     d = disparity.detach().reshape(disparity.shape[-2:]).to("cpu", torch.float32).contiguous().numpy()
     H, W = d.shape
     f = d if front_disparity is None else front_disparity.detach().reshape(H, W).to("cpu", torch.float32).numpy()
     a = np.zeros_like(d) if alpha is None else alpha.detach().reshape(H, W).to("cpu", torch.float32).numpy()
     f, a = np.ascontiguousarray(f), np.ascontiguousarray(a)
-    shifts = view_offsets(grid, dtype=torch.float32).numpy()
+    shifts = view_offsets(grid, ref_index, dtype=torch.float32).numpy()
+    if views is not None:
+        shifts = np.ascontiguousarray(shifts[np.asarray(list(views), dtype=np.int64)])
     V = shifts.shape[0]
     score = np.empty((V, H, W), np.float32)
     terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
@@ -263,12 +265,16 @@ def reliability_score(
     alpha: torch.Tensor | None = None,
     settings: ReliabilitySettings | None = None,
     colour: torch.Tensor | None = None,
+    *,
+    ref_index: tuple[int, int] | None = None,
+    views=None,
 ) -> torch.Tensor:
     """``[V, H, W]`` float32 (CPU): the largest term over its threshold, times the contrast weight of the read;
     ≥ 1 is as unreliable as a threshold says, 0 on the reference view. Arguments as :func:`reliability_terms`
     (computed in the same pass, without storing the terms); ``colour``: the reference view ``[3, H, W]`` (``None``:
-    no contrast weighting)."""
-    return _run(disparity, grid, front_disparity, alpha, colour, settings, False)[0]
+    no contrast weighting); ``ref_index``: the reference's ``(row, col)`` (default the grid's); ``views``: score
+    only these views (``V`` = their number, in that order)."""
+    return _run(disparity, grid, front_disparity, alpha, colour, settings, False, ref_index, views)[0]
 
 
 def reliability_score_and_terms(

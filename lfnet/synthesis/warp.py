@@ -216,8 +216,9 @@ def warp_light_field(
     refine_steps: int = 0,
     backend: str = "auto",
     out: torch.Tensor | None = None,
+    views=None,
 ) -> torch.Tensor:
-    """Warp reference views to every view of the grid in one batched call.
+    """Warp reference views to every view of the grid (or to ``views`` of it) in one batched call.
 
     Args:
         ref: ``[B, C, H, W]`` reference views.
@@ -227,6 +228,7 @@ def warp_light_field(
         refine_steps: fixed-point iterations ``x_ref = x + D(x_ref)·Δ`` (0: the paper's single read).
         backend: ``"kornia"`` (any device, differentiable), ``"numba"`` (CPU kernel) or ``"auto"``.
         out: optional preallocated ``[B, V, C, H, W]`` float32 CPU tensor for the numba backend.
+        views: the target views' indices (``V`` of them, in that order); default every view of the grid.
 
     Returns:
         ``[B, V, C, H, W]`` (for kornia a permuted view of a ``[B, C, V, H, W]`` buffer).
@@ -245,6 +247,11 @@ def warp_light_field(
     if refine_steps < 0:
         raise ValueError(f"refine_steps must be >= 0; got {refine_steps}")
     shifts = view_offsets(grid, ref_index)  # [V, 2] of (Δcol, Δrow); checks the grid
+    if views is not None:
+        idx = torch.as_tensor(list(views), dtype=torch.int64)
+        if idx.numel() and (int(idx.min()) < 0 or int(idx.max()) >= shifts.shape[0]):
+            raise ValueError(f"views must lie in [0, {shifts.shape[0]}); got {idx.tolist()}")
+        shifts = shifts[idx]
     needs_grad = torch.is_grad_enabled() and (ref.requires_grad or disparity.requires_grad)
     if backend == "auto":
         cpu_ok = ref.device.type == "cpu" and ref.dtype == torch.float32 and min(ref.shape[-2:]) >= 2
