@@ -48,7 +48,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
     from lfnet.synthesis.pipeline import SynthesisResult
 
     views = list(plan.views)
-    rows, cols = camera.grid
+    cols = camera.grid[1]
     V, H, W = camera.n_views, camera.height, camera.width
     layering = s.layer_settings()
     tracked = (s.heuristic,) if s.heuristic == FRONT_HEURISTIC else (s.heuristic, FRONT_HEURISTIC)
