@@ -464,3 +464,19 @@ def test_sweep_scores_st_lpips_from_21_pixels(tmp_path):
     assert small["st_lpips"] is None and "21" in small["st_lpips_note"]
     rows = _csv(tmp_path / "sweep.csv")
     assert "st_lpips" in rows[0] and "ST-LPIPS" in sweep_table(res)
+
+
+def test_eval_method_with_references_is_parsed_run_and_written(tiny_data, tmp_path):
+    from lfnet.cli.evaluate import evaluate_cmd
+
+    m = parse_method("warp:two_layer+refs2+recast0.05")
+    assert (m.references, m.recast, m.needs_scene) == (2, 0.05, True)
+    assert parse_method("warp:peak+refsauto").references == "auto"
+    with pytest.raises(ValueError, match="references must be"):
+        parse_method("warp:two_layer+refs0")
+    cfg = compose("eval", [f"data.root={tiny_data}", f"out={tmp_path}", "max_samples=1", "timing.repeats=1",
+                           "methods=[warp:two_layer,warp:two_layer+refs2]"])  # fmt: skip
+    evaluate_cmd(cfg)
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert {m["name"]: m["references"] for m in run["methods"]} == {"warp:two_layer": 1, "warp:two_layer+refs2": 2}
+    assert "warp:two_layer+refs2" in (tmp_path / "metrics.csv").read_text()

@@ -209,3 +209,22 @@ def test_auto_rule_numbers():
     assert plan.count == 1 and plan.rule["misplacement_px"] == pytest.approx(0.3 * max_distance((8, 8), (1, 1)))
     capped = auto_references((4, 4), 100.0)
     assert capped.rule["capped"] and capped.count <= 4
+
+
+# ---------------------------------------------------------------------------------------------------- commands
+def test_sweep_has_a_references_axis(tmp_path):
+    from lfnet.config.hydra import compose
+    from lfnet.evaluation.sweep import run_sweep
+
+    sweep = compose("eval", ["speed_accuracy=fast"]).speed_accuracy
+    sweep.scenes[0].volume.shape = [24, 24, 24]
+    sweep.base.size, sweep.raycast.step_voxels, sweep.oracle = 16, [0.5], []
+    sweep.axes = {"references": [2]}
+    sweep.extra = [{"baseline": 4, "references": 4}]
+    res = run_sweep(sweep, tmp_path, log=lambda *a: None)
+    by = {p["label"]: p for p in res["points"]}
+    assert {"base", "2 references"} <= set(by) and by["2 references"]["references"] == 2
+    rows = (tmp_path / "sweep.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert "references" in header
+    assert any(r.split(",")[header.index("references")] == "4" for r in rows[1:])

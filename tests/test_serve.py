@@ -9,6 +9,7 @@ import math
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -131,7 +132,7 @@ def test_orbit_camera_moves_around_the_target():
         ('{"type": "tf", "points": [[0.0, 1, 1, 1, 2]]}', "must lie in"),
         ('{"type": "tf", "points": [[0.0, 1, 1]]}', r"must be \[x, r, g, b, a\]"),
         ('{"type": "settings", "layers": 9}', "layers must be an integer"),
-        ('{"type": "settings", "references": 2}', "several references"),
+        ('{"type": "settings", "references": 0}', "references must be"),
         ('{"type": "settings", "heuristic": "magic"}', "unknown heuristic"),
         ('{"type": "settings", "recast": 2}', "recast must be"),
         ('{"type": "settings", "format": "gif"}', "format must be"),
@@ -394,3 +395,15 @@ def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+def test_several_references_serve_every_stage():
+    """``references`` 2 and auto go through the protocol to the synthesis; the refined frame casts them again."""
+    m = parse_message('{"type": "settings", "references": "auto"}')
+    assert m.settings == {"references": "auto"}
+    scene = tiny_scene()
+    state = replace(scene.initial_state(), settings=replace(scene.settings, references=2))
+    warped = scene.warp(state)
+    assert len(warped.reference_views) == 2
+    refined = scene.refine(state, warped)
+    assert len(refined.reference_views) == 2 and refined.recast_fraction > 0

@@ -25,6 +25,7 @@ base:                         # the configuration every axis varies around
   backend: auto               # numba on the CPU for float32, torch otherwise
   layers: 1
   baseline: 1
+  references: 1
 axes:                         # one value at a time, the rest as in base
   step_voxels: [0.25, 1.0, 2.0]
   early_termination: [null, 0.95, 0.9]
@@ -37,6 +38,7 @@ axes:                         # one value at a time, the rest as in base
   recast: [0.005, 0.01, 0.02, 0.05, 0.1, 0.2, auto]   # selective exact re-casting (lfnet.synthesis.recast)
   layers: [2, 4, 8]           # depth layers per reference ray (lfnet.render.layers; 1 = single depth)
   baseline: [2, 4, 8]         # × the camera's baseline (scored against that baseline's exact light field)
+  references: [2, 4, auto]    # reference views ray-cast and blended (lfnet.synthesis.references)
 oracle: [0.005, 0.01, 0.02, 0.05, 0.1, 0.2]   # re-cast the pixels with the largest true error: the best a mask can do
 extra:                        # further points: deltas to base
   - {backend: torch}          # float32 on the torch backend: float16's like-for-like baseline
@@ -46,6 +48,9 @@ extra:                        # further points: deltas to base
   - {baseline: 4, recast: 0.05}
   - {baseline: 4, layers: 4, recast: 0.05}
   - {baseline: 8, layers: 8}
+  - {baseline: 4, references: 4}              # wide baselines with several references, alone and with re-casting
+  - {baseline: 4, references: 4, recast: auto}
+  - {baseline: 4, references: auto}
 layering: {}                  # overrides of conf/layering/default.yaml for the layer points
 raycast:                      # ray-casting every view: the alternative to synthesis
   step_voxels: [0.5, 1.0, 2.0]

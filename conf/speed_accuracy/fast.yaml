@@ -20,9 +20,11 @@ axes:
   recast: [0.05, auto]
   layers: [4]
   baseline: [4]
+  references: [2]
 oracle: []          # the oracle curve: see default.yaml
 extra:
   - {baseline: 4, layers: 4}
+  - {baseline: 4, references: 4}
 raycast: {step_voxels: [1.0]}
 repeats: 1
 min_time_s: 0.0

@@ -46,7 +46,7 @@ def save_examples(
         item = ds[r["index"]]
         V = item["lightfield"].shape[0]
         vs = [int(v) % V for v in views]
-        needs = scenes is not None and any(m.recast for m in methods)
+        needs = scenes is not None and any(m.needs_scene for m in methods)
         preds = predict(item, methods, models, device, scenes(ds.manifest, item, cache) if needs else None)
         arrays["target"].append(item["lightfield"][vs].numpy())
         for j, m in enumerate(methods):

@@ -17,16 +17,21 @@ Method specs (strings; a dict with the fields of :class:`Method` does the same):
     warp:two_layer+recast0.05 ... then 5 % of the pixels ray-cast exactly, ranked by the reliability score
     warp:two_layer+recastauto ... every pixel whose score is >= 1 (lfnet.synthesis.recast)
     warp:two_layer+recast0.05+learnedmask   ... ranked by the learned mask of ``mask_checkpoint`` (lfnet.learn.mask)
+    warp:two_layer+refs2      two reference views ray-cast and blended (lfnet.synthesis.references)
+    warp:two_layer+refsauto   ... as many as the scene's disparity spread asks for (can be combined with +recastF)
 
 Re-casting methods re-render the sample's scene from its ids (``timing.scenes``, as the timing does): the stored
 reference view, Z-buffers and camera give the score (without the transparency term: the data set stores no
-accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels. A learned
+accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels. Methods with
+several references (``+refsN``, ``+refsauto``) synthesise from the rebuilt scene entirely
+(:func:`lfnet.synthesis.pipeline.synthesise`): the data set stores one reference view. A learned
 mask (``+learnedmask``; the checkpoint is ``lfnet-eval mask_checkpoint=PATH``) ranks the pixels from the warp, the
 reference view and the ``two_layer``/``first_hit`` disparities instead.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -36,9 +41,10 @@ import torch
 
 from lfnet.render import HEURISTICS, render_rays
 from lfnet.synthesis.disparity import zbuffer_to_disparity
-from lfnet.synthesis.pipeline import FRONT_HEURISTIC, warp_reference
+from lfnet.synthesis.pipeline import FRONT_HEURISTIC, synthesise, warp_reference
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.settings import SynthesisSettings, parse_references
 
 __all__ = ["Method", "build_model", "mask_model", "parse_method", "parse_methods", "predict"]
 
@@ -55,6 +61,7 @@ class Method:
         model: a network class path or a Hydra node (``_target_``) built untrained; ``grid`` is filled in.
         recast: selective exact re-casting after the warp (:func:`lfnet.synthesis.recast.parse_recast`).
         mask_checkpoint: a learned reliability mask that ranks the re-cast pixels (``None``: the analytic score).
+        references: reference views ray-cast and blended (:func:`lfnet.synthesis.settings.parse_references`).
     """
 
     name: str
@@ -64,6 +71,12 @@ class Method:
     model: object = None
     recast: float | str = 0
     mask_checkpoint: str | None = None
+    references: int | str = 1
+
+    @property
+    def needs_scene(self) -> bool:
+        """Re-casting and several references ray-cast from the rebuilt scene."""
+        return bool(self.recast) or self.references != 1
 
     @property
     def kind(self) -> str:
@@ -89,6 +102,7 @@ class Method:
             "model": model,
             "recast": self.recast,
             "mask_checkpoint": self.mask_checkpoint,
+            "references": self.references,
         }
 
 
@@ -105,6 +119,12 @@ def _check_method(m: Method) -> Method:
         raise ValueError(f"method {m.name!r}: {exc}") from None
     if m.mask_checkpoint and not m.recast:
         raise ValueError(f"method {m.name!r}: a learned mask ranks re-cast pixels; add +recastF")
+    try:
+        object.__setattr__(m, "references", parse_references(m.references))
+    except ValueError as exc:
+        raise ValueError(f"method {m.name!r}: {exc}") from None
+    if m.references != 1 and (m.kind != "warp" or m.mask_checkpoint):
+        raise ValueError(f"method {m.name!r}: several references go with warp methods and the analytic mask only")
     return m
 
 
@@ -112,12 +132,14 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
     """A :class:`Method` from a spec string (module docstring) or a mapping of its fields; ``mask_checkpoint``
     is the learned mask that ``+learnedmask`` uses.
 
-    >>> parse_method("warp:threshold+refine2")
-    Method(name='warp:threshold+refine2', heuristic='threshold', refine_steps=2, checkpoint=None, model=None, recast=0)
+    >>> m = parse_method("warp:threshold+refine2")
+    >>> m.name, m.heuristic, m.refine_steps, m.recast, m.references
+    ('warp:threshold+refine2', 'threshold', 2, 0, 1)
     """
     if isinstance(spec, Mapping):
         d = dict(spec)
-        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast", "mask_checkpoint"}
+        unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast", "mask_checkpoint",
+                            "references"}  # fmt: skip
         if unknown:
             raise ValueError(f"method {d}: unknown keys {sorted(unknown)}")
         if "name" not in d:
@@ -133,12 +155,17 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
         )
     first, *mods = rest.split("+")
     heuristic, refine, recast = ("two_layer", 0, 0) if kind != "warp" else (first, 0, 0)
-    learned = None
+    learned, refs = None, 1
     for mod in mods:
         if mod.startswith("refine") and mod[6:].isdigit():
             refine = int(mod[6:])
         elif mod.startswith("recast") and kind == "warp":
             recast = parse_recast(mod[6:])
+        elif mod.startswith("refs") and kind == "warp":
+            try:
+                refs = parse_references(mod[4:])
+            except ValueError as exc:
+                raise ValueError(f"method {s!r}: {exc}") from None
         elif mod == "learnedmask" and kind == "warp":
             if not mask_checkpoint:
                 raise ValueError(f"method {s!r}: +learnedmask needs mask_checkpoint=PATH (a mask_head checkpoint)")
@@ -147,10 +174,11 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
             heuristic = mod
         else:
             raise ValueError(
-                f"method {s!r}: cannot read {mod!r} (expected refineN, recastF, learnedmask or a depth heuristic)"
+                f"method {s!r}: cannot read {mod!r} (expected refineN, recastF, refsN, learnedmask or a depth "
+                "heuristic)"
             )
     if kind == "warp":
-        return _check_method(Method(s, heuristic, refine, recast=recast, mask_checkpoint=learned))
+        return _check_method(Method(s, heuristic, refine, recast=recast, mask_checkpoint=learned, references=refs))
     if kind == "ckpt":
         name = "ckpt:" + "+".join([Path(first).stem, *mods])
         return _check_method(Method(name, heuristic, refine, checkpoint=first))
@@ -168,7 +196,7 @@ def parse_methods(specs: Sequence, mask_checkpoint: str | None = None) -> list[M
         n = seen.get(m.name, 0) + 1
         seen[m.name] = n
         if n > 1:
-            m = Method(f"{m.name}#{n}", m.heuristic, m.refine_steps, m.checkpoint, m.model, m.recast, m.mask_checkpoint)
+            m = dataclasses.replace(m, name=f"{m.name}#{n}")
         out.append(m)
     return out
 
@@ -236,6 +264,9 @@ def predict(
         if m.warp_key not in warps:
             zbuffer = item["depth"][m.heuristic].to(device)[None]
             warps[m.warp_key] = warp_reference(ref, zbuffer, camera, m.refine_steps)
+        if m.references != 1:
+            out[m.name] = _synthesise_from_scene(camera, m, scene)
+            continue
         warped, disp = warps[m.warp_key]
         model = models.get(m.name)
         if model is None:
@@ -250,6 +281,17 @@ def predict(
             pred = _recast(pred[0].clone(), ref[0], disp[0], camera, m, scene, warped[0], front)[None]
         out[m.name] = {"out": pred[0], "warped": warped[0]}
     return out
+
+
+def _synthesise_from_scene(camera, m: Method, scene) -> dict[str, torch.Tensor]:
+    if scene is None:
+        raise ValueError(f"method {m.name!r} ray-casts several references: it needs the data set's scenes")
+    volume, tf, kw = scene
+    settings = SynthesisSettings(heuristic=m.heuristic, refine_steps=m.refine_steps, recast=m.recast,
+                                 references=m.references, render=kw["settings"],
+                                 render_backend=kw.get("backend", "auto"))  # fmt: skip
+    res = synthesise(volume, tf, camera, settings=settings)
+    return {"out": res.lightfield, "warped": res.warped}
 
 
 @functools.lru_cache(maxsize=4)

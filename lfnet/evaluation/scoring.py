@@ -75,7 +75,7 @@ def evaluate_split(
     scorers = {"lpips": lpips, "st_lpips": st_lpips}
     reasons = {key: _unavailable(metric) for key, metric in scorers.items()}
     ref_view = None
-    needs_scene, scene_cache = any(m.recast for m in methods), {}
+    needs_scene, scene_cache = any(m.needs_scene for m in methods), {}
     for k, i in enumerate(indices):
         item = ds[i]
         cam = item["camera"]

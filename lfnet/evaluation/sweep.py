@@ -57,6 +57,7 @@ AXES = (
     "recast",
     "layers",
     "baseline",
+    "references",
 )
 
 
@@ -80,6 +81,8 @@ def _label(axis: str, value) -> str:
         return "re-cast auto" if value == "auto" else f"re-cast {100 * float(value):g} %"
     if axis == "layers":
         return f"{value} layers"
+    if axis == "references":
+        return f"{value} references"
     if axis == "baseline":
         return f"baseline {value:g}×"
     return str(value)
@@ -108,6 +111,7 @@ def expand_points(cfg: Mapping) -> list[dict]:
         "recast": 0,
         "layers": 1,
         "baseline": 1.0,
+        "references": 1,
         **dict(cfg.get("base") or {}),
     }
     points = [{"family": "synthesis", "label": "base", "axis": "base", **base}]
@@ -290,7 +294,8 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
     recast = 0 if p["family"] == "oracle" else p.get("recast", 0)
     fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
                            refine_steps=int(p["refine_steps"]), device=device, render_backend=backend,
-                           recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"))  # fmt: skip
+                           recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"),
+                           references=p.get("references", 1))  # fmt: skip
     with torch.no_grad():
         reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
         wall, n_timed, st_list, res = _time_call(fn, reps, min_time)

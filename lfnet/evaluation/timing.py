@@ -46,7 +46,8 @@ def stage_times(
         reps = (cnn_repeats or repeats) if model is not None else repeats  # a CNN call can take seconds on a CPU
         stages, _ = time_synthesis(volume, tf, camera, reps, heuristic=m.heuristic, model=model,
                                    settings=settings, refine_steps=m.refine_steps, device=device,
-                                   render_backend=backend, warp_out=buf)  # fmt: skip
+                                   render_backend=backend, warp_out=buf, recast=m.recast,
+                                   references=m.references)  # fmt: skip
         out["methods"][m.name] = stages
     full = median_ms(
         lambda: render(

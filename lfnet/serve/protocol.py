@@ -61,7 +61,8 @@ class Settings:
         recast: what the ``refined`` frame re-casts: ``"auto"`` (every unreliable pixel), a fraction in (0, 1],
             or ``0`` (no refined frame).
         layers: depth layers per reference ray, 1–8 (every stage).
-        references: reference views; only ``1`` in this version.
+        references: reference views ray-cast and blended: 1–16 or ``"auto"`` (every stage;
+            :mod:`lfnet.synthesis.references`).
         heuristic: the depth heuristic.
         quality: JPEG quality, 1–100.
         format: ``"jpeg"`` (fast) or ``"png"`` (lossless).
@@ -70,12 +71,15 @@ class Settings:
 
     recast: float | str = "auto"
     layers: int = 1
-    references: int = 1
+    references: int | str = 1
     heuristic: str = "two_layer"
     quality: int = 85
     format: str = "jpeg"
     exact: bool = True
 
+
+#: the most reference views a client may ask for (each is a ray cast per frame)
+MAX_REFERENCES = 16
 
 #: the keys of a ``settings`` message
 SETTINGS = ("recast", "layers", "references", "heuristic", "quality", "format", "exact")
@@ -165,11 +169,13 @@ def parse_settings(msg: dict) -> dict[str, object]:
             out["recast"] = float(v)
         else:
             raise ProtocolError(f"recast must be 'auto' or a fraction in [0, 1]; got {v!r}")
-    for key, lo, hi in (("layers", 1, 8), ("quality", 1, 100), ("references", 1, 1)):
-        if key in msg:
+    if msg.get("references") == "auto":
+        out["references"] = "auto"
+    for key, lo, hi in (("layers", 1, 8), ("quality", 1, 100), ("references", 1, MAX_REFERENCES)):
+        if key in msg and key not in out:
             v = msg[key]
             if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
-                extra = " (several references are not in this version)" if key == "references" else ""
+                extra = " or 'auto'" if key == "references" else ""
                 raise ProtocolError(f"{key} must be an integer in [{lo}, {hi}]{extra}; got {v!r}")
             out[key] = v
     if "heuristic" in msg:

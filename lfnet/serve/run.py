@@ -40,7 +40,8 @@ def check_host(host: str) -> str | None:
 
 
 def _initial_settings(cfg: Mapping) -> Settings:
-    keys = {k: cfg[k] for k in ("recast", "layers", "heuristic", "quality", "format", "exact") if k in cfg}
+    keys = {k: cfg[k] for k in ("recast", "layers", "references", "heuristic", "quality", "format", "exact")
+            if k in cfg}  # fmt: skip
     if "recast" in keys:
         parse_recast(keys["recast"])  # the synthesis's own message for a bad value
         keys["recast"] = keys["recast"] if keys["recast"] == "auto" else float(keys["recast"])

@@ -169,7 +169,8 @@ class LiveScene:
         return synthesise(self.volume, state.tf, self.camera(state.pose),
                           heuristic=s.heuristic, settings=self.render_settings, refine_steps=self.refine_steps,
                           depth_path=self.depth_path, reliability=self.reliability, layers=int(s.layers),
-                          layering=layering, warp_out=warp_out, split_timing=False, **kwargs)  # fmt: skip
+                          layering=layering, warp_out=warp_out, split_timing=False,
+                          **{"references": s.references, **kwargs})  # fmt: skip
 
     def warp(self, state: ViewState) -> SynthesisResult:
         """The warp-only light field; its reference cast also tracks the front, for :meth:`refine`."""
@@ -177,8 +178,11 @@ class LiveScene:
 
     def refine(self, state: ViewState, warped: SynthesisResult) -> SynthesisResult:
         """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`) is unreliable, reusing its
-        reference cast."""
-        return self._synthesise(state, recast=state.settings.recast, reference=warped.reference_render)
+        reference cast (with one reference; several are cast again)."""
+        if len(warped.reference_views) > 1:
+            return self._synthesise(state, recast=state.settings.recast)
+        return self._synthesise(state, recast=state.settings.recast, reference=warped.reference_render,
+                                references=1)  # fmt: skip
 
     def exact_chunks(self, state: ViewState) -> list[list[int]]:
         """The view chunks of the exact stage, the reference view first (it is already known exactly)."""

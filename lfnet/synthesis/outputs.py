@@ -103,13 +103,18 @@ def layer_count(res: SynthesisResult) -> dict:
 
 
 def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.Tensor:
-    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``)."""
+    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``); with several references,
+    the pixels that no reference sees reliably (blended score ≥ 1) and that were not re-cast in yellow."""
     V, H, W = camera.n_views, camera.height, camera.width
     mask = torch.zeros(V * H * W, dtype=torch.bool)
     mask[res.recast_pixels] = True
     mask = mask.reshape(V, 1, H, W)
     magenta = torch.tensor([1.0, 0.0, 1.0]).reshape(1, 3, 1, 1)
-    img = torch.where(mask, magenta, 0.35 * res.lightfield.cpu())
+    img = 0.35 * res.lightfield.cpu()
+    if res.blend_score is not None:
+        unseen = (res.blend_score.cpu() >= 1.0).reshape(V, 1, H, W)
+        img = torch.where(unseen, torch.tensor([1.0, 0.85, 0.0]).reshape(1, 3, 1, 1), img)
+    img = torch.where(mask, magenta, img)
     return views_to_grid_image(img, camera.grid, pad=2)
 
 

@@ -140,6 +140,11 @@
     layers.addEventListener("change", function () {
       send({ type: "settings", layers: Number(layers.value), seq: nextSeq() });
     });
+    const refs = document.getElementById("references");
+    refs.value = String(cfg.settings.references);
+    refs.addEventListener("change", function () {
+      send({ type: "settings", references: refs.value === "auto" ? "auto" : Number(refs.value), seq: nextSeq() });
+    });
     const exact = document.getElementById("exact");
     exact.checked = cfg.settings.exact;
     exact.addEventListener("change", function () { send({ type: "settings", exact: exact.checked, seq: nextSeq() }); });
