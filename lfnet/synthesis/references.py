@@ -43,8 +43,8 @@ __all__ = [
 AUTO_BOUND_PX = 3.0
 #: ``auto``: at most this share of the views are references
 AUTO_MAX_FRACTION = 0.25
-#: a target view's candidates lie within this factor of its nearest reference's distance
-CANDIDATE_REACH = 4.0
+#: a target view's candidates lie within this factor of its nearest reference's distance (line, grid)
+CANDIDATE_REACH = (3.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -165,7 +165,7 @@ def auto_references(grid: tuple[int, int], spread_px: float, bound_px: float = A
 
 
 def nearest_references(grid: tuple[int, int], views: tuple[int, ...], k: int | None = None,
-                       reach: float = CANDIDATE_REACH) -> list[list[tuple[int, float]]]:  # fmt: skip
+                       reach: float | None = None) -> list[list[tuple[int, float]]]:  # fmt: skip
     """For every view of ``grid``: its nearest references as ``(slot in views, distance in grid steps)``, nearest
     first, at most ``k`` (default: 2 on a line of views, 4 on a grid) and none farther than ``reach`` times the
     nearest one's distance (a reference that far sees the view worse everywhere than the nearest one, and its
@@ -175,8 +175,11 @@ def nearest_references(grid: tuple[int, int], views: tuple[int, ...], k: int | N
     [(0, 1.0), (1, 1.0)]
     """
     rows, cols = grid
+    line = min(rows, cols) == 1
     if k is None:
-        k = 2 if min(rows, cols) == 1 else 4
+        k = 2 if line else 4
+    if reach is None:
+        reach = CANDIDATE_REACH[0] if line else CANDIDATE_REACH[1]
     pos = np.array([(v // cols, v % cols) for v in views], dtype=np.float64)
     out = []
     for v in range(rows * cols):
