@@ -96,7 +96,9 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
             ref_index = (view // cols, view % cols)
             t0 = time.perf_counter()
             if layering is None:
-                warp_light_field(torch.cat([rgb, d])[None], d[None], grid=camera.grid, ref_index=ref_index,
+                rgbd = torch.empty(1, 4, H, W)
+                rgbd.numpy()[0, :3], rgbd.numpy()[0, 3] = rgb.numpy(), d.numpy()[0]  # numpy: no thread-pool wake
+                warp_light_field(rgbd, d[None], grid=camera.grid, ref_index=ref_index,
                                  refine_steps=s.refine_steps, backend=s.warp_backend, out=cand[sl][None],
                                  views=targets)  # fmt: skip
             else:

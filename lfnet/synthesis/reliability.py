@@ -198,15 +198,37 @@ def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shif
                     terms[3, v, y, x] = outside
 
 
+@numba.njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
+def _contrast_kernel(colour, inv_cmin, out):  # pragma: no cover - compiled
+    """colour ``[C, H, W]`` → out ``[H, W]``: the largest channel range over each 3×3 neighbourhood (clipped at the
+    border) times ``inv_cmin``, capped at 1."""
+    C, H, W = colour.shape
+    for y in numba.prange(H):
+        y0, y1 = max(0, y - 1), min(H, y + 2)
+        for x in range(W):
+            x0, x1 = max(0, x - 1), min(W, x + 2)
+            r = np.float32(0.0)
+            for c in range(C):
+                lo = colour[c, y0, x0]
+                hi = lo
+                for yy in range(y0, y1):
+                    for xx in range(x0, x1):
+                        v = colour[c, yy, xx]
+                        lo = min(lo, v)
+                        hi = max(hi, v)
+                r = max(r, hi - lo)
+            out[y, x] = min(np.float32(1.0), r * inv_cmin)
+
+
 def contrast_weight(colour: torch.Tensor | None, contrast_min: float, shape: tuple[int, int]) -> np.ndarray:
     """``[H, W]``: the largest channel range over each pixel's 3×3 neighbourhood / ``contrast_min``, capped at 1
-    (all ones without a colour image)."""
+    (all ones without a colour image). One compiled pass in numpy (torch's pooling wakes its thread pool twice)."""
     if colour is None:
         return np.ones(shape, np.float32)
-    c = colour.detach().reshape(-1, *shape).to("cpu", torch.float32)[None]
-    hi = torch.nn.functional.max_pool2d(c, 3, stride=1, padding=1)
-    lo = -torch.nn.functional.max_pool2d(-c, 3, stride=1, padding=1)
-    return ((hi - lo).amax(dim=1)[0] / contrast_min).clamp(max=1.0).contiguous().numpy()
+    c = np.ascontiguousarray(colour.detach().reshape(-1, *shape).to("cpu", torch.float32).numpy())
+    out = np.empty(shape, np.float32)
+    _contrast_kernel(c, np.float32(1.0 / contrast_min), out)
+    return out
 
 
 def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None):
