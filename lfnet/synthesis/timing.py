@@ -5,7 +5,8 @@ of :data:`TIMING_KEYS` from :class:`StageTimer` (inside :func:`lfnet.synthesis.p
 means the same thing in every file:
 
 ``render_reference``
-    ray-casting the reference view, colour and opacity only.
+    ray-casting the reference view, colour and opacity only (with ``references > 1``: every reference view, in one
+    pass, and ``auto``'s quarter-resolution probe).
 ``depth_heuristic``
     what tracking the depth heuristic adds to that ray cast (it is evaluated inside the marching loop, so it
     is measured as a difference: the cast with the heuristic minus the same cast without it, ≥ 0).
@@ -17,10 +18,11 @@ means the same thing in every file:
     Z-buffer (or eye depth) → disparity, the paper's eqs. 1–3.
 ``warp``
     the backward warp of every view, with its refinement steps (with layers: every layer's warp and their
-    front-to-back compositing).
+    front-to-back compositing; with several references: every reference's warp, the reliability scores of its
+    reads and their blend, split in ``timings.json["references"]["ms"]``).
 ``recast``
     selective exact re-casting (:mod:`lfnet.synthesis.recast`): the reliability score, the choice of pixels and
-    ray-casting them (0 when ``recast=0``).
+    ray-casting them (0 when ``recast=0``; with several references the score is the blend's, already in ``warp``).
 ``cnn``
     the residual network and adding its residual (0 without a network).
 ``total``
