@@ -2,6 +2,7 @@
 defaults:
   - camera: default
   - render: default
+  - synthesis: default   # the synthesis options timed (conf/synthesis/default.yaml)
   - _self_
 
 render:

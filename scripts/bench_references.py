@@ -180,7 +180,13 @@ def main() -> None:
     counts = {"ct_lkg": [4, 6, 8], "head_4x": [4, 6, 9], "head_1x": [4]}
     stlpips = StLpipsMetric.create("cpu")
     t0 = time.time()
-    result = {"environment": environment(torch.device("cpu")), "size": size, "repeats": repeats, "lkg_scale": scale, "scenes": {}}
+    result = {
+        "environment": environment(torch.device("cpu")),
+        "size": size,
+        "repeats": repeats,
+        "lkg_scale": scale,
+        "scenes": {},
+    }
     for name in args.scenes:
         c = counts[name][:1] if args.quick else counts[name]
         result["scenes"][name] = bench_scene(name, size, repeats, c, scale, stlpips)

@@ -228,3 +228,16 @@ def test_sweep_has_a_references_axis(tmp_path):
     header = rows[0].split(",")
     assert "references" in header
     assert any(r.split(",")[header.index("references")] == "4" for r in rows[1:])
+
+
+@pytest.mark.parametrize("command", ["synth", "serve", "bench"])
+def test_every_command_builds_the_settings_from_the_synthesis_group(command):
+    from lfnet.config.hydra import compose
+    from lfnet.config.scene import build_synthesis
+
+    cfg = compose(command, ["references=auto", "recast=0.05", "layers=2", "reliability.hole_px=4"])
+    s = build_synthesis(cfg)
+    assert (s.references, s.recast, s.layers, s.reliability.hole_px) == ("auto", 0.05, 2, 4.0)
+    assert s.layer_settings().max_layers == 2
+    with pytest.raises(ValueError, match="references must be"):
+        build_synthesis(compose(command, ["references=0"]))

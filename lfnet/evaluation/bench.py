@@ -20,11 +20,12 @@ import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
 from lfnet.camera import LightFieldCamera
-from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
+from lfnet.config.scene import build_camera, build_settings, build_synthesis, build_tf, build_volume
 from lfnet.lightfield import view_offsets
 from lfnet.metrics import psnr
 from lfnet.render import HEURISTICS, default_step, render
 from lfnet.synthesis.pipeline import time_synthesis
+from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.timing import TIMING_KEYS, median_ms, paired_difference_ms
 from lfnet.synthesis.warp import warp_light_field
 
@@ -156,8 +157,10 @@ def benchmark_scene(
     device: torch.device | str = "cpu",
     step_voxels: float | None = None,
     log: Callable[[str], None] = print,
+    synthesis: SynthesisSettings | None = None,
 ) -> dict:
-    """Time one scene's stages side by side (``docs/benchmarks.md``).
+    """Time one scene's stages side by side (``docs/benchmarks.md``); ``synthesis``: the synthesis options
+    (``conf/synthesis/default.yaml``; its render settings are the scene's).
 
     ``stages_ms`` are the medians of the pipeline's own stage timer (:func:`lfnet.synthesis.pipeline.
     time_synthesis`, the one definition of every stage), without and with the CNN; ``heuristics_ms`` adds what
@@ -172,11 +175,12 @@ def benchmark_scene(
 
     log(f"[{volume.name}] synthesis stages ...")
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
-    stages, res = time_synthesis(volume, tf, camera, repeats, settings=settings, device=device, warp_out=buf)
+    options = (synthesis or SynthesisSettings()).replace(render=settings)
+    stages, res = time_synthesis(volume, tf, camera, repeats, settings=options, device=device, warp_out=buf)
     synth_ms = stages["total"]
     cnn_ms = 0.0
     if cnn is not None:
-        with_cnn, _ = time_synthesis(volume, tf, camera, max(1, repeats // 2), model=cnn, settings=settings,
+        with_cnn, _ = time_synthesis(volume, tf, camera, max(1, repeats // 2), model=cnn, settings=options,
                                      device=device, warp_out=buf)  # fmt: skip
         cnn_ms = with_cnn["cnn"]
     heur_ms = {h: paired_difference_ms(lambda: ref_render(()), lambda h=h: ref_render((h,)), repeats, device)
@@ -248,6 +252,7 @@ def run_benchmark(cfg: DictConfig) -> dict:
                 cnn=cnn,
                 device=device,
                 step_voxels=sv,
+                synthesis=build_synthesis(cfg),
             )
             (out / "bench.json").write_text(json.dumps(results, indent=2))  # nothing lost if interrupted
     first = next(iter(results["scenes"].values()))
