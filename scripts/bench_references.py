@@ -77,9 +77,16 @@ class _Scorer:
 def _point(scene, score, full_ms, repeats, **options) -> dict:
     volume, tf, cam, settings = scene
     stages, res = time_synthesis(volume, tf, cam, repeats, settings=settings, **options)
-    return {**{k: v for k, v in options.items()}, **score(res.lightfield.cpu()), "time_ms": stages["total"],
-            "stages_ms": stages, "speedup": full_ms / stages["total"], "recast_fraction": res.recast_fraction,
-            "references_used": {k: res.references.get(k) for k in ("count", "views", "layout", "rule", "ms")}}  # fmt: skip
+    used = {k: res.references.get(k) for k in ("count", "views", "layout", "rule", "ms")}
+    return {
+        **options,
+        **score(res.lightfield.cpu()),
+        "time_ms": stages["total"],
+        "stages_ms": stages,
+        "speedup": full_ms / stages["total"],
+        "recast_fraction": res.recast_fraction,
+        "references_used": used,
+    }
 
 
 def _equal_time_recast(scene, score, full_ms, repeats, budget_ms, log) -> dict | None:
@@ -153,8 +160,8 @@ def targets(result: dict) -> dict:
 
 
 def markdown(result: dict) -> str:
-    lines = ["| scene | references | re-cast | layers | PSNR (dB) | SSIM | ST-LPIPS | ms | × faster | cast | warp+blend "
-             "| re-cast (px %) |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    lines = ["| scene | references | re-cast | layers | PSNR (dB) | SSIM | ST-LPIPS | ms | × faster | cast | "
+             "warp+blend | re-cast (px %) |", "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for name, s in result["scenes"].items():
         for p in s.get("points", []):
             st, n = p["stages_ms"], p["references_used"]["count"]
