@@ -184,7 +184,7 @@ def main() -> None:
     ap.add_argument("--scenes", nargs="*", default=["ct_lkg", "head_4x", "head_1x"])
     args = ap.parse_args()
     size, repeats, scale = (64, 1, 0.15) if args.quick else (args.size, args.repeats, args.lkg_scale)
-    counts = {"ct_lkg": [4, 6, 8], "head_4x": [4, 6, 9], "head_1x": [4]}
+    counts = {"ct_lkg": [4, 6, 8, 12], "head_4x": [4, 6, 9], "head_1x": [4]}
     stlpips = StLpipsMetric.create("cpu")
     t0 = time.time()
     result = {
