@@ -27,13 +27,11 @@ from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.recast import select_pixels, write_pixels
 from lfnet.synthesis.references import ReferencePlan, nearest_references
 from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
 from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.warp import warp_light_field
 
 __all__ = ["synthesise_references"]
-
-#: the heuristic whose depth is each reference ray's front (as in :mod:`lfnet.synthesis.pipeline`)
-FRONT_HEURISTIC = "first_hit"
 
 
 def _layers_of(layers: Layers, k: int) -> Layers:
@@ -44,9 +42,7 @@ def _layers_of(layers: Layers, k: int) -> Layers:
 def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: ReferencePlan, *, model, device, timer,
                           path: str, split_timing: bool):  # fmt: skip
     """The light field of ``camera`` from the references of ``plan`` (module docstring); returns a
-    :class:`lfnet.synthesis.pipeline.SynthesisResult`."""
-    from lfnet.synthesis.pipeline import SynthesisResult
-
+    :class:`lfnet.synthesis.result.SynthesisResult`."""
     views = list(plan.views)
     cols = camera.grid[1]
     V, H, W = camera.n_views, camera.height, camera.width
