@@ -10,7 +10,10 @@ Conventions:
     - ST-LPIPS (``st_lpips``) is the shift-tolerant AlexNet LPIPS of Ghildyal & Liu (ECCV 2022), with the
       checkpoint shipped in the ``stlpips-pytorch`` wheel, on the same [−1, 1] inputs (:class:`StLpipsMetric`);
     - light-field means and standard deviations exclude the reference view (its error is zero by
-      construction); per-view arrays are kept in view-index (grid) order.
+      construction); per-view arrays are kept in view-index (grid) order;
+    - undefined scores are ``null`` with a reason, never NaN or Infinity (DESIGN §6): a lossless view's PSNR is
+      ``null`` (``identical``) and is left out of the mean and counted; a mean with nothing to average is ``null``
+      (``identical``, or ``no views besides the reference`` for a 1×1 grid) — see :func:`summarise`.
 """
 
 from __future__ import annotations
@@ -26,13 +29,18 @@ import torch.nn.functional as F
 from torch import nn
 
 __all__ = [
+    "IDENTICAL",
     "LPIPS_WEIGHTS_FILE",
+    "NO_VIEWS",
     "STLPIPS_MIN_SIZE",
     "STLPIPS_WEIGHTS",
+    "UNDEFINED",
     "LpipsMetric",
     "StLpipsMetric",
     "lightfield_scores",
+    "per_view_list",
     "psnr",
+    "score_text",
     "ssim",
     "stlpips_weights_path",
     "summarise",
@@ -322,39 +330,105 @@ class StLpipsMetric(_OptionalMetric):
         return self.model.distance(fa, b_features).double().cpu()
 
 
+#: why a score is ``null`` (DESIGN §6): every view scored is a lossless copy (PSNR ``+inf``) …
+IDENTICAL = "identical"
+#: … there is no view to score (a 1×1 grid: the reference is all there is) …
+NO_VIEWS = "no views besides the reference"
+#: … or the values are not numbers (a NaN input; never expected, kept visible rather than averaged)
+UNDEFINED = "undefined (not a number)"
+
+
 @dataclass
 class Summary:
+    """Mean, population standard deviation and count of the finite values; ``reason`` says why there were none.
+
+    ``identical`` counts the values left out because they were ``+inf`` (PSNR of a lossless view).
+    """
+
     mean: float
     std: float
     n: int
+    reason: str | None = None
+    identical: int = 0
 
     def to_dict(self) -> dict:
-        return {"mean": self.mean, "std": self.std, "n": self.n}
+        """The JSON form: ``{"mean", "std", "n"}``, ``null`` mean and std with a ``"reason"`` when ``n == 0``, and
+        ``"identical"`` (the lossless values left out) when there were any."""
+        if self.n == 0:
+            out = {"mean": None, "std": None, "n": 0, "reason": self.reason or NO_VIEWS}
+        else:
+            out = {"mean": self.mean, "std": self.std, "n": self.n}
+        if self.identical:
+            out["identical"] = self.identical
+        return out
 
 
-def summarise(values, exclude=None) -> Summary:
-    """Mean and (population) standard deviation of finite values, leaving out indices ``exclude``."""
+def summarise(values, exclude=None, reason: str | None = None) -> Summary:
+    """Mean and (population) standard deviation of the finite values, leaving out indices ``exclude``.
+
+    ``None`` entries (scores that were already undefined) are skipped; ``+inf`` entries (lossless views) are left
+    out and counted in ``identical``. With nothing left the mean is NaN and ``reason`` says why: the given
+    ``reason``, else :data:`NO_VIEWS` (nothing but excluded values), :data:`IDENTICAL` (only lossless values) or
+    :data:`UNDEFINED`.
+
+    >>> summarise([float("inf"), 20.0, float("inf")]).to_dict()
+    {'mean': 20.0, 'std': 0.0, 'n': 1, 'identical': 2}
+    >>> summarise([30.0], exclude=0).to_dict()
+    {'mean': None, 'std': None, 'n': 0, 'reason': 'no views besides the reference'}
+    """
+    if isinstance(values, list | tuple):
+        values = [math.nan if x is None else x for x in values]
     v = torch.as_tensor(values, dtype=torch.float64).reshape(-1)
     if exclude is not None:
-        mask = torch.ones_like(v, dtype=torch.bool)
-        mask[list(exclude) if not isinstance(exclude, int) else [exclude]] = False
-        v = v[mask]
-    v = v[torch.isfinite(v)]
-    if v.numel() == 0:
-        return Summary(math.nan, math.nan, 0)
-    return Summary(float(v.mean()), float(v.std(unbiased=False)), int(v.numel()))
+        keep = torch.ones_like(v, dtype=torch.bool)
+        keep[list(exclude) if not isinstance(exclude, int) else [exclude]] = False
+        v = v[keep]
+    identical = int((v == math.inf).sum())
+    finite = v[torch.isfinite(v)]
+    if finite.numel() == 0:
+        if reason is None:
+            reason = IDENTICAL if identical else NO_VIEWS if v.numel() == 0 else UNDEFINED
+        return Summary(math.nan, math.nan, 0, reason, identical)
+    return Summary(float(finite.mean()), float(finite.std(unbiased=False)), int(finite.numel()), None, identical)
+
+
+def per_view_list(values) -> list[float | None]:
+    """Per-view scores as JSON numbers: finite values as floats, ``+inf`` (lossless) and NaN as ``None``."""
+    return [float(x) if math.isfinite(x) else None for x in torch.as_tensor(values, dtype=torch.float64).tolist()]
 
 
 def lightfield_scores(pred: torch.Tensor, target: torch.Tensor, reference_view: int) -> dict:
     """PSNR and SSIM per view of one light field ``[V, 3, H, W]``; means exclude ``reference_view``.
 
+    Lossless views (PSNR ``+inf``) are ``null`` in ``per_view`` and listed in ``identical_views``; the mean leaves
+    them out and counts them (``identical``). A score with nothing left to average is ``null`` with a ``reason``
+    (:data:`IDENTICAL`, :data:`NO_VIEWS`), see :func:`summarise` and ``docs/conventions.md``.
+
     Returns:
-        ``{"psnr": {"mean", "std", "n", "per_view"}, "ssim": {...}}``.
+        ``{"psnr": {"mean", "std", "n", "per_view", "identical_views"[, "identical"][, "reason"]}, "ssim": {...}}``.
     """
     if pred.ndim != 4:
         raise ValueError(f"light fields must be [V, 3, H, W]; got {tuple(pred.shape)}")
     out = {}
     for name, fn in (("psnr", psnr), ("ssim", ssim)):
         per_view = fn(pred, target)
-        out[name] = {**summarise(per_view, exclude=reference_view).to_dict(), "per_view": per_view.tolist()}
+        lossless = [i for i, x in enumerate(per_view.tolist()) if x == math.inf]
+        out[name] = {**summarise(per_view, exclude=reference_view).to_dict(), "per_view": per_view_list(per_view)}
+        if name == "psnr":
+            out[name]["identical_views"] = lossless
     return out
+
+
+def score_text(entry: dict | None, unit: str = "", fmt: str = ".2f") -> str:
+    """A score for the console: ``"31.20 dB"``, or the reason in words when it is ``null``.
+
+    >>> score_text({"mean": None, "reason": "identical"}, " dB")
+    'n/a (every view scored is identical to the ray cast)'
+    """
+    if entry is None:
+        return "n/a"
+    if entry.get("mean") is not None:
+        return f"{format(entry['mean'], fmt)}{unit}"
+    reason = entry.get("reason") or UNDEFINED
+    words = {IDENTICAL: "every view scored is identical to the ray cast", NO_VIEWS: "no views besides the reference"}
+    return f"n/a ({words.get(reason, reason)})"

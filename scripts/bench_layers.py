@@ -28,6 +28,7 @@ import torch
 from lfnet.config.hydra import compose
 from lfnet.config.scene import build_camera, build_layering, build_settings, build_tf, build_volume
 from lfnet.evaluation.provenance import environment
+from lfnet.jsonio import write_json
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render
 from lfnet.synthesis.outputs import layer_count
@@ -172,7 +173,7 @@ def main() -> None:
     result["wall_s"] = time.perf_counter() - t0
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(result, indent=2, default=str))
+    write_json(out, result, indent=2, default=str)
     out.with_suffix(".md").write_text(markdown(result) + "\n")
     print(markdown(result))
     print(f"wrote {out} ({result['wall_s']:.0f} s)")

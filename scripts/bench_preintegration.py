@@ -40,6 +40,7 @@ import torch
 
 import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
 from lfnet.camera import LightFieldCamera
+from lfnet.jsonio import write_json
 from lfnet.metrics import psnr, ssim
 from lfnet.render import render
 from lfnet.render.preintegration import preintegration_table
@@ -367,7 +368,7 @@ def main(argv=None) -> int:
         "wall_s": time.perf_counter() - t_start,
     }
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=1, default=str))
+    write_json(Path(args.out), result, indent=1, default=str)
     print(f"wrote {args.out} ({result['wall_s']:.0f} s)")
     return 0
 

@@ -13,7 +13,6 @@ installed), are timed in the same run. Also measures the per-ray cost of a ray s
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -23,6 +22,7 @@ from lfnet.config.hydra import compose
 from lfnet.config.scene import build_camera, build_reliability, build_settings, build_tf, build_volume
 from lfnet.evaluation.bench import run_vtk
 from lfnet.evaluation.provenance import environment
+from lfnet.jsonio import write_json
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render, render_rays
 from lfnet.synthesis.pipeline import time_synthesis
@@ -102,9 +102,9 @@ def main() -> None:
     a.out.parent.mkdir(parents=True, exist_ok=True)
     for name in a.scenes:
         result["scenes"][name] = bench_scene(name, SCENES[name], a.size, a.repeats, not a.no_vtk)
-        a.out.write_text(json.dumps(result, indent=2, default=str))  # nothing lost if interrupted
+        write_json(a.out, result, indent=2, default=str)  # nothing lost if interrupted
     result["wall_s"] = time.perf_counter() - t0
-    a.out.write_text(json.dumps(result, indent=2, default=str))
+    write_json(a.out, result, indent=2, default=str)
     print(table(result))
     print(f"wrote {a.out}")
 

@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from lfnet.evaluation.provenance import environment  # noqa: E402
+from lfnet.jsonio import write_json  # noqa: E402
 from lfnet.metrics import lightfield_scores  # noqa: E402
 from lfnet.serve.encode import decode_quilt  # noqa: E402
 from lfnet.serve.run import launch  # noqa: E402
@@ -161,7 +162,7 @@ def main() -> None:
         runs.append(run("head_lkg_portrait", ["display=lkg_portrait"], args))
     out = {"environment": environment(torch.device("cpu")), "runs": runs}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2, allow_nan=False))
+    write_json(args.out, out, indent=2)
     print(f"wrote {args.out}")
 
 

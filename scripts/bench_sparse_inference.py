@@ -26,7 +26,6 @@ a smooth random reference view and a disparity map of a background plane and fou
 from __future__ import annotations  # noqa: I001  (lfnet before torch, below)
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from lfnet.jsonio import write_json
 from lfnet.evaluation.provenance import run_info
 from lfnet.learn.models import AngularEDSR, GeometryAwareEDSR, use_channels_last
 from lfnet.learn.sparse import flagged_tiles, receptive_halo, sparse_residual
@@ -172,7 +172,7 @@ def main() -> None:
         "wall_s": time.perf_counter() - t_start,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(result, indent=2))
+    write_json(args.out, result, indent=2)
     print(f"warp {warp_ms:.1f} ms, dense {dense_ms:.0f} ms, halo {halo} px, max |sparse - dense| on flagged "
           f"{max_err:.1e}; target met: {met}; wrote {args.out}")  # fmt: skip
 

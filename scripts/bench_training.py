@@ -23,6 +23,7 @@ from pathlib import Path
 import torch
 
 from lfnet.config.hydra import compose
+from lfnet.jsonio import write_json
 from lfnet.learn.models import apply_residual
 
 MODELS = ["angular_edsr", "stacked_edsr", "srinivasan3d", "c3d", "ours", "identity"]
@@ -136,7 +137,7 @@ def main() -> None:
     import os
 
     info = {"threads": torch.get_num_threads(), "torch": torch.__version__, "load_avg": os.getloadavg(), "rows": rows}
-    Path(args.out).write_text(json.dumps(info, indent=2))
+    write_json(Path(args.out), info, indent=2)
     print(f"wrote {args.out}")
 
 

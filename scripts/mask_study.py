@@ -22,7 +22,6 @@ light field (median of the light fields, one thread).
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ from pathlib import Path
 import torch
 
 from lfnet.dataset.reader import open_dataset
+from lfnet.jsonio import write_json
 from lfnet.learn.mask import load_mask, psnr_after_recast
 from lfnet.learn.mask_module import mask_item
 from lfnet.synthesis.recast import oracle_pixels, select_pixels
@@ -126,7 +126,7 @@ def main() -> None:
             results["families"][fam][split] = r
             g = ", ".join(f"{100 * float(b):g} %: {v:.2f}" for b, v in r["gap_closed"].items() if v is not None)
             print(f"{fam}/{split}: {r['n']} light fields in {time.perf_counter() - t0:.0f} s; gap closed {g}")
-        (out / "mask_study.json").write_text(json.dumps(results, indent=2))
+        write_json(out / "mask_study.json", results, indent=2)
     (out / "mask_study.md").write_text(markdown(results))
     print(markdown(results))
     print(f"wrote {out / 'mask_study.json'} and {out / 'mask_study.md'}")

@@ -10,7 +10,6 @@ python scripts/residual_diagnostics.py DATA_ROOT CKPT [CKPT ...] [--max-samples 
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 import torch
@@ -20,6 +19,7 @@ from lfnet.dataset.reader import open_dataset
 from lfnet.evaluation.methods import build_model, parse_methods, predict
 from lfnet.evaluation.residuals import residual_statistics, summarise_residuals
 from lfnet.evaluation.scoring import pick_indices
+from lfnet.jsonio import write_json
 from lfnet.report.build import render_markdown
 from lfnet.report.tables import residual_blocks
 
@@ -51,7 +51,7 @@ def main() -> None:
             result["splits"][split] = {name: summarise_residuals(r) for name, r in rows.items()}
     print(render_markdown(residual_blocks(result)))
     if args.out:
-        Path(args.out).write_text(json.dumps(result, indent=1))
+        write_json(Path(args.out), result, indent=1)
 
 
 if __name__ == "__main__":

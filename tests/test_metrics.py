@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import json
 import math
 import socket
 import sys
@@ -16,12 +17,14 @@ import pytest
 import torch
 from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
+from lfnet.jsonio import dumps
 from lfnet.metrics import (
     STLPIPS_MIN_SIZE,
     LpipsMetric,
     StLpipsMetric,
     lightfield_scores,
     psnr,
+    score_text,
     ssim,
     stlpips_weights_path,
     summarise,
@@ -70,7 +73,9 @@ def test_lightfield_scores_exclude_the_reference_view():
     a, b = pair(6, shape=(9, 3, 16, 16))
     b[4] = a[4]  # the reference view is exact
     s = lightfield_scores(b, a, reference_view=4)
-    assert len(s["psnr"]["per_view"]) == 9 and math.isinf(s["psnr"]["per_view"][4])
+    # the exact reference view is lossless: PSNR null (DESIGN §6), listed as identical
+    assert len(s["psnr"]["per_view"]) == 9 and s["psnr"]["per_view"][4] is None
+    assert s["psnr"]["identical_views"] == [4]
     others = [v for i, v in enumerate(s["ssim"]["per_view"]) if i != 4]
     assert s["ssim"]["n"] == 8
     assert s["ssim"]["mean"] == pytest.approx(np.mean(others)) and s["ssim"]["std"] == pytest.approx(np.std(others))
@@ -79,7 +84,38 @@ def test_lightfield_scores_exclude_the_reference_view():
 
 def test_summarise_ignores_non_finite_and_excluded():
     s = summarise([1.0, 2.0, float("inf"), 3.0], exclude=[0])
-    assert (s.mean, s.n) == (2.5, 2)
+    assert (s.mean, s.n, s.identical) == (2.5, 2, 1)
+    assert s.to_dict() == {"mean": 2.5, "std": 0.5, "n": 2, "identical": 1}
+
+
+def test_identical_views_give_null_psnr_with_the_reason_and_valid_json():
+    a = torch.rand(4, 3, 12, 12, generator=torch.Generator().manual_seed(0))
+    s = lightfield_scores(a.clone(), a, reference_view=1)
+    assert s["psnr"]["mean"] is None and s["psnr"]["std"] is None and s["psnr"]["reason"] == "identical"
+    assert s["psnr"]["per_view"] == [None] * 4 and s["psnr"]["identical_views"] == [0, 1, 2, 3]
+    assert s["psnr"]["identical"] == 3 and s["psnr"]["n"] == 0
+    assert s["ssim"]["mean"] == pytest.approx(1.0)  # SSIM of identical images is defined: 1
+    assert json.loads(dumps(s)) == s  # strict JSON: no NaN, no Infinity
+
+
+def test_a_single_view_has_nothing_to_score():
+    a = torch.rand(1, 3, 12, 12, generator=torch.Generator().manual_seed(1))
+    b = (a + 0.01).clamp(0, 1)
+    s = lightfield_scores(b, a, reference_view=0)
+    for m in ("psnr", "ssim"):
+        assert s[m]["mean"] is None and s[m]["reason"] == "no views besides the reference" and s[m]["n"] == 0
+    assert s["psnr"]["per_view"][0] == pytest.approx(float(psnr(b, a)[0]))  # per-view values are kept
+    assert "no views besides the reference" in score_text(s["psnr"], " dB")
+
+
+def test_mean_excludes_identical_views_and_counts_them():
+    a = torch.rand(3, 3, 12, 12, generator=torch.Generator().manual_seed(2))
+    b = a.clone()
+    b[2] = (a[2] + 0.1).clamp(0, 1)
+    s = lightfield_scores(b, a, reference_view=0)
+    expected = float(psnr(b[2:], a[2:])[0])
+    assert s["psnr"]["mean"] == pytest.approx(expected) and s["psnr"]["n"] == 1 and s["psnr"]["identical"] == 1
+    assert score_text(s["psnr"], " dB") == f"{expected:.2f} dB"
 
 
 def test_lpips_unavailable_without_weights(tmp_path, monkeypatch):

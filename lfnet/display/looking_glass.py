@@ -55,6 +55,7 @@ import torch
 
 from lfnet.camera import LightFieldCamera
 from lfnet.images import to_uint8
+from lfnet.jsonio import dumps
 from lfnet.lightfield import check_lightfield, quilt, quilt_filename
 
 __all__ = ["DEVICES", "LookingGlassDevice", "device", "lkg_camera", "quilt_metadata", "write_quilt"]
@@ -250,5 +251,5 @@ def write_quilt(lightfield: torch.Tensor, display: str | LookingGlassDevice, out
     exif = Image.Exif()
     exif.get_ifd(0x8769)[0x9286] = b"ASCII\0\0\0" + json.dumps(meta["exif_user_comment"]).encode("ascii")
     pil.save(path, format="PNG", exif=exif.tobytes())
-    (path.parent / (path.name + ".json")).write_text(json.dumps(meta["sidecar"], indent=2) + "\n")
+    (path.parent / (path.name + ".json")).write_text(dumps(meta["sidecar"], indent=2) + "\n")
     return path

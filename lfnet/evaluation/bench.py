@@ -8,7 +8,6 @@ idle worker threads steal the cores from the other while it is being timed.
 from __future__ import annotations
 
 import dataclasses
-import json
 import multiprocessing as mp
 import statistics
 from collections.abc import Callable
@@ -21,8 +20,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from lfnet.camera import LightFieldCamera
 from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
+from lfnet.jsonio import write_json
 from lfnet.lightfield import view_offsets
-from lfnet.metrics import psnr
+from lfnet.metrics import psnr, summarise
 from lfnet.render import HEURISTICS, default_step, render
 from lfnet.synthesis.pipeline import time_synthesis
 from lfnet.synthesis.timing import TIMING_KEYS, median_ms, paired_difference_ms
@@ -133,13 +133,16 @@ def _vtk_comparison(scene_cfg, camera_cfg, step, repeats, full_rgb, ms_view, ms_
     if "error" in v:
         return {"vtk_error": v["error"]}
     p = psnr(full_rgb.cpu(), v["rgb"])
+    agree = summarise(p)  # identical views (PSNR +inf) are left out and counted; none left: null and the reason
+    finite = p[torch.isfinite(p)]
     return {
         "vtk_version": v["version"],
         "vtk_threads": v["threads"],
         "vtk_view_ms": v["view_ms"],
         "vtk_lightfield_ms": v["lightfield_ms"],
-        "vtk_psnr": float(p.mean()),
-        "vtk_psnr_min": float(p.min()),
+        "vtk_psnr": agree.to_dict()["mean"],
+        **({"vtk_psnr_reason": agree.reason} if agree.n == 0 else {}),
+        "vtk_psnr_min": float(finite.min()) if finite.numel() else None,
         "ratio_view_lfnet_over_vtk": ms_view / v["view_ms"],
         "ratio_lightfield_lfnet_over_vtk": ms_lightfield / v["lightfield_ms"],
         "speedup_vs_vtk": v["lightfield_ms"] / ms_synth,
@@ -249,7 +252,7 @@ def run_benchmark(cfg: DictConfig) -> dict:
                 device=device,
                 step_voxels=sv,
             )
-            (out / "bench.json").write_text(json.dumps(results, indent=2))  # nothing lost if interrupted
+            write_json(out / "bench.json", results)  # nothing lost if interrupted
     first = next(iter(results["scenes"].values()))
     results.update({k: v for k, v in first.items() if k not in ("volume", "shape", "tf")})
     results.update(environment(device))
@@ -263,7 +266,7 @@ def run_benchmark(cfg: DictConfig) -> dict:
         "cnn": cfg.get("cnn"),
         "repeats": int(cfg.repeats),
     }
-    (out / "bench.json").write_text(json.dumps(results, indent=2))
+    write_json(out / "bench.json", results)
     print(_table(results))
     print(f"wrote {out / 'bench.json'}")
     return results
@@ -276,6 +279,6 @@ def _table(results: dict) -> str:
             k, f"{r['stages_ms']['render_reference']:.1f}", f"{r['stages_ms']['full_render']:.0f}",
             f"{r['synthesis_ms']:.1f}", f"{r['warp_ms']:.1f}", f"{r['speedup_no_cnn']:.1f}x",
             f"{r.get('vtk_view_ms', float('nan')):.1f}", f"{r.get('vtk_lightfield_ms', float('nan')):.0f}",
-            f"{r.get('speedup_vs_vtk', float('nan')):.1f}x", f"{r.get('vtk_psnr', float('nan')):.1f}",
+            f"{r.get('speedup_vs_vtk', float('nan')):.1f}x", f"{r.get('vtk_psnr') or float('nan'):.1f}",
         ]))  # fmt: skip
     return "\n".join(rows)

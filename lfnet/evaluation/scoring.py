@@ -16,7 +16,8 @@ import numpy as np
 import torch
 
 from lfnet.evaluation.methods import Method, build_model, mask_model, parse_methods, predict
-from lfnet.metrics import STLPIPS_MIN_SIZE, LpipsMetric, StLpipsMetric, lightfield_scores, summarise
+from lfnet.jsonio import write_json
+from lfnet.metrics import STLPIPS_MIN_SIZE, LpipsMetric, StLpipsMetric, lightfield_scores, score_text, summarise
 
 __all__ = ["PERCEPTUAL", "evaluate", "evaluate_split", "pick_indices"]
 
@@ -94,14 +95,19 @@ def evaluate_split(
                 "index": int(i),
                 "volume_id": item["volume_id"],
                 "tf_id": item["tf_id"],
-                "psnr": s["psnr"]["mean"],
+                "psnr": s["psnr"]["mean"],  # None (JSON null, an empty CSV cell) when undefined: see reasons
                 "ssim": s["ssim"]["mean"],
             }
+            for key in ("psnr", "ssim"):
+                if s[key]["mean"] is None:
+                    row[f"{key}_reason"] = s[key]["reason"]
             for key, metric in scorers.items():
                 if reasons[key] is not None:
                     continue
                 try:
-                    row[key] = summarise(_lpips_views(metric, preds[m.name]["out"], refs[key], ref_view)).mean
+                    row[key] = summarise(_lpips_views(metric, preds[m.name]["out"], refs[key], ref_view)).to_dict()[
+                        "mean"
+                    ]
                 except Exception as exc:  # e.g. images too small for AlexNet's pooling
                     shape = tuple(target.shape[-2:])
                     reasons[key] = f"{PERCEPTUAL[key]} failed on {shape} images ({type(exc).__name__}: {exc})"
@@ -110,12 +116,20 @@ def evaluate_split(
             per_view[m.name]["ssim"].append(s["ssim"]["per_view"])
         log(
             f"  {ds.split} {k + 1}/{len(indices)}: "
-            + ", ".join(f"{r['method']} {r['psnr']:.2f} dB" for r in rows[-len(methods) :])
+            + ", ".join(
+                f"{r['method']} {score_text({'mean': r['psnr'], 'reason': r.get('psnr_reason')}, ' dB')}"
+                for r in rows[-len(methods) :]
+            )
         )
     metrics = {}
     for m in methods:
         mine = [r for r in rows if r["method"] == m.name]
-        entry: dict = {key: summarise([r[key] for r in mine]).to_dict() for key in ("psnr", "ssim")}
+        # a light field whose score is undefined is left out of the mean over light fields (and its reason kept)
+        entry: dict = {
+            key: summarise([r[key] for r in mine], reason=next((r[f"{key}_reason"] for r in mine
+                                                              if r.get(f"{key}_reason")), None)).to_dict()
+            for key in ("psnr", "ssim")
+        }  # fmt: skip
         for key, reason in reasons.items():
             if reason is None:
                 entry[key] = summarise([r[key] for r in mine]).to_dict()
@@ -211,8 +225,6 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
     Raises:
         ValueError, FileNotFoundError: bad methods or splits, a missing data set or checkpoint.
     """
-    import json
-
     import hydra.utils
 
     from lfnet.dataset.info import preview
@@ -273,7 +285,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
             device,
             scenes=scenes,
         )
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=2))  # nothing lost if interrupted
+        write_json(out / "metrics.json", metrics)  # nothing lost if interrupted
     write_csv(out / "metrics.csv", metrics_rows(metrics), ("split", "method", "metric", "mean", "std", "n"))
     cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"]
     cols += [key for key, metric in (("lpips", lp), ("st_lpips", st)) if metric.available]
@@ -281,10 +293,10 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
 
     # the paper's Table 1, then the provenance of everything above
     timings = _timings(cfg, splits, wanted[0], methods, models, device, log=log)
-    (out / "timings.json").write_text(json.dumps(timings, indent=2))
+    write_json(out / "timings.json", timings)
     preview(root, out / "preview.png", samples=int(cfg.get("preview_samples", 4)))
     info = _run_info(cfg, root, splits, first, methods, evaluated, rank_by, lp, device, st)
-    (out / "run.json").write_text(json.dumps(info, indent=2, default=str))
+    write_json(out / "run.json", info, default=str)
     for ds in splits.values():
         ds.close()
     return {"metrics": metrics, "timings": timings, "run": info}

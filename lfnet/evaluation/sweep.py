@@ -27,7 +27,6 @@ points, the fastest one within ``rule_db`` dB of the best synthesis PSNR (the ru
 from __future__ import annotations
 
 import functools
-import json
 import statistics
 import time
 from collections.abc import Mapping
@@ -36,6 +35,7 @@ from pathlib import Path
 import torch
 
 from lfnet.config.scene import build_camera, build_layering, build_tf, build_volume
+from lfnet.jsonio import write_json
 from lfnet.metrics import STLPIPS_MIN_SIZE, StLpipsMetric, lightfield_scores, summarise
 from lfnet.render import RenderSettings, render, render_rays
 from lfnet.synthesis.pipeline import synthesise
@@ -327,7 +327,8 @@ class _StLpips:
         if key not in self.features:
             self.features[key] = self.metric.reference(truth)
         per_view = self.metric(lf, b_features=self.features[key])
-        return summarise(per_view, exclude=ref_view).mean, ""
+        s = summarise(per_view, exclude=ref_view)
+        return (s.mean, "") if s.n else (None, f"ST-LPIPS undefined: {s.reason}")
 
 
 def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
@@ -440,7 +441,7 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         "min_time_s": timing["min_time"],
         "config": _plain(cfg),
     }
-    (out / "sweep.json").write_text(json.dumps(result, indent=2, default=str))
+    write_json(out / "sweep.json", result, default=str)
     cols = ["label", "family", "axis", *AXES, "time_ms", "psnr", "ssim", "st_lpips", "comparable", "pareto",
             "recommended", "note", "st_lpips_note"]  # fmt: skip
     write_csv(out / "sweep.csv", points, cols)

@@ -62,15 +62,25 @@ def seed_spread(values: Sequence[float]) -> tuple[float, float]:
     return mean, math.sqrt(sum((x - mean) ** 2 for x in v) / (len(v) - 1))
 
 
+def _num(x: float, fmt: str, unit: str = "") -> str:
+    """A number for a table cell; ``n/a`` where it is undefined (never ``nan`` in the report)."""
+    return "n/a" if x is None or not math.isfinite(x) else f"{format(x, fmt)}{unit}"
+
+
 def _change(split, net, base, metrics, by_key) -> tuple[float, float, float]:
     """Mean PSNR and SSIM change of ``net`` over ``base`` on one split, and the share of light fields improved."""
     pairs = [
         (float(r["psnr"]), float(by_key[(split, base, r["index"])]["psnr"]))
         for (sp, m, _), r in by_key.items()
         if sp == split and m == net and (split, base, r["index"]) in by_key
-    ]
-    d_psnr = metrics[split][net]["psnr"]["mean"] - metrics[split][base]["psnr"]["mean"]
-    d_ssim = metrics[split][net]["ssim"]["mean"] - metrics[split][base]["ssim"]["mean"]
+        and r["psnr"] not in ("", None) and by_key[(split, base, r["index"])]["psnr"] not in ("", None)
+    ]  # fmt: skip
+
+    def diff(key):  # an undefined mean (null, DESIGN §6) makes the change undefined: NaN here, "n/a" in the table
+        a, b = metrics[split][net][key]["mean"], metrics[split][base][key]["mean"]
+        return math.nan if a is None or b is None else a - b
+
+    d_psnr, d_ssim = diff("psnr"), diff("ssim")
     better = sum(a > b for a, b in pairs) / len(pairs) if pairs else float("nan")
     return d_psnr, d_ssim, better
 
@@ -95,7 +105,8 @@ def _group_rows(label, members, splits, metrics, by_key, diff_to) -> list[list[s
         d_psnr, d_ssim, better = (list(c) for c in zip(*changes, strict=True))
         (mp, sp), (ms, ss), (mb, sb) = seed_spread(d_psnr), seed_spread(d_ssim), seed_spread(better)
         rows.append([
-            label, s, f"{mp:+.3f} ± {sp:.3f}", f"{ms:+.4f} ± {ss:.4f}", f"{100 * mb:.0f} ± {100 * sb:.0f} %",
+            label, s, f"{_num(mp, '+.3f')} ± {_num(sp, '.3f')}", f"{_num(ms, '+.4f')} ± {_num(ss, '.4f')}",
+            f"{_num(100 * mb, '.0f')} ± {_num(100 * sb, '.0f')} %",
             str(len(changes)), _seed_verdict(d_psnr, d_ssim, better),
         ])  # fmt: skip
     return rows
@@ -130,7 +141,8 @@ def verdict_blocks(splits, metrics, per_lf, diff_to) -> list[tuple]:
         for s in splits:
             d_psnr, d_ssim, better = _change(s, net, base, metrics, by_key)
             verdict = "**yes**" if d_psnr > 0 and d_ssim > 0 and better > 0.5 else "no"
-            rows.append([net, s, f"{d_psnr:+.3f}", f"{d_ssim:+.4f}", f"{100 * better:.0f} %", "1", verdict])
+            rows.append([net, s, _num(d_psnr, "+.3f"), _num(d_ssim, "+.4f"), _num(100 * better, ".0f", " %"), "1",
+                         verdict])  # fmt: skip
     return [
         title,
         (
