@@ -21,7 +21,7 @@ import torch
 
 from lfnet.io.orientation import orient_by_directions, ras_to_world
 
-__all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity"]
+__all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity", "replace_nonfinite"]
 
 SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
 DICOM_SUFFIXES = (".dcm", ".dicom", ".ima")
@@ -152,6 +152,23 @@ def normalise_intensity(data: np.ndarray, percentiles: tuple[float, float] | Non
     return np.clip((arr - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
 
 
+def replace_nonfinite(data: np.ndarray) -> tuple[np.ndarray, int]:
+    """NaN and ±Inf voxels replaced by the lowest finite value (so intensity mapping makes them background, 0), and
+    their count. A volume with no finite voxel becomes zeros (:mod:`lfnet.stability.scene_checks` warns).
+
+    >>> replace_nonfinite(np.array([0.5, np.nan, 2.0, np.inf]))
+    (array([0.5, 0.5, 2. , 0.5]), 2)
+    """
+    if not np.issubdtype(data.dtype, np.floating):
+        return data, 0
+    bad = ~np.isfinite(data)
+    n = int(bad.sum())
+    if n == 0:
+        return data, 0
+    fill = float(data[~bad].min()) if n < data.size else 0.0
+    return np.where(bad, fill, data).astype(data.dtype, copy=False), n
+
+
 def _suffix(path: Path) -> str:
     name = path.name.lower()
     for suf in sorted(SUPPORTED_SUFFIXES, key=len, reverse=True):
@@ -197,6 +214,10 @@ def load_volume(
         FileNotFoundError: when the file or folder does not exist.
         ValueError: for an unknown suffix, an unreadable or truncated file, bad contents, or (DICOM) several
             series, missing slices, mixed slice sizes, undecodable pixel data — each in one line.
+
+    NaN and Inf voxels do not fail: they are replaced by the lowest finite value (background after the intensity
+    mapping; zeros when no voxel is finite) and counted in ``meta["nonfinite_voxels"]``
+    (:func:`replace_nonfinite`; ``lfnet-synth`` warns).
     """
     from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
 
@@ -243,8 +264,9 @@ def load_volume(
         raise ValueError(f"{path}: expected a 3-D scalar volume, got an array of shape {data.shape}")
     if not np.issubdtype(data.dtype, np.number) or np.iscomplexobj(data):
         raise ValueError(f"{path}: voxel type {data.dtype} is not a real number type")
-    if not np.isfinite(data).all():
-        raise ValueError(f"{path}: volume contains NaN or infinite voxels")
+    data, nonfinite = replace_nonfinite(data)  # NaN/Inf voxels: counted, rendered as background, never propagated
+    if nonfinite:
+        extra["nonfinite_voxels"] = nonfinite
     hint = extra.pop("modality", None) or None
     if normalise:
         modality, reason = detect_modality(data, hint=hint, keep=keep)

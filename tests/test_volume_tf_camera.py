@@ -138,9 +138,22 @@ def test_unreadable_and_truncated_files(tmp_path):
     np.save(tmp_path / "flat.npy", np.zeros((8, 8), np.float32))
     with pytest.raises(ValueError, match="3-D"):
         load_volume(tmp_path / "flat.npy")
+
+
+def test_nan_and_inf_voxels_are_replaced_counted_and_never_propagated(tmp_path):
     np.save(tmp_path / "nan.npy", np.full((3, 3, 3), np.nan, np.float32))
-    with pytest.raises(ValueError, match="NaN"):
-        load_volume(tmp_path / "nan.npy")
+    v = load_volume(tmp_path / "nan.npy")  # all NaN: zeros, counted (lfnet-synth warns)
+    assert v.meta["nonfinite_voxels"] == 27 and float(v.data.abs().max()) == 0.0
+    data = np.linspace(0, 1, 4 * 5 * 6, dtype=np.float32).reshape(4, 5, 6)
+    data[1, 2, 3], data[0, 0, 1], data[3, 4, 5] = np.nan, np.inf, -np.inf
+    np.save(tmp_path / "some.npy", data)
+    v = load_volume(tmp_path / "some.npy", percentiles=None)
+    assert v.meta["nonfinite_voxels"] == 3 and bool(torch.isfinite(v.data).all())
+    assert [float(v.data[i]) for i in ((1, 2, 3), (0, 0, 1), (3, 4, 5))] == [0.0, 0.0, 0.0]  # the background
+    clean = data.copy()
+    clean[1, 2, 3] = clean[0, 0, 1] = clean[3, 4, 5] = 0.0
+    expected = (clean - clean.min()) / (clean.max() - clean.min())
+    np.testing.assert_allclose(v.numpy(), expected, atol=1e-6)  # the finite voxels map as without the bad ones
 
 
 # ---------------------------------------------------------------------- transfer functions

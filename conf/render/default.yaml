@@ -10,3 +10,5 @@ preintegrated: true        # pre-integrated TF over each slab (docs/benchmarks.m
 preintegration_size: 256   # nodes per axis of the (front, back) segment table
 jitter: false              # random per-pixel lattice offset in [0, step), seeded
 jitter_seed: 0
+max_samples_per_ray: 65536 # the marching budget: a step that needs more samples per ray is refused (docs/stability.md)
+memory_fraction: 0.8       # a run whose estimated memory exceeds this share of the available memory is refused

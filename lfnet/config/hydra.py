@@ -133,7 +133,9 @@ def run(task: Callable[[DictConfig], object], config_name: str, argv: Sequence[s
     """Run ``task(cfg)`` as a Hydra app on the config ``conf/{config_name}.yaml``.
 
     ``ValueError`` and ``FileNotFoundError`` raised by the task (bad settings, missing files, corrupt data
-    sets) become ``error: …`` on one line and exit code 2.
+    sets, a run refused by its cost estimate) become ``error: …`` on one line and exit code 2; so does an
+    allocator's failure (``MemoryError``, torch's "not enough memory" / "out of memory" ``RuntimeError``,
+    :func:`lfnet.stability.cost.is_out_of_memory`).
     """
     import hydra
 
@@ -142,10 +144,16 @@ def run(task: Callable[[DictConfig], object], config_name: str, argv: Sequence[s
     _precheck(config_name, args)
 
     def _task(cfg: DictConfig) -> None:
+        from lfnet.stability.cost import is_out_of_memory, out_of_memory_message
+
         try:
             task(cfg)
         except (ValueError, FileNotFoundError) as exc:
             fail(str(exc))
+        except (MemoryError, RuntimeError) as exc:  # an allocator's failure: one line, never a traceback
+            if not is_out_of_memory(exc):
+                raise
+            fail(out_of_memory_message(exc))
 
     main = hydra.main(config_path=str(conf_dir()), config_name=config_name, version_base="1.3")(_task)
     old = sys.argv

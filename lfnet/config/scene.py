@@ -29,6 +29,7 @@ __all__ = [
     "build_tf",
     "build_volume",
     "describe_volume",
+    "memory_fraction",
 ]
 
 
@@ -163,10 +164,18 @@ def build_reliability(cfg: Mapping | None) -> ReliabilitySettings:
     return ReliabilitySettings(**{k: float(v) for k, v in cfg.items()})
 
 
+def memory_fraction(cfg: Mapping | None) -> float:
+    """``render.memory_fraction``: the share of the available memory a run may use (:mod:`lfnet.stability.cost`)."""
+    from lfnet.stability.cost import DEFAULT_MEMORY_FRACTION
+
+    v = (cfg or {}).get("memory_fraction")
+    return DEFAULT_MEMORY_FRACTION if v is None else float(v)
+
+
 def build_settings(cfg: Mapping | None) -> RenderSettings:
     """Render settings from ``step``, ``early_termination``, ``empty_space_skipping``, ``shading`` (bool),
     ``background``, ``dtype``, ``brick_size``, ``lut_size``, ``preintegrated``, ``preintegration_size``, ``jitter``,
-    ``jitter_seed``."""
+    ``jitter_seed``, ``max_samples_per_ray`` (``memory_fraction`` is read by :func:`memory_fraction`)."""
     cfg = cfg or {}
     kw = {}
     keys = (
@@ -180,6 +189,7 @@ def build_settings(cfg: Mapping | None) -> RenderSettings:
         "preintegration_size",
         "jitter",
         "jitter_seed",
+        "max_samples_per_ray",
     )
     for key in keys:
         if key in cfg:
@@ -190,4 +200,6 @@ def build_settings(cfg: Mapping | None) -> RenderSettings:
         kw["shading"] = Shading()
     if kw.get("step") is not None:
         kw["step"] = float(kw["step"])
+    if kw.get("max_samples_per_ray") is not None:
+        kw["max_samples_per_ray"] = int(float(kw["max_samples_per_ray"]))
     return RenderSettings(**kw)

@@ -102,6 +102,9 @@ def _resolve(volume, tf, camera, settings, backend, device, overrides):
     device = torch.device(device) if device is not None else volume.data.device
     if backend == "auto":
         backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
+    from lfnet.stability.cost import check_marching
+
+    check_marching(volume, camera, settings)  # a step too small for the sample budget: one line, before the work
     return settings, backend, device
 
 

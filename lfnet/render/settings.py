@@ -61,6 +61,9 @@ class RenderSettings:
         jitter: offset every ray's sample lattice by a random fraction of a step (per view and pixel,
             uniform in ``[0, Δs)``), trading the wood-grain rings of a fixed lattice for noise.
         jitter_seed: seed of those offsets (the same seed gives the same offsets on every backend).
+        max_samples_per_ray: the marching budget: a render whose longest ray would take more samples (the ray's
+            length in the volume's box / ``step``) is refused before marching (``None``: no limit); see
+            :mod:`lfnet.stability.cost`.
     """
 
     step: float | None = None
@@ -81,6 +84,7 @@ class RenderSettings:
     preintegration_size: int = 256
     jitter: bool = False
     jitter_seed: int = 0
+    max_samples_per_ray: int | None = 65536
 
     def __post_init__(self) -> None:
         if self.step is not None and not (math.isfinite(self.step) and self.step > 0):
@@ -112,6 +116,10 @@ class RenderSettings:
         seed = self.jitter_seed
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"jitter_seed must be a non-negative integer; got {seed!r}")
+
+        budget = self.max_samples_per_ray
+        if budget is not None and (isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 1):
+            raise ValueError(f"max_samples_per_ray must be a positive integer or None; got {budget!r}")
 
     @property
     def termination(self) -> float:

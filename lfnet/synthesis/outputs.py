@@ -34,14 +34,15 @@ from lfnet.config.scene import (
 from lfnet.display.tf_preview import tf_preview
 from lfnet.images import colour_map, save_gif, save_png, to_uint8
 from lfnet.io.intensity import volume_record
+from lfnet.jsonio import write_json
 from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
-from lfnet.metrics import lightfield_scores
+from lfnet.metrics import lightfield_scores, score_text
 from lfnet.render import render
 from lfnet.synthesis.pipeline import SynthesisResult, synthesise
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.timing import with_total
 
-__all__ = ["load_mask_model", "run_synthesis", "score_against_truth", "write_outputs"]
+__all__ = ["check_run", "estimate_run", "load_mask_model", "run_synthesis", "score_against_truth", "write_outputs"]
 
 
 def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
@@ -117,16 +118,20 @@ def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.T
 def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, settings, device, timings: dict) -> dict:
     """Ray-cast every view (after a warm-up at full size), write ``groundtruth.png``/``.npz`` and ``metrics.json``;
     adds ``full_render`` to ``timings``; returns the metrics."""
-    render(volume, tf, camera, views="all", settings=settings, device=device)  # warm-up at full size
+    from lfnet.stability.progress import cast_all_views, is_long
+
+    per_view = 1e-3 * (timings.get("render_reference", 0.0) + timings.get("depth_heuristic", 0.0))
+    long = is_long(per_view, camera.n_views)  # then the warm-up is one view and the cast shows a progress bar
+    render(volume, tf, camera, views="reference" if long else "all", settings=settings, device=device)  # warm-up
     t0 = time.perf_counter()
-    truth = render(volume, tf, camera, views="all", settings=settings, device=device).rgb.cpu()
+    truth = cast_all_views(volume, tf, camera, settings, device, per_view if long else None)
     timings["full_render"] = 1e3 * (time.perf_counter() - t0)
     save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png")
     np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
     scores = lightfield_scores(res.lightfield.cpu(), truth, camera.reference_view)
     metrics = {**scores, "speedup": timings["full_render"] / timings["total"], "recast_fraction": res.recast_fraction,
                "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_json(out / "metrics.json", metrics)
     return metrics
 
 
@@ -180,6 +185,27 @@ def load_mask_model(cfg: Mapping, grid: tuple[int, int] | None = None):
     return net
 
 
+def estimate_run(cfg: Mapping, volume, camera, settings):
+    """The cost estimate of the run ``cfg`` describes (:func:`lfnet.stability.cost.estimate_synthesis`)."""
+    from lfnet.stability.cost import estimate_synthesis
+
+    recast = parse_recast(cfg.get("recast", 0))
+    return estimate_synthesis(volume, camera, settings, exact=bool(cfg.get("exact")), layers=int(cfg.get("layers", 1)),
+                              recast=1.0 if recast == "auto" else recast)  # fmt: skip
+
+
+def check_run(cfg: Mapping, volume, camera, settings) -> list[str]:
+    """Refuse the run in one line when its estimate exceeds a limit (:func:`lfnet.stability.cost.check_cost`), else
+    print the scene's warnings once (:mod:`lfnet.stability.scene_checks`) and return them (``timings.json``)."""
+    from lfnet.config.scene import memory_fraction
+    from lfnet.stability.cost import check_cost
+    from lfnet.stability.scene_checks import emit, scene_warnings
+
+    check_cost(estimate_run(cfg, volume, camera, settings), settings.max_samples_per_ray,
+               memory_fraction(cfg.get("render")))  # fmt: skip
+    return emit(scene_warnings(volume, camera, settings))
+
+
 def run_synthesis(cfg: Mapping) -> dict:
     """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
     (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
@@ -193,6 +219,7 @@ def run_synthesis(cfg: Mapping) -> dict:
     display = cfg.get("display")
     camera = display_camera(display, cfg) if display else build_camera(cfg["camera"])
     settings = build_settings(cfg.get("render"))
+    warnings = check_run(cfg, volume, camera, settings)  # refused here, in one line, when beyond the limits
     model = _load_model(cfg.get("checkpoint"), device)
     if model is not None and tuple(model.grid) != camera.grid:
         raise ValueError(f"the checkpoint's network is for a {model.grid} grid, the camera has {camera.grid}")
@@ -221,6 +248,8 @@ def run_synthesis(cfg: Mapping) -> dict:
         "first_call_ms": first_ms,
         "recast_fraction": res.recast_fraction,
         "layer_count": layer_count(res),
+        "warnings": warnings,
+        "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
     }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
 
@@ -228,17 +257,18 @@ def run_synthesis(cfg: Mapping) -> dict:
         print(f"ray-casting all {camera.n_views} views for the ground truth ...", flush=True)
         metrics = score_against_truth(out, res, volume, tf, camera, settings, device, timings)
         summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {"speedup": metrics["speedup"]}
+        summary["scores"] = {k: metrics[k] for k in ("psnr", "ssim")}
 
     plain_cfg = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
-    (out / "timings.json").write_text(json.dumps(
-        {**timings, "device": str(device), "depth_path": res.depth_path, "volume": volume_record(volume),
-         "config": plain_cfg}, indent=2, default=str))  # fmt: skip
+    write_json(out / "timings.json", {**timings, "device": str(device), "depth_path": res.depth_path,
+                                      "volume": volume_record(volume), "config": plain_cfg}, default=str)  # fmt: skip
     line = ", ".join(f"{k} {v:.1f} ms" for k, v in with_total(res.timings).items())
     if res.recast_fraction:
         line += f"; re-cast {100 * res.recast_fraction:.2f} % of the pixels"
     print(f"timings: {line}")
     if "metrics" in summary:
-        m = summary["metrics"]
-        print(f"vs ray-cast: PSNR {m['psnr']:.2f} dB, SSIM {m['ssim']:.4f}, speed-up {m['speedup']:.1f}x")
+        m = summary["scores"]
+        print(f"vs ray-cast: PSNR {score_text(m['psnr'], ' dB')}, SSIM {score_text(m['ssim'], fmt='.4f')}, "
+              f"speed-up {summary['metrics']['speedup']:.1f}x")  # fmt: skip
     print(f"wrote {out}")
     return summary

@@ -1,0 +1,297 @@
+"""What a run will cost, estimated before the work: the memory of its largest buffers and the samples per ray; a
+run beyond the limits is refused in one line that names the estimate and the knob that lowers it.
+
+Limits (``docs/stability.md``):
+    - memory: ``render.memory_fraction`` (default 0.8) of the memory available when the run starts
+      (``MemAvailable`` of ``/proc/meminfo``; where that cannot be read, no memory limit is applied);
+    - marching: ``render.max_samples_per_ray`` (:class:`lfnet.render.RenderSettings`, default 65536) samples per
+      ray at most — the longest ray through the volume's box divided by the step.
+
+The estimate is a sum of the buffers a run holds (an upper bound of its peak, not a measurement): the volume and
+its tables, every cast's per-ray outputs, the light field and its images, and with ``exact=true`` the ray-cast
+ground truth together with the float64 temporaries of its PSNR and SSIM. Per-ray and per-pixel byte counts are
+the constants below; ``docs/stability.md`` compares the estimate with a measured peak.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+__all__ = [
+    "DEFAULT_MEMORY_FRACTION",
+    "Buffer",
+    "CostEstimate",
+    "ResourceLimitError",
+    "available_memory",
+    "check_cost",
+    "check_marching",
+    "check_samples",
+    "estimate_synthesis",
+    "format_bytes",
+    "is_out_of_memory",
+    "out_of_memory_message",
+    "ray_length",
+    "samples_per_ray",
+]
+
+DEFAULT_MEMORY_FRACTION = 0.8
+
+#: bytes per ray of one cast: RGB and alpha (float32), the eye depth of every heuristic slot (float64, six slots),
+#: the Z-buffers handed back (float32, two heuristics) and the sample counter (float64)
+CAST_BYTES_PER_RAY = 12 + 4 + 6 * 8 + 2 * 4 + 8
+#: bytes per ray and depth layer (front/back eye depth, premultiplied RGBA and the count: float32)
+LAYER_BYTES_PER_RAY = 8 * 4
+#: copies of the float32 light field alive at once: the warp's output buffer, the result and one image of it
+#: (the views grid or the quilt) being written
+LIGHTFIELD_COPIES = 3
+#: bytes per ray of the exact light field: the cast itself plus the float64 temporaries of SSIM (the two images,
+#: their five blurred moments and two products, per channel) and PSNR
+TRUTH_BYTES_PER_RAY = CAST_BYTES_PER_RAY + 3 * 8 * 10
+
+
+class ResourceLimitError(ValueError):
+    """A run refused before the work because its estimate exceeds a limit; the message is one line."""
+
+
+@dataclass(frozen=True)
+class Buffer:
+    """One buffer of the estimate: its name, size in bytes and the setting that makes it smaller."""
+
+    name: str
+    bytes: int
+    knob: str
+
+
+@dataclass
+class CostEstimate:
+    """Attributes:
+    buffers: the largest buffers of the run.
+    samples_per_ray: the most samples one ray can take (the longest ray through the box / the step).
+    rays: rays the run marches in all (every cast, every view).
+    step: the step in world units; ``voxel``: one voxel (the TF's unit distance) in world units.
+    """
+
+    buffers: list[Buffer] = field(default_factory=list)
+    samples_per_ray: int = 0
+    rays: int = 0
+    step: float = 0.0
+    voxel: float = 1.0
+
+    @property
+    def total_bytes(self) -> int:
+        return sum(b.bytes for b in self.buffers)
+
+    @property
+    def samples(self) -> int:
+        """An upper bound of the samples marched in all (early termination and empty-space skipping take fewer)."""
+        return self.samples_per_ray * self.rays
+
+    @property
+    def largest(self) -> Buffer:
+        return max(self.buffers, key=lambda b: b.bytes)
+
+    def to_dict(self) -> dict:
+        """The estimate as recorded in ``timings.json`` (``estimate``)."""
+        return {
+            "memory_bytes": self.total_bytes,
+            "buffers": {b.name: b.bytes for b in self.buffers},
+            "samples_per_ray": self.samples_per_ray,
+            "samples": self.samples,
+            "rays": self.rays,
+        }
+
+
+def format_bytes(n: float) -> str:
+    """Bytes in decimal units.
+
+    >>> format_bytes(8.4e12), format_bytes(2048), format_bytes(12)
+    ('8.4 TB', '2.0 kB', '12 B')
+    """
+    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{int(n)} B"
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation now (``MemAvailable``), or ``None`` when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def ray_length(volume, camera) -> float:
+    """The longest distance a ray of ``camera`` can march inside the volume's box and between its planes."""
+    diag = math.sqrt(sum(e * e for e in volume.extent))
+    corner = math.sqrt(1.0 + camera.tan_half_fov_x**2 + camera.tan_half_fov_y**2)  # ray length per unit eye depth
+    if camera.convergence is not None:  # sheared windows reach further off-axis
+        shift = camera.baseline * grid_steps(camera) / camera.convergence
+        corner = math.sqrt(1.0 + (camera.tan_half_fov_x + shift) ** 2 + (camera.tan_half_fov_y + shift) ** 2)
+    start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
+    return max(0.0, min(diag, (camera.far - start) * corner))
+
+
+def grid_steps(camera) -> int:
+    """The largest view offset from the reference along a grid axis, in grid steps."""
+    r0, c0 = camera.reference_index
+    return max(r0, camera.rows - 1 - r0, c0, camera.cols - 1 - c0)
+
+
+def samples_per_ray(volume, camera, step: float) -> int:
+    """The most samples a ray can take: :func:`ray_length` / ``step`` (+1), capped at 2⁶² (no overflow)."""
+    n = ray_length(volume, camera) / step
+    return int(min(n, 2.0**62)) + 1
+
+
+def estimate_synthesis(
+    volume,
+    camera,
+    settings,
+    *,
+    exact: bool = False,
+    layers: int = 1,
+    recast: float = 0.0,
+    references: int = 1,
+    shading: bool | None = None,
+) -> CostEstimate:
+    """The memory and marching cost of one ``lfnet-synth`` run (two synthesis calls, each casting the reference
+    twice; with ``exact`` the ground truth twice, a warm-up and the timed cast).
+
+    Args:
+        volume, camera, settings: the scene and :class:`lfnet.render.RenderSettings`.
+        exact: also ray-cast every view (``exact=true``).
+        layers: depth layers per reference ray.
+        recast: the fraction of pixels re-cast (``"auto"`` counts as 1).
+        references: reference views cast.
+    """
+    from lfnet.render.prepare import default_step
+
+    step = float(settings.step) if settings.step is not None else default_step(volume)
+    D, H, W = volume.shape
+    V, h, w = camera.n_views, camera.height, camera.width
+    px, shaded = h * w, settings.shading is not None if shading is None else shading
+    size = f"camera.width × camera.height ({w}×{h})"
+    grid = f"{size} or camera.rows × camera.cols ({camera.rows}×{camera.cols})"
+    voxels = D * H * W * 4 * (1 + (6 if shaded else 0))  # the volume (+ its gradient and torch.gradient's parts)
+    tables = 4 * settings.preintegration_size**2 * 4 + 4 * settings.lut_size * 4
+    buffers = [
+        Buffer(
+            "volume tables",
+            voxels + tables,
+            "a smaller volume (volume.shape)" + (" or render.shading=false" if shaded else ""),
+        ),
+        Buffer(
+            "reference casts",
+            references * px * (CAST_BYTES_PER_RAY + (layers - 1) * LAYER_BYTES_PER_RAY),
+            size + (" or fewer layers" if layers > 1 else ""),
+        ),
+        Buffer("light field", LIGHTFIELD_COPIES * V * 3 * px * 4, grid),
+    ]
+    rays = 4 * references * px
+    if recast:
+        n = int(math.ceil(float(recast) * (V - 1) * px))
+        buffers.append(Buffer("re-cast rays", n * (8 + 12 + 4), "a smaller recast fraction"))
+        rays += 2 * n
+    if exact:
+        buffers.append(Buffer("ground truth", V * px * TRUTH_BYTES_PER_RAY, f"exact=false or {grid}"))
+        rays += 2 * V * px
+    return CostEstimate(buffers, samples_per_ray(volume, camera, step), rays, step, volume.unit_distance)
+
+
+def check_cost(
+    est: CostEstimate,
+    max_samples_per_ray: int | None = None,
+    memory_fraction: float = DEFAULT_MEMORY_FRACTION,
+    available: int | None = None,
+) -> None:
+    """Refuse ``est`` in one line when it exceeds a limit.
+
+    Args:
+        max_samples_per_ray: the marching budget (``render.max_samples_per_ray``; ``None``: no limit).
+        memory_fraction: the share of the available memory the run may use (``render.memory_fraction``).
+        available: available bytes (default: :func:`available_memory`; ``None`` there: no memory limit).
+
+    Raises:
+        ResourceLimitError: naming the estimate and the setting that lowers it.
+    """
+    if not (0.0 < memory_fraction <= 1.0):
+        raise ValueError(f"render.memory_fraction must be in (0, 1]; got {memory_fraction}")
+    check_samples(est, max_samples_per_ray)
+    available = available_memory() if available is None else available
+    if available is None:
+        return
+    limit = memory_fraction * available
+    if est.total_bytes > limit:
+        big = est.largest
+        raise ResourceLimitError(
+            f"this run needs about {format_bytes(est.total_bytes)} of memory ({big.name} {format_bytes(big.bytes)}), "
+            f"over {100 * memory_fraction:.0f} % of the {format_bytes(available)} available "
+            f"(render.memory_fraction={memory_fraction:g}): lower {big.knob}"
+        )
+
+
+def check_samples(est: CostEstimate, max_samples_per_ray: int | None) -> None:
+    """Refuse ``est`` in one line when a ray would take more than ``max_samples_per_ray`` samples."""
+    if max_samples_per_ray is not None and est.samples_per_ray > max_samples_per_ray:
+        least = est.step * est.samples_per_ray / max_samples_per_ray
+        raise ResourceLimitError(
+            f"render.step={est.step:.3g} world units ({est.step / est.voxel:.3g} voxels) needs up to "
+            f"{est.samples_per_ray:.3g} samples per ray ({est.samples:.3g} in all), over the budget "
+            f"render.max_samples_per_ray={max_samples_per_ray}: raise render.step (to at least {least:.3g}) or "
+            f"render.max_samples_per_ray"
+        )
+
+
+_OOM_TEXT = ("not enough memory", "defaultcpuallocator", "out of memory", "cannot allocate memory",
+             "failed to allocate")  # fmt: skip
+
+
+def is_out_of_memory(exc: BaseException) -> bool:
+    """Whether ``exc`` is an allocator's failure (``MemoryError``, torch's CPU/CUDA out-of-memory ``RuntimeError``,
+    numpy's ``_ArrayMemoryError``)."""
+    if isinstance(exc, MemoryError):
+        return True
+    return isinstance(exc, RuntimeError) and any(t in str(exc).lower() for t in _OOM_TEXT)
+
+
+def out_of_memory_message(exc: BaseException) -> str:
+    """One line for an allocator's failure: what was asked for (when it says) and what to lower."""
+    text = " ".join(str(exc).split())
+    asked = ""
+    import re
+
+    m = re.search(r"(?:allocate|alloc)\w*\s+([0-9.]+\s*[KMGTP]?i?B|\d+ bytes)", text, flags=re.IGNORECASE)
+    if m:
+        asked = f" (an allocation of {m.group(1)})"
+    return (
+        f"out of memory{asked}: lower camera.width × camera.height, camera.rows × camera.cols or the volume size, "
+        f"or set exact=false ({type(exc).__name__})"
+    )
+
+
+def check_marching(volume, camera, settings) -> None:
+    """Refuse a render whose longest ray would take more than ``settings.max_samples_per_ray`` samples (one line).
+
+    Raises:
+        ResourceLimitError: naming the samples per ray, the step and the knobs.
+    """
+    budget = settings.max_samples_per_ray
+    if budget is None:
+        return
+    from lfnet.render.prepare import default_step
+
+    step = float(settings.step) if settings.step is not None else default_step(volume)
+    n = samples_per_ray(volume, camera, step)
+    if n > budget:
+        est = CostEstimate([], n, camera.n_views * camera.height * camera.width, step, volume.unit_distance)
+        check_samples(est, budget)
