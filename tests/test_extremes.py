@@ -10,6 +10,7 @@ import json
 import time
 
 import pytest
+import torch
 
 from lfnet.cli.synth import synth
 from lfnet.config.hydra import run
@@ -105,6 +106,8 @@ def test_views_that_miss_the_volume_and_an_eye_inside_it_warn_once(tmp_path, cap
     assert [f"warning: {w}" for w in recorded] == warned and len(set(warned)) == len(warned)
     assert any("8 of 9 views miss the volume entirely" in w for w in recorded)
     assert any("largest disparity" in w for w in recorded)
+    # the pipeline's own warning (the Z-buffer too imprecise here) comes the same way: once, one line, recorded
+    assert sum("Z-buffer disparity error" in w for w in recorded) == 1 and "RuntimeWarning" not in err
 
     code, _out, err = _cli([*TINY, "camera.rows=3", "camera.cols=3", f"out={tmp_path / 'inside'}",
                            "camera.distance=0.1"], capsys)  # fmt: skip
@@ -153,3 +156,21 @@ def test_other_runtime_errors_are_not_mistaken_for_memory(capsys):
         run(task, "synth", [*TINY])
     err = capsys.readouterr().err
     assert exc.value.code == 1 and "a kernel bug" in err and "out of memory" not in err
+
+
+def test_a_long_ground_truth_is_cast_under_a_progress_bar_and_equals_the_single_pass(capsys):
+    from lfnet.config.hydra import compose
+    from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
+    from lfnet.render import render
+    from lfnet.stability.progress import cast_all_views, is_long
+
+    cfg = compose("synth", [*TINY, "camera.rows=2", "camera.cols=3", "render.jitter=true"])
+    vol = build_volume(cfg["volume"])
+    tf, cam, rs = build_tf(cfg["tf"], vol), build_camera(cfg["camera"]), build_settings(cfg["render"])
+    assert not is_long(0.1, 6) and is_long(1.0, 6)  # 0.6 s: one pass; 6 s: the bar
+    once = render(vol, tf, cam, views="all", settings=rs).rgb
+    capsys.readouterr()
+    grouped = cast_all_views(vol, tf, cam, rs, "cpu", seconds_per_view=10.0)  # a view per group under the bar
+    err = capsys.readouterr().err
+    assert torch.equal(grouped, once)  # views are independent (jitter too): the same image
+    assert "ground truth:" in err and "/6 [" in err and "view/s" in err  # tqdm: count, elapsed<remaining, rate

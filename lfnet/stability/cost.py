@@ -43,12 +43,13 @@ DEFAULT_MEMORY_FRACTION = 0.8
 CAST_BYTES_PER_RAY = 12 + 4 + 6 * 8 + 2 * 4 + 8
 #: bytes per ray and depth layer (front/back eye depth, premultiplied RGBA and the count: float32)
 LAYER_BYTES_PER_RAY = 8 * 4
-#: copies of the float32 light field alive at once: the warp's output buffer, the result and one image of it
-#: (the views grid or the quilt) being written
-LIGHTFIELD_COPIES = 3
-#: bytes per ray of the exact light field: the cast itself plus the float64 temporaries of SSIM (the two images,
-#: their five blurred moments and two products, per channel) and PSNR
-TRUTH_BYTES_PER_RAY = CAST_BYTES_PER_RAY + 3 * 8 * 10
+#: copies of the float32 light field alive at once: the warp's output buffer, the result, one image of it (the
+#: views grid or the quilt) being written and its uint8 forms
+LIGHTFIELD_COPIES = 4
+#: bytes per ray of the exact light field: the cast itself plus the float64 temporaries of SSIM and PSNR (the two
+#: images, their products, five blurred moments and the intermediate of each separable blur, per channel). With
+#: these constants the estimate matched the measured growth of the peak RSS within 3 % (docs/stability.md)
+TRUTH_BYTES_PER_RAY = CAST_BYTES_PER_RAY + 3 * 8 * 14
 
 
 class ResourceLimitError(ValueError):

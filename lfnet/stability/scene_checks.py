@@ -15,12 +15,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import warnings
 from collections.abc import Callable, Iterable
 
 import numpy as np
 
-__all__ = ["STEP_RANGE_VOXELS", "box_corners", "emit", "missed_views", "scene_warnings"]
+__all__ = ["STEP_RANGE_VOXELS", "box_corners", "emit", "missed_views", "once_each", "scene_warnings"]
 
 #: the step, in voxels, outside which a warning is given
 STEP_RANGE_VOXELS = (1.0 / 64.0, 4.0)
@@ -123,13 +125,12 @@ def _step_check(volume, settings) -> list[str]:
 
 
 def _fov_check(camera) -> list[str]:
-    out = []
-    for name, fov in (("vertical", camera.fov_deg), ("horizontal", camera.fov_x_deg)):
+    for name, fov in (("vertical", camera.fov_deg), ("horizontal", camera.fov_x_deg)):  # one line: the first found
         if fov < FOV_MARGIN_DEG or fov > 180.0 - FOV_MARGIN_DEG:
             edge, what = ("180", "the volume fills few pixels or none") if fov > 90 else ("0", "a tiny window")
-            out.append(f"the {name} field of view is {fov:.4g}°, within 1° of {edge}° "
-                       f"(camera.fov_deg={camera.fov_deg:g}): {what}")  # fmt: skip
-    return out
+            return [f"the {name} field of view is {fov:.4g}°, within 1° of {edge}° "
+                    f"(camera.fov_deg={camera.fov_deg:g}): {what}"]  # fmt: skip
+    return []
 
 
 def _volume_check(volume) -> list[str]:
@@ -180,3 +181,19 @@ def emit(messages: Iterable[str], seen: set | None = None, log: Callable[[str], 
         else:
             print(f"warning: {line}", file=sys.stderr, flush=True)
     return printed
+
+
+@contextlib.contextmanager
+def once_each(record: list[str]):
+    """Collect the Python warnings that lfnet's own code raises inside the block and :func:`emit` each once, in one
+    line, appending the new ones to ``record`` (``timings.json``'s ``warnings``); other libraries' warnings pass
+    through untouched."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    ours, others = [], []
+    for w in caught:
+        (ours if "/lfnet/" in str(w.filename).replace("\\", "/") else others).append(w)
+    for w in others:
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno, source=w.source)
+    record += emit([str(w.message) for w in ours], seen=set(record))

@@ -38,6 +38,7 @@ from lfnet.jsonio import write_json
 from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
 from lfnet.metrics import lightfield_scores, score_text
 from lfnet.render import render
+from lfnet.stability.scene_checks import once_each
 from lfnet.synthesis.pipeline import SynthesisResult, synthesise
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.timing import with_total
@@ -219,7 +220,7 @@ def run_synthesis(cfg: Mapping) -> dict:
     display = cfg.get("display")
     camera = display_camera(display, cfg) if display else build_camera(cfg["camera"])
     settings = build_settings(cfg.get("render"))
-    warnings = check_run(cfg, volume, camera, settings)  # refused here, in one line, when beyond the limits
+    warned = check_run(cfg, volume, camera, settings)  # refused here, in one line, when beyond the limits
     model = _load_model(cfg.get("checkpoint"), device)
     if model is not None and tuple(model.grid) != camera.grid:
         raise ValueError(f"the checkpoint's network is for a {model.grid} grid, the camera has {camera.grid}")
@@ -237,10 +238,11 @@ def run_synthesis(cfg: Mapping) -> dict:
                              depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
                              recast=cfg.get("recast", 0), reliability=reliability,
                              layers=layering.max_layers, layering=layering, mask_model=mask_model)  # fmt: skip
-    t0 = time.perf_counter()
-    call()
-    first_ms = 1e3 * (time.perf_counter() - t0)
-    res = call()
+    with once_each(warned):  # lfnet's own warnings from the two calls: once, one line, recorded
+        t0 = time.perf_counter()
+        call()
+        first_ms = 1e3 * (time.perf_counter() - t0)
+        res = call()
     write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)), display)
     tf_preview(tf, volume, out / "tf.png")
     timings = {
@@ -248,7 +250,7 @@ def run_synthesis(cfg: Mapping) -> dict:
         "first_call_ms": first_ms,
         "recast_fraction": res.recast_fraction,
         "layer_count": layer_count(res),
-        "warnings": warnings,
+        "warnings": warned,
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
     }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
