@@ -49,6 +49,8 @@ __all__ = [
 _SSIM_SIGMA = 1.5
 _SSIM_RADIUS = int(3.5 * _SSIM_SIGMA + 0.5)  # scipy/skimage truncate=3.5 -> 5, an 11-tap window
 _K1, _K2 = 0.01, 0.03
+#: SSIM's window side in pixels: smaller views have no SSIM (``lightfield_scores`` reports it ``null`` with a reason)
+SSIM_WINDOW = 2 * _SSIM_RADIUS + 1
 LPIPS_WEIGHTS_FILE = "alexnet-owt-7be5be79.pth"
 
 
@@ -400,6 +402,7 @@ def per_view_list(values) -> list[float | None]:
 def lightfield_scores(pred: torch.Tensor, target: torch.Tensor, reference_view: int) -> dict:
     """PSNR and SSIM per view of one light field ``[V, 3, H, W]``; means exclude ``reference_view``.
 
+    Views smaller than SSIM's window (:data:`SSIM_WINDOW`) get SSIM ``null`` with that reason instead of an error.
     Lossless views (PSNR ``+inf``) are ``null`` in ``per_view`` and listed in ``identical_views``; the mean leaves
     them out and counts them (``identical``). A score with nothing left to average is ``null`` with a ``reason``
     (:data:`IDENTICAL`, :data:`NO_VIEWS`), see :func:`summarise` and ``docs/conventions.md``.
@@ -411,6 +414,11 @@ def lightfield_scores(pred: torch.Tensor, target: torch.Tensor, reference_view: 
         raise ValueError(f"light fields must be [V, 3, H, W]; got {tuple(pred.shape)}")
     out = {}
     for name, fn in (("psnr", psnr), ("ssim", ssim)):
+        if name == "ssim" and min(pred.shape[-2:]) < SSIM_WINDOW:  # undefined, not an error after all the work
+            h, w, k = pred.shape[-2], pred.shape[-1], SSIM_WINDOW
+            reason = f"views of {h}×{w} px are smaller than SSIM's {k}×{k} window"
+            out[name] = {**Summary(math.nan, math.nan, 0, reason).to_dict(), "per_view": [None] * pred.shape[0]}
+            continue
         per_view = fn(pred, target)
         lossless = [i for i, x in enumerate(per_view.tolist()) if x == math.inf]
         out[name] = {**summarise(per_view, exclude=reference_view).to_dict(), "per_view": per_view_list(per_view)}

@@ -174,3 +174,15 @@ def test_a_long_ground_truth_is_cast_under_a_progress_bar_and_equals_the_single_
     err = capsys.readouterr().err
     assert torch.equal(grouped, once)  # views are independent (jitter too): the same image
     assert "ground truth:" in err and "/6 [" in err and "view/s" in err  # tqdm: count, elapsed<remaining, rate
+
+
+def test_views_smaller_than_the_ssim_window_score_ssim_null_not_an_error(tmp_path, capsys):
+    """Found by tests/test_properties.py: ``exact=true`` on 8×8 views failed after all the work (SSIM's window)."""
+    args = ["volume.shape=[8,8,8]", "camera.width=8", "camera.height=6", "camera.rows=2", "camera.cols=2",
+            "gif=false", "exact=true", f"out={tmp_path}"]  # fmt: skip
+    code, out, err = _cli(args, capsys)
+    assert code == 0, err
+    ssim = _strict(tmp_path / "metrics.json")["ssim"]
+    assert ssim["mean"] is None and ssim["per_view"] == [None] * 4
+    assert ssim["reason"] == "views of 6×8 px are smaller than SSIM's 11×11 window"
+    assert "SSIM n/a (views of 6×8 px are smaller than SSIM's 11×11 window)" in out

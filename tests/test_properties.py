@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 
 from lfnet.camera import LightFieldCamera
 from lfnet.jsonio import dumps
-from lfnet.metrics import IDENTICAL, NO_VIEWS, lightfield_scores, per_view_list, psnr, summarise
+from lfnet.metrics import IDENTICAL, NO_VIEWS, lightfield_scores
 from lfnet.render import RenderSettings, render, render_rays
 from lfnet.render.layers import composite_layers
 from lfnet.stability.cost import ResourceLimitError
@@ -200,16 +200,10 @@ def check_synthesis(raw, tf, cam, s, backend, layers):
     full = render(vol, tf, cam, views="all", heuristics=(), settings=rs, backend=backend).rgb
     exact = synthesise(vol, tf, cam, settings=rs, render_backend=backend, recast=1.0, split_timing=False)
     torch.testing.assert_close(exact.lightfield, full, atol=2e-6, rtol=0)
-    if min(cam.height, cam.width) >= 11:  # SSIM's window
-        scores = lightfield_scores(res.lightfield, full, cam.reference_view)
-    else:
-        per_view = psnr(res.lightfield, full)
-        scores = {
-            "psnr": {**summarise(per_view, exclude=cam.reference_view).to_dict(), "per_view": per_view_list(per_view)}
-        }
+    scores = lightfield_scores(res.lightfield, full, cam.reference_view)  # views below 11 px: SSIM null
     dumps(scores)  # raises on NaN/Infinity
     for entry in scores.values():
-        assert entry["mean"] is not None or entry["reason"] in (IDENTICAL, NO_VIEWS)
+        assert entry["mean"] is not None or entry["reason"] in (IDENTICAL, NO_VIEWS) or "SSIM's" in entry["reason"]
 
 
 # ------------------------------------------------------------------------------------------------ properties
