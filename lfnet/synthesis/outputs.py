@@ -24,9 +24,8 @@ from lfnet.camera import LightFieldCamera
 from lfnet.config.hydra import output_dir
 from lfnet.config.scene import (
     build_camera,
-    build_layering,
-    build_reliability,
     build_settings,
+    build_synthesis,
     build_tf,
     build_volume,
     describe_volume,
@@ -106,13 +105,18 @@ def layer_count(res: SynthesisResult) -> dict:
 
 
 def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.Tensor:
-    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``)."""
+    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``); with several references,
+    the pixels that no reference sees reliably (blended score ≥ 1) and that were not re-cast in yellow."""
     V, H, W = camera.n_views, camera.height, camera.width
     mask = torch.zeros(V * H * W, dtype=torch.bool)
     mask[res.recast_pixels] = True
     mask = mask.reshape(V, 1, H, W)
     magenta = torch.tensor([1.0, 0.0, 1.0]).reshape(1, 3, 1, 1)
-    img = torch.where(mask, magenta, 0.35 * res.lightfield.cpu())
+    img = 0.35 * res.lightfield.cpu()
+    if res.blend_score is not None:
+        unseen = (res.blend_score.cpu() >= 1.0).reshape(V, 1, H, W)
+        img = torch.where(unseen, torch.tensor([1.0, 0.85, 0.0]).reshape(1, 3, 1, 1), img)
+    img = torch.where(mask, magenta, img)
     return views_to_grid_image(img, camera.grid, pad=2)
 
 
@@ -190,9 +194,10 @@ def estimate_run(cfg: Mapping, volume, camera, settings):
     """The cost estimate of the run ``cfg`` describes (:func:`lfnet.stability.cost.estimate_synthesis`)."""
     from lfnet.stability.cost import estimate_synthesis
 
-    recast = parse_recast(cfg.get("recast", 0))
+    recast, refs = parse_recast(cfg.get("recast", 0)), cfg.get("references", 1)
+    references = int(refs) if isinstance(refs, int) and not isinstance(refs, bool) else 1  # auto: counted as one
     return estimate_synthesis(volume, camera, settings, exact=bool(cfg.get("exact")), layers=int(cfg.get("layers", 1)),
-                              recast=1.0 if recast == "auto" else recast)  # fmt: skip
+                              recast=1.0 if recast == "auto" else recast, references=references)  # fmt: skip
 
 
 def check_run(cfg: Mapping, volume, camera, settings) -> list[str]:
@@ -210,7 +215,7 @@ def check_run(cfg: Mapping, volume, camera, settings) -> list[str]:
 def run_synthesis(cfg: Mapping) -> dict:
     """Run the synthesis described by ``cfg`` (``conf/synth.yaml``) and write its outputs; returns a summary
     (``out``, ``timings``, ``depth_path`` and, with ``exact=true``, ``metrics``)."""
-    parse_recast(cfg.get("recast", 0))  # a bad value fails before the scene is built
+    build_synthesis(cfg)  # a bad option fails before the scene is built
     mask_model = load_mask_model(cfg)  # so does a bad mask
     out = output_dir(cfg)
     device = torch.device(cfg.get("device", "cpu"))
@@ -231,13 +236,9 @@ def run_synthesis(cfg: Mapping) -> dict:
     # (which also reuses its output buffer for the warp)
     print("synthesising ...", flush=True)
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
-    reliability = build_reliability(cfg.get("reliability"))
-    layering = build_layering(cfg.get("layering"), cfg.get("layers", 1))
-    call = functools.partial(synthesise, volume, tf, camera, heuristic=cfg.get("heuristic", "two_layer"),
-                             model=model, settings=settings, refine_steps=int(cfg.get("refine_steps", 0)),
-                             depth_path=cfg.get("depth_path", "auto"), device=device, warp_out=buf,
-                             recast=cfg.get("recast", 0), reliability=reliability,
-                             layers=layering.max_layers, layering=layering, mask_model=mask_model)  # fmt: skip
+    options = build_synthesis(cfg, mask=mask_model)
+    call = functools.partial(synthesise, volume, tf, camera, model=model, settings=options, device=device,
+                             warp_out=buf)  # fmt: skip
     with once_each(warned):  # lfnet's own warnings from the two calls: once, one line, recorded
         t0 = time.perf_counter()
         call()
@@ -250,6 +251,7 @@ def run_synthesis(cfg: Mapping) -> dict:
         "first_call_ms": first_ms,
         "recast_fraction": res.recast_fraction,
         "layer_count": layer_count(res),
+        "references": res.references,
         "warnings": warned,
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
     }
