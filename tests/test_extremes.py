@@ -124,16 +124,19 @@ def test_a_sound_run_has_no_warnings(tmp_path, capsys):
 
 
 @pytest.mark.parametrize(
-    "exc",
+    ("exc", "asked"),
     [
-        RuntimeError(
-            "[enforce fail at alloc_cpu.cpp:117] data. DefaultCPUAllocator: not enough memory: you tried "
-            "to allocate 8400000000000 bytes."
+        (
+            RuntimeError(
+                "[enforce fail at alloc_cpu.cpp:117] data. DefaultCPUAllocator: not enough memory: you tried "
+                "to allocate 8400000000000 bytes."
+            ),
+            "8.4 TB",
         ),
-        MemoryError("Unable to allocate 1.2 TiB for an array with shape (40000, 40000, 64, 3)"),
+        (MemoryError("Unable to allocate 1.2 TiB for an array with shape (40000, 40000, 64, 3)"), "1.2 TiB"),
     ],
 )
-def test_an_allocator_error_never_reaches_the_user_as_a_traceback(exc, capsys):
+def test_an_allocator_error_never_reaches_the_user_as_a_traceback(exc, asked, capsys):
     def task(cfg):
         raise exc
 
@@ -146,6 +149,7 @@ def test_an_allocator_error_never_reaches_the_user_as_a_traceback(exc, capsys):
     lines = _lines(err)
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: out of memory"), err
     assert "camera.width × camera.height" in lines[0] and "Traceback" not in err
+    assert f"error: out of memory (an allocation of {asked}): " in lines[0]
 
 
 def test_other_runtime_errors_are_not_mistaken_for_memory(capsys):

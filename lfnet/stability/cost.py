@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 __all__ = [
@@ -266,14 +267,20 @@ def is_out_of_memory(exc: BaseException) -> bool:
 
 
 def out_of_memory_message(exc: BaseException) -> str:
-    """One line for an allocator's failure: what was asked for (when it says) and what to lower."""
+    """One line for an allocator's failure: what was asked for (when it says) and what to lower.
+
+    >>> exc = RuntimeError("DefaultCPUAllocator: not enough memory: you tried to allocate 8400000000000 bytes.")
+    >>> out_of_memory_message(exc)[:40]
+    'out of memory (an allocation of 8.4 TB):'
+    """
     text = " ".join(str(exc).split())
     asked = ""
-    import re
-
-    m = re.search(r"(?:allocate|alloc)\w*\s+([0-9.]+\s*[KMGTP]?i?B|\d+ bytes)", text, flags=re.IGNORECASE)
-    if m:
-        asked = f" (an allocation of {m.group(1)})"
+    n_bytes = re.search(r"(\d+) bytes", text)
+    sized = re.search(r"([0-9.]+ ?[KMGTP]i?B)\b", text)
+    if n_bytes:
+        asked = f" (an allocation of {format_bytes(int(n_bytes.group(1)))})"
+    elif sized:
+        asked = f" (an allocation of {sized.group(1)})"
     return (
         f"out of memory{asked}: lower camera.width × camera.height, camera.rows × camera.cols or the volume size, "
         f"or set exact=false ({type(exc).__name__})"
