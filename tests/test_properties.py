@@ -189,7 +189,11 @@ def check_synthesis(raw, tf, cam, s, backend, layers):
         ref = render(vol, tf, cam, views="reference", heuristics=(), settings=rs, backend=backend)
     except ResourceLimitError:
         return
-    res = synthesise(vol, tf, cam, settings=rs, render_backend=backend, layers=layers, split_timing=False)
+    try:
+        res = synthesise(vol, tf, cam, settings=rs, render_backend=backend, layers=layers, split_timing=False)
+    except ValueError as exc:  # e.g. layered warping on 1-pixel views
+        one_clear_error(exc)
+        return
     assert_finite_in_range("lightfield", res.lightfield)
     assert bool(torch.isfinite(res.disparity).all())
     torch.testing.assert_close(res.reference, ref.rgb[0], atol=2e-6, rtol=0)
