@@ -33,7 +33,7 @@ from lfnet.volume import Volume, replace_nonfinite
 
 COMMON = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large], derandomize=True)
 settings.register_profile("lfnet-default", max_examples=30, **COMMON)
-settings.register_profile("lfnet-slow", max_examples=150, **COMMON)
+settings.register_profile("lfnet-slow", max_examples=400, **COMMON)
 DEFAULT, SLOW = settings.get_profile("lfnet-default"), settings.get_profile("lfnet-slow")
 BACKENDS = ("numba", "torch")
 
