@@ -27,7 +27,6 @@ points, the fastest one within ``rule_db`` dB of the best synthesis PSNR (the ru
 from __future__ import annotations
 
 import functools
-import json
 import statistics
 import time
 from collections.abc import Mapping
@@ -36,6 +35,7 @@ from pathlib import Path
 import torch
 
 from lfnet.config.scene import build_camera, build_layering, build_tf, build_volume
+from lfnet.jsonio import write_json
 from lfnet.metrics import STLPIPS_MIN_SIZE, StLpipsMetric, lightfield_scores, summarise
 from lfnet.render import RenderSettings, render, render_rays
 from lfnet.synthesis.pipeline import synthesise
@@ -57,6 +57,7 @@ AXES = (
     "recast",
     "layers",
     "baseline",
+    "references",
 )
 
 
@@ -80,6 +81,8 @@ def _label(axis: str, value) -> str:
         return "re-cast auto" if value == "auto" else f"re-cast {100 * float(value):g} %"
     if axis == "layers":
         return f"{value} layers"
+    if axis == "references":
+        return f"{value} references"
     if axis == "baseline":
         return f"baseline {value:g}×"
     return str(value)
@@ -108,6 +111,7 @@ def expand_points(cfg: Mapping) -> list[dict]:
         "recast": 0,
         "layers": 1,
         "baseline": 1.0,
+        "references": 1,
         **dict(cfg.get("base") or {}),
     }
     points = [{"family": "synthesis", "label": "base", "axis": "base", **base}]
@@ -290,7 +294,8 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
     recast = 0 if p["family"] == "oracle" else p.get("recast", 0)
     fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
                            refine_steps=int(p["refine_steps"]), device=device, render_backend=backend,
-                           recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"))  # fmt: skip
+                           recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"),
+                           references=p.get("references", 1))  # fmt: skip
     with torch.no_grad():
         reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
         wall, n_timed, st_list, res = _time_call(fn, reps, min_time)
@@ -327,7 +332,8 @@ class _StLpips:
         if key not in self.features:
             self.features[key] = self.metric.reference(truth)
         per_view = self.metric(lf, b_features=self.features[key])
-        return summarise(per_view, exclude=ref_view).mean, ""
+        s = summarise(per_view, exclude=ref_view)
+        return (s.mean, "") if s.n else (None, f"ST-LPIPS undefined: {s.reason}")
 
 
 def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.device | None = None, log=print) -> dict:
@@ -440,7 +446,7 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         "min_time_s": timing["min_time"],
         "config": _plain(cfg),
     }
-    (out / "sweep.json").write_text(json.dumps(result, indent=2, default=str))
+    write_json(out / "sweep.json", result, default=str)
     cols = ["label", "family", "axis", *AXES, "time_ms", "psnr", "ssim", "st_lpips", "comparable", "pareto",
             "recommended", "note", "st_lpips_note"]  # fmt: skip
     write_csv(out / "sweep.csv", points, cols)
