@@ -23,9 +23,9 @@ Convention (``docs/conventions.md``):
 
     Shading is applied to the slab's mean colour ``C / α`` with the gradient where the slab absorbs its light:
     the centroid of its absorption under the same linear model (:func:`preintegration_centroid`), moved onto the
-    data's own crossing for steep slabs (:mod:`lfnet.render.shading`). Depth heuristics: a crossing of an opacity level inside a slab is located by
-    linear interpolation of the accumulated opacity between the slab's ends; ``peak``, ``gradient`` and
-    ``expected`` put a slab at its sample.
+    data's own crossing for steep slabs (:mod:`lfnet.render.shading`). Depth heuristics: a crossing of an
+    opacity level inside a slab is located by linear interpolation of the accumulated opacity between the slab's
+    ends; ``peak``, ``gradient`` and ``expected`` put a slab at its sample.
 
 What it does not fix: the scalar between two samples of trilinearly interpolated data is not linear (it
 bends at every voxel face). For a smooth TF, point sampling is the midpoint rule and the linear segment is

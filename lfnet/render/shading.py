@@ -62,6 +62,7 @@ def gradient_volume(data: torch.Tensor, voxel_world: tuple[float, float, float],
     d = data.float()
     gz, gy, gx = torch.gradient(d, spacing=(voxel_world[0], voxel_world[1], voxel_world[2]))
     g = torch.stack([gx, gy, gz])
+    del gx, gy, gz  # (the peak memory lfnet.stability.cost budgets: the volume, its gradient and these parts)
     if kind == "sobel":  # smooth each component across the two axes it does not differentiate (edge-replicated)
         w = torch.tensor([0.25, 0.5, 0.25])
         for comp, axes in ((0, (0, 1)), (1, (0, 2)), (2, (1, 2))):  # array axes (z, y, x) = (0, 1, 2)
