@@ -105,6 +105,22 @@ def _diagonals(tau: np.ndarray, col: np.ndarray, ks: np.ndarray, ell: float, n: 
 
 
 @functools.lru_cache(maxsize=32)
+def _fine_samples(tf, length: float, size: int):
+    """The checked table size ``n``, the sub-cells per cell ``q``, and the TF's RGBA and optical depth per unit
+    length at the sub-cell midpoints (the fine samples both tables integrate)."""
+    if not (math.isfinite(length) and length > 0):
+        raise ValueError(f"segment length must be a positive number of opacity units; got {length}")
+    if size < 2:
+        raise ValueError(f"preintegration_size must be >= 2; got {size}")
+    n = int(size)
+    q = max(1, -(-_FINE // (n - 1)))
+    mids = (np.arange((n - 1) * q) + 0.5) / ((n - 1) * q)  # sub-cell midpoints
+    rgba = tf(mids)
+    with np.errstate(divide="ignore"):
+        tau = np.minimum(-np.log1p(-np.minimum(rgba[:, 3], 1.0)), TAU_CAP)
+    return n, q, rgba, tau
+
+
 def preintegration_table(tf: TransferFunction, length: float, size: int = 256) -> np.ndarray:
     """The pre-integrated segment table of ``tf`` for segments ``length`` opacity units long.
 
@@ -122,16 +138,7 @@ def preintegration_table(tf: TransferFunction, length: float, size: int = 256) -
     >>> bool(np.allclose(t[..., 3], 0.75) and np.allclose(t[..., 0], 0.75))
     True
     """
-    if not (math.isfinite(length) and length > 0):
-        raise ValueError(f"segment length must be a positive number of opacity units; got {length}")
-    if size < 2:
-        raise ValueError(f"preintegration_size must be >= 2; got {size}")
-    n = int(size)
-    q = max(1, -(-_FINE // (n - 1)))
-    mids = (np.arange((n - 1) * q) + 0.5) / ((n - 1) * q)  # sub-cell midpoints
-    rgba = tf(mids)
-    with np.errstate(divide="ignore"):
-        tau = np.minimum(-np.log1p(-np.minimum(rgba[:, 3], 1.0)), TAU_CAP)
+    n, q, rgba, tau = _fine_samples(tf, length, size)
     col = rgba[:, :3]
     table = np.zeros((n, n, 4))
     i = np.arange(n)
@@ -223,15 +230,7 @@ def preintegration_centroid(tf: TransferFunction, length: float, size: int = 256
     >>> bool(abs(c[0, 4] - 0.5) < 0.01 and abs(c[4, 0] - 0.0) < 0.01 and c[0, 1] == 0.5)
     True
     """
-    if not (math.isfinite(length) and length > 0):
-        raise ValueError(f"segment length must be a positive number of opacity units; got {length}")
-    if size < 2:
-        raise ValueError(f"preintegration_size must be >= 2; got {size}")
-    n = int(size)
-    q = max(1, -(-_FINE // (n - 1)))
-    mids = (np.arange((n - 1) * q) + 0.5) / ((n - 1) * q)
-    with np.errstate(divide="ignore"):
-        tau = np.minimum(-np.log1p(-np.minimum(tf(mids)[:, 3], 1.0)), TAU_CAP)
+    n, q, _, tau = _fine_samples(tf, length, size)
     cent = np.full((n, n), 0.5)
     i = np.arange(n)
     for k0 in range(1, n, _CHUNK):
