@@ -183,3 +183,22 @@ def test_sweep_draws_the_recast_and_oracle_curves(tmp_path):
     oracle_index = res["points"].index(by["oracle re-cast 5 %"])
     assert oracle_index not in res["pareto_front"]  # it uses the truth: never a configuration to pick
     assert (tmp_path / "figures" / "speed_accuracy.png").stat().st_size > 0
+
+
+def test_budget_selection_is_the_top_k_even_with_many_zero_scores():
+    """Mostly-zero scores (flat areas) take the fast path; the choice is still the k highest."""
+    from lfnet.synthesis.recast import select_pixels
+
+    g = torch.Generator().manual_seed(0)
+    score = torch.zeros(5, 16, 16)
+    hot = torch.randperm(score.numel(), generator=g)[:100]
+    score.view(-1)[hot] = torch.rand(100, generator=g) + 0.01
+    for recast in (0.01, 0.1, 0.5):  # fewer, more than the positive scores
+        flat = select_pixels(score, recast, reference_view=2)
+        k = round(recast * 4 * 256)
+        assert flat.numel() == k and not ((flat // 256) == 2).any()
+        chosen = score.view(-1)[flat]
+        rest = score.view(-1).clone()
+        rest[flat] = -1
+        rest[2 * 256 : 3 * 256] = -1
+        assert float(chosen.min()) >= float(rest.max())

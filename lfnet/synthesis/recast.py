@@ -69,9 +69,25 @@ def select_pixels(score: torch.Tensor, recast: float | str, reference_view) -> t
         k = _budget(float(recast), (V - len(refs)) * H * W)
         if k == 0:
             return torch.empty(0, dtype=torch.int64)
-        a = s.numpy()  # numpy's introselect: several times faster than torch.topk for k in the 10⁵ here
-        idx = torch.from_numpy(np.argpartition(a, a.size - k)[a.size - k :])
+        idx = torch.from_numpy(_top_k(s.numpy(), k))
     return torch.sort(idx).values
+
+
+def _top_k(a: np.ndarray, k: int) -> np.ndarray:
+    """Indices of ``k`` largest values of ``a`` (``-inf`` never, unless fewer than ``k`` others remain).
+
+    Most scores are exactly 0 (flat areas cost nothing): numpy's introselect degrades on that many ties (measured:
+    1.1 s for 4·10⁶ values, against 36–84 ms without them), so only the positive scores are partitioned, and
+    zero scores fill the rest of the budget in index order."""
+    pos = np.flatnonzero(a > 0)
+    if pos.size >= k:
+        return pos[np.argpartition(a[pos], pos.size - k)[pos.size - k :]]
+    rest = np.flatnonzero(a == 0)[: k - pos.size]
+    if pos.size + rest.size < k:  # negative scores (never from the analytic score), then what is left
+        others = np.flatnonzero((a < 0) & np.isfinite(a))
+        others = others[np.argsort(-a[others], kind="stable")][: k - pos.size - rest.size]
+        rest = np.concatenate([rest, others])
+    return np.concatenate([pos, rest])
 
 
 def oracle_pixels(warped: torch.Tensor, truth: torch.Tensor, recast: float, reference_view: int) -> torch.Tensor:
