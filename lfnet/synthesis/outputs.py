@@ -194,8 +194,12 @@ def estimate_run(cfg: Mapping, volume, camera, settings):
     """The cost estimate of the run ``cfg`` describes (:func:`lfnet.stability.cost.estimate_synthesis`)."""
     from lfnet.stability.cost import estimate_synthesis
 
-    recast, refs = parse_recast(cfg.get("recast", 0)), cfg.get("references", 1)
-    references = int(refs) if isinstance(refs, int) and not isinstance(refs, bool) else 1  # auto: counted as one
+    from lfnet.synthesis.references import AUTO_MAX_FRACTION
+    from lfnet.synthesis.settings import parse_references
+
+    recast, refs = parse_recast(cfg.get("recast", 0)), parse_references(cfg.get("references", 1))
+    # auto: counted at its cap, the most it may cast
+    references = refs if refs != "auto" else max(1, int(AUTO_MAX_FRACTION * camera.n_views))
     return estimate_synthesis(volume, camera, settings, exact=bool(cfg.get("exact")), layers=int(cfg.get("layers", 1)),
                               recast=1.0 if recast == "auto" else recast, references=references)  # fmt: skip
 
