@@ -178,3 +178,13 @@ def test_numba_and_torch_shade_slabs_alike(random_volume, peaked_tf, small_camer
 def test_bad_shading_settings_fail(kw, match):
     with pytest.raises(ValueError, match=match):
         Shading(**kw)
+
+
+def test_the_shading_options_come_from_the_render_config():
+    from lfnet.config.hydra import compose
+    from lfnet.config.scene import build_settings
+
+    s = build_settings(compose("synth", ["render.gradient=central", "render.surface_steps=0"]).render)
+    assert (s.shading.gradient, s.shading.surface_steps) == ("central", 0)
+    default = build_settings(compose("synth", []).render).shading
+    assert (default.gradient, default.surface_steps) == ("sobel", 2)

@@ -4,6 +4,8 @@ early_termination: 0.99    # stop a ray at this accumulated opacity; null = neve
 empty_space_skipping: true
 brick_size: 8
 shading: false             # Blinn-Phong from the gradient
+gradient: sobel            # with shading: sobel (smoother, the default) | central differences
+surface_steps: 2           # with shading: regula-falsi steps onto a steep slab's crossing (0: its centroid)
 background: [0.0, 0.0, 0.0]
 dtype: float32
 preintegrated: true        # pre-integrated TF over each slab (docs/benchmarks.md); false = the paper's / VTK's point sampling

@@ -197,7 +197,8 @@ def build_synthesis(cfg: Mapping, mask=None):
 
 
 def build_settings(cfg: Mapping | None) -> RenderSettings:
-    """Render settings from ``step``, ``early_termination``, ``empty_space_skipping``, ``shading`` (bool),
+    """Render settings from ``step``, ``early_termination``, ``empty_space_skipping``, ``shading`` (bool; with
+    ``gradient`` ``sobel``/``central`` and ``surface_steps`` for it),
     ``background``, ``dtype``, ``brick_size``, ``lut_size``, ``preintegrated``, ``preintegration_size``, ``jitter``,
     ``jitter_seed``, ``max_samples_per_ray`` (``memory_fraction`` is read by :func:`memory_fraction`)."""
     cfg = cfg or {}
@@ -221,7 +222,8 @@ def build_settings(cfg: Mapping | None) -> RenderSettings:
     if cfg.get("background") is not None:
         kw["background"] = tuple(float(c) for c in cfg["background"])
     if cfg.get("shading"):
-        kw["shading"] = Shading()
+        shade = {k: cfg[k] for k in ("gradient", "surface_steps") if cfg.get(k) is not None}
+        kw["shading"] = Shading(**{k: (int(v) if k == "surface_steps" else str(v)) for k, v in shade.items()})
     if kw.get("step") is not None:
         kw["step"] = float(kw["step"])
     if kw.get("max_samples_per_ray") is not None:

@@ -104,7 +104,6 @@ def _diagonals(tau: np.ndarray, col: np.ndarray, ks: np.ndarray, ell: float, n: 
     return acc_t, acc_c
 
 
-@functools.lru_cache(maxsize=32)
 def _fine_samples(tf, length: float, size: int):
     """The checked table size ``n``, the sub-cells per cell ``q``, and the TF's RGBA and optical depth per unit
     length at the sub-cell midpoints (the fine samples both tables integrate)."""
@@ -121,6 +120,7 @@ def _fine_samples(tf, length: float, size: int):
     return n, q, rgba, tau
 
 
+@functools.lru_cache(maxsize=32)
 def preintegration_table(tf: TransferFunction, length: float, size: int = 256) -> np.ndarray:
     """The pre-integrated segment table of ``tf`` for segments ``length`` opacity units long.
 

@@ -193,7 +193,6 @@ def load_mask_model(cfg: Mapping, grid: tuple[int, int] | None = None):
 def estimate_run(cfg: Mapping, volume, camera, settings):
     """The cost estimate of the run ``cfg`` describes (:func:`lfnet.stability.cost.estimate_synthesis`)."""
     from lfnet.stability.cost import estimate_synthesis
-
     from lfnet.synthesis.references import AUTO_MAX_FRACTION
     from lfnet.synthesis.settings import parse_references
 
