@@ -142,6 +142,19 @@ def scene_or_error(raw, tf, cam, s):
     return vol, st_
 
 
+def scene_and_cast(raw, tf, cam, s, views, backend):
+    """``(volume, settings, cast)`` of a valid scene, or ``None`` for a scene refused with one clear error or a cast
+    over the sample budget (a refusal the other checks already cover)."""
+    scene = scene_or_error(raw, tf, cam, s)
+    if scene is None:
+        return None
+    vol, rs = scene
+    try:
+        return vol, rs, render(vol, tf, cam, views=views, heuristics=(), settings=rs, backend=backend)
+    except ResourceLimitError:
+        return None
+
+
 def check_render_is_finite_or_one_error(raw, tf, cam, s, backend):
     scene = scene_or_error(raw, tf, cam, s)
     if scene is None:
@@ -161,14 +174,10 @@ def check_render_is_finite_or_one_error(raw, tf, cam, s, backend):
 
 
 def check_subset_equals_full(raw, tf, cam, s, backend, seed):
-    scene = scene_or_error(raw, tf, cam, s)
+    scene = scene_and_cast(raw, tf, cam, s, "all", backend)
     if scene is None:
         return
-    vol, rs = scene
-    try:
-        full = render(vol, tf, cam, views="all", heuristics=(), settings=rs, backend=backend)
-    except ResourceLimitError:
-        return
+    vol, rs, full = scene
     n = cam.n_views * cam.height * cam.width
     g = torch.Generator().manual_seed(seed)
     flat = torch.randperm(n, generator=g)[: max(1, n // 3)]
@@ -181,14 +190,10 @@ def check_subset_equals_full(raw, tf, cam, s, backend, seed):
 def check_synthesis(raw, tf, cam, s, backend, layers):
     """Reference view = the ray cast; recast=1.0 = the full light field; the layers composite to the reference;
     the scores serialise as strict JSON."""
-    scene = scene_or_error(raw, tf, cam, s)
+    scene = scene_and_cast(raw, tf, cam, s, "reference", backend)
     if scene is None:
         return
-    vol, rs = scene
-    try:
-        ref = render(vol, tf, cam, views="reference", heuristics=(), settings=rs, backend=backend)
-    except ResourceLimitError:
-        return
+    vol, rs, ref = scene
     try:
         res = synthesise(vol, tf, cam, settings=rs, render_backend=backend, layers=layers, split_timing=False)
     except ValueError as exc:  # e.g. layered warping on 1-pixel views
