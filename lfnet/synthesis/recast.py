@@ -14,6 +14,8 @@ import math
 import numpy as np
 import torch
 
+from lfnet.synthesis.threshold_select import select_above, select_largest
+
 __all__ = ["RECAST_FORMS", "oracle_pixels", "parse_recast", "select_pixels", "write_pixels"]
 
 RECAST_FORMS = "0 (off), a fraction of the non-reference pixels in (0, 1], or 'auto'"
@@ -53,41 +55,23 @@ def _budget(recast: float, n_candidates: int) -> int:
 def select_pixels(score: torch.Tensor, recast: float | str, reference_view) -> torch.Tensor:
     """Flat indices ``v·H·W + y·W + x`` (int64, ascending) of the pixels to re-cast.
 
+    A budget takes the ``k`` highest scores by a histogram threshold (:mod:`lfnet.synthesis.threshold_select`;
+    ties at the ``k``-th value lowest index first, so the many exact-zero scores fill a budget in index order).
+
     Args:
         score: ``[V, H, W]`` reliability score (higher = less reliable).
         recast: a parsed :func:`parse_recast` value.
         reference_view: never re-cast (it is the ray-cast reference); a list of views with several references.
     """
     V, H, W = score.shape
-    s = score.reshape(-1).to("cpu", torch.float32).clone()
+    s = score.detach().reshape(V, H * W).to("cpu", torch.float32).contiguous().numpy()
     refs = sorted({int(r) for r in np.atleast_1d(np.asarray(reference_view)).tolist()})
-    for r in refs:
-        s[r * H * W : (r + 1) * H * W] = -math.inf
     if recast == "auto":
-        idx = torch.nonzero(s >= 1.0).reshape(-1)
+        idx = select_above(s, 1.0, refs)
     else:
         k = _budget(float(recast), (V - len(refs)) * H * W)
-        if k == 0:
-            return torch.empty(0, dtype=torch.int64)
-        idx = torch.from_numpy(_top_k(s.numpy(), k))
-    return torch.sort(idx).values
-
-
-def _top_k(a: np.ndarray, k: int) -> np.ndarray:
-    """Indices of ``k`` largest values of ``a`` (``-inf`` never, unless fewer than ``k`` others remain).
-
-    Most scores are exactly 0 (flat areas cost nothing): numpy's introselect degrades on that many ties (measured:
-    1.1 s for 4·10⁶ values, against 36–84 ms without them), so only the positive scores are partitioned, and
-    zero scores fill the rest of the budget in index order."""
-    pos = np.flatnonzero(a > 0)
-    if pos.size >= k:
-        return pos[np.argpartition(a[pos], pos.size - k)[pos.size - k :]]
-    rest = np.flatnonzero(a == 0)[: k - pos.size]
-    if pos.size + rest.size < k:  # negative scores (never from the analytic score), then what is left
-        others = np.flatnonzero((a < 0) & np.isfinite(a))
-        others = others[np.argsort(-a[others], kind="stable")][: k - pos.size - rest.size]
-        rest = np.concatenate([rest, others])
-    return np.concatenate([pos, rest])
+        idx = select_largest(s, k, refs)
+    return torch.from_numpy(idx)
 
 
 def oracle_pixels(warped: torch.Tensor, truth: torch.Tensor, recast: float, reference_view: int) -> torch.Tensor:
