@@ -45,6 +45,30 @@ def test_recast_rays_equal_the_full_render(scene, backend, settings):
     torch.testing.assert_close(sub.alpha, full.alpha.reshape(-1)[flat], atol=1e-6, rtol=0)
 
 
+@pytest.mark.parametrize("tile", [0, 2, 3])
+def test_ray_subsets_do_the_full_renders_work_in_any_tile_order(scene, tile):
+    """Same pixels and the same samples and brick checks per ray as the full render, whatever the marching order
+    (the cost model compares a subset's time with the same rays' share of the full render)."""
+    vol, tf, cam = scene
+    full = render(vol, tf, cam, views="all", heuristics=(), backend="numba", shading=Shading())
+    flat = torch.randperm(cam.n_views * cam.height * cam.width, generator=torch.Generator().manual_seed(2))[:91]
+    sub = render_rays(vol, tf, cam, flat, backend="numba", tile=tile, shading=Shading())
+    expect = full.rgb.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[flat]
+    torch.testing.assert_close(sub.rgb, expect, atol=1e-6, rtol=0)
+    np.testing.assert_array_equal(sub.samples, full.work["samples"][flat.numpy()])
+    np.testing.assert_array_equal(sub.bricks, full.work["bricks"][flat.numpy()])
+    assert full.work["samples"].sum() > 0 and full.work["bricks"].sum() > 0
+
+
+def test_tile_order_groups_by_view_then_tile():
+    from lfnet.render.numba_marcher import tile_order
+
+    # 2 views of 4×4, tiles of 2: view 1's pixels after view 0's, tile by tile
+    pix = np.array([16 + 0, 5, 2, 0, 1, 4, 16 + 15])
+    order = pix[tile_order(pix, 4, 4, 2)]
+    assert order.tolist() == [0, 1, 4, 5, 2, 16, 31]
+
+
 def test_render_rays_rejects_bad_indices(scene):
     vol, tf, cam = scene
     with pytest.raises(ValueError, match="ray indices"):

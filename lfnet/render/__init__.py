@@ -53,6 +53,8 @@ class RenderResult:
         timings: ``{"prepare": ms, "march": ms}``.
         samples: mean number of volume samples evaluated per ray (numba backend; ``None`` for torch).
         layers: the depth layers (:class:`lfnet.render.layers.Layers`) when ``layers=`` was given.
+        work: ``{"samples": [N], "bricks": [N]}`` int32 numpy per ray in view-major order (numba backend; ``None``
+            for torch): the volume samples and empty-space checks of each ray, the cost model's work counts.
     """
 
     rgb: torch.Tensor
@@ -63,6 +65,7 @@ class RenderResult:
     timings: dict[str, float] = field(default_factory=dict)
     samples: float | None = None
     layers: Layers | None = None
+    work: dict[str, np.ndarray] | None = None
 
 
 def _check_heuristics(heuristics) -> tuple[str, ...]:
@@ -116,11 +119,15 @@ class RayResult:
         rgb: ``[N, 3]`` colour over the background, in the order of the requested rays.
         alpha: ``[N]`` accumulated opacity.
         timings: ``{"prepare": ms, "march": ms}``.
+        samples, bricks: ``[N]`` int32 numpy, the work of each ray: volume samples (slabs) evaluated and
+            empty-space checks (numba backend; ``None`` for torch). The full render's rays do the same work.
     """
 
     rgb: torch.Tensor
     alpha: torch.Tensor
     timings: dict[str, float] = field(default_factory=dict)
+    samples: np.ndarray | None = None
+    bricks: np.ndarray | None = None
 
 
 def render_rays(
@@ -132,6 +139,7 @@ def render_rays(
     settings: RenderSettings | None = None,
     backend: str = "auto",
     device: torch.device | str | None = None,
+    tile: int | None = None,
     **overrides,
 ) -> RayResult:
     """Ray-cast an arbitrary set of pixels of ``camera``'s views in one parallel pass.
@@ -142,11 +150,16 @@ def render_rays(
     Args:
         rays: flat pixel indices ``view·H·W + y·W + x`` (int, any order; ``[N]``).
         settings, backend, device, overrides: as :func:`render`.
+        tile: the numba backend marches the rays grouped by view and ``tile × tile`` screen tile (``None``: the
+            default :data:`lfnet.render.numba_marcher.TILE`; ``0``: in the given order).
 
     Raises:
         ValueError: for indices outside ``[0, V·H·W)`` or bad settings.
     """
     settings, backend, device = _resolve(volume, tf, camera, settings, backend, device, overrides)
+    from .numba_marcher import TILE
+
+    tile = TILE if tile is None else int(tile)
     flat = torch.as_tensor(rays, dtype=torch.int64).reshape(-1).cpu()
     n_all = camera.n_views * camera.height * camera.width
     if flat.numel() and (int(flat.min()) < 0 or int(flat.max()) >= n_all):
@@ -154,22 +167,25 @@ def render_rays(
                          f"{int(flat.max())}")  # fmt: skip
     if flat.numel() == 0:
         return RayResult(torch.empty(0, 3, device=device), torch.empty(0, device=device))
-    hw = camera.height * camera.width
-    views, local = torch.unique(flat // hw, return_inverse=True)  # only the views the rays belong to
-    pixels = local * hw + flat % hw
     _sync(device)
     t_start = time.perf_counter()
     inputs: MarchInputs = prepare(volume, tf, settings)
     t_prep = time.perf_counter()
+    samples = bricks = None
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgb_np, alpha_np, _, _, _ = march_numba(inputs, camera, views.tolist(), settings, heuristics=(),
-                                             pixels=pixels.numpy())  # fmt: skip
-        rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
+        # every view's set-up is a few numbers: the kernel sets each ray up from its view, grouped by screen tile
+        out = march_numba(inputs, camera, list(range(camera.n_views)), settings, heuristics=(), pixels=flat.numpy(),
+                          tile=tile)  # fmt: skip
+        rgb, alpha = torch.from_numpy(out.rgb), torch.from_numpy(out.alpha)
+        samples, bricks = out.samples, out.bricks
     else:
         from .torch_marcher import march_torch
 
+        hw = camera.height * camera.width
+        views, local = torch.unique(flat // hw, return_inverse=True)  # only the views the rays belong to
+        pixels = local * hw + flat % hw
         rgb, alpha, _, _ = march_torch(inputs, camera, views.tolist(), settings, device=device, pixels=pixels)
     _sync(device)
     t_march = time.perf_counter()
@@ -177,6 +193,8 @@ def render_rays(
         rgb=rgb.reshape(-1, 3).to(device),
         alpha=alpha.reshape(-1).to(device),
         timings={"prepare": 1e3 * (t_prep - t_start), "march": 1e3 * (t_march - t_prep)},
+        samples=samples,
+        bricks=bricks,
     )
 
 
@@ -228,7 +246,7 @@ def render(
     t_start = time.perf_counter()
     inputs: MarchInputs = prepare(volume, tf, settings)
     t_prep = time.perf_counter()
-    samples = None
+    samples = work = None
     V, H, W = len(idx), camera.height, camera.width
     request = None
     if layers is not None:
@@ -240,11 +258,11 @@ def render(
     if backend == "numba":
         from .numba_marcher import march_numba
 
-        rgb_np, alpha_np, depth_np, samples_np, segments = march_numba(inputs, camera, idx, settings,
-                                                                       heuristics=hs, layers=request)  # fmt: skip
-        rgb, alpha = torch.from_numpy(rgb_np), torch.from_numpy(alpha_np)
-        eye = torch.from_numpy(depth_np) if depth_np is not None else None
-        samples = float(samples_np.mean())
+        out = march_numba(inputs, camera, idx, settings, heuristics=hs, layers=request)
+        rgb, alpha, segments = torch.from_numpy(out.rgb), torch.from_numpy(out.alpha), out.segments
+        eye = torch.from_numpy(out.eye_depth) if out.eye_depth is not None else None
+        samples = float(out.samples.mean())
+        work = {"samples": out.samples, "bricks": out.bricks}
     else:
         from .torch_marcher import march_torch
 
@@ -281,4 +299,5 @@ def render(
         timings={"prepare": 1e3 * (t_prep - t_start), "march": 1e3 * (t_march - t_prep)},
         samples=samples,
         layers=layered,
+        work=work,
     )

@@ -20,6 +20,7 @@ flags they made point sampling 10–25 % slower (measured against the kernel bef
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -33,7 +34,7 @@ from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
 from .shading import blinn_phong, shading_fraction
 
-__all__ = ["march_numba"]
+__all__ = ["TILE", "MarchOutput", "march_numba", "tile_order"]
 
 # Output depth planes, in this order (eye depths; +inf where a heuristic is never met)
 _FIRST, _THRESH, _TWO, _PEAK, _GRAD, _EXP = range(6)
@@ -183,8 +184,8 @@ def _march_kernel(
     vol, lut, grad, empty_dist, brick, use_ess, preint, cent, jit,
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, n_surf, bg,
-    out_rgb, out_alpha, out_depth, out_samples,
-    lay, lay_n, ltol, lterm, lmin,
+    out_rgb, out_alpha, out_depth, out_samples, out_bricks,
+    lay, lay_n, ltol, lterm, lmin, pix,
 ):  # fmt: skip
     V = origins.shape[0]
     D, H, W = vol.shape
@@ -196,10 +197,20 @@ def _march_kernel(
     bw = np.empty(3)  # world size of a brick along x, y, z
     for a in range(3):
         bw[a] = brick / vpw[a]
-    n_rays = V * height * width
+    # pix (a ray subset): ray r is pixel pix[r] = view·H·W + y·W + x; its outputs go to position r of one
+    # [1, ·, N] plane. Each ray is set up from its view's parameters here, as in the full render.
+    n_rays = V * height * width if pix is None else pix.shape[0]
     for r in numba.prange(n_rays):
-        v = r // (height * width)
-        p = r - v * height * width
+        q = np.int64(r)  # (prange counts unsigned: int64 keeps q, v, p integers when pix is given)
+        if pix is not None:
+            q = pix[r]
+        v = q // (height * width)
+        p = q - v * height * width
+        ov = v
+        op = p
+        if pix is not None:
+            ov = 0
+            op = np.int64(r)
         py = p // width
         px = p - py * width
         cx = (2.0 * (px + 0.5) / width - 1.0) * tanx + shifts[v, 0]
@@ -242,6 +253,7 @@ def _march_kernel(
         sw = 0.0
         swz = 0.0
         n_samples = 0
+        n_bricks = 0  # empty-space checks: a visible brick entered, or an empty cube leapt over
         t_check = -math.inf
         jr = 0.0  # the ray's lattice offset, a fraction of a step
         if jit is not None:
@@ -275,6 +287,7 @@ def _march_kernel(
                 elif check:  # (a slab reads its ends, not its sample: only skipping needs the sample's brick)
                     ux, uy, uz = _voxel(ox, oy, oz, dx, dy, dz, t, box_min, vpw, W, H, D)
                 if check:
+                    n_bricks += 1
                     bx = min(int(ux * inv_brick), nbx - 1)
                     by = min(int(uy * inv_brick), nby - 1)
                     bz = min(int(uz * inv_brick), nbz - 1)
@@ -436,10 +449,10 @@ def _march_kernel(
                 k += 1
         # composite over the background, written straight into the [V, 3, H·W] image layout
         rest = 1.0 - acc
-        out_rgb[v, 0, p] = min(max(cr + rest * bg[0], 0.0), 1.0)
-        out_rgb[v, 1, p] = min(max(cg + rest * bg[1], 0.0), 1.0)
-        out_rgb[v, 2, p] = min(max(cb + rest * bg[2], 0.0), 1.0)
-        out_alpha[v, p] = acc
+        out_rgb[ov, 0, op] = min(max(cr + rest * bg[0], 0.0), 1.0)
+        out_rgb[ov, 1, op] = min(max(cg + rest * bg[1], 0.0), 1.0)
+        out_rgb[ov, 2, op] = min(max(cb + rest * bg[2], 0.0), 1.0)
+        out_alpha[ov, op] = acc
         if want:
             out_depth[r, _FIRST] = z_first
             out_depth[r, _THRESH] = z_thr
@@ -448,6 +461,7 @@ def _march_kernel(
             out_depth[r, _GRAD] = z_grad
             out_depth[r, _EXP] = swz / sw if sw > 0.0 else math.inf
         out_samples[r] = n_samples
+        out_bricks[r] = n_bricks
         if lay is not None:
             if o_open:
                 n_closed = _layer_close(lay[r], n_closed, o_r, o_g, o_b, o_a, o_gw, o_s, o_zn, o_zf)
@@ -462,6 +476,44 @@ def view_shifts(camera: LightFieldCamera, views: list[int]) -> np.ndarray:
     return np.stack([-off[:, 0], off[:, 1]], axis=1) * camera.baseline / camera.convergence
 
 
+class MarchOutput(NamedTuple):
+    """What :func:`march_numba` returns (numpy arrays; ``N`` rays).
+
+    Attributes:
+        rgb: ``[V, 3, H, W]`` float32 over the background (a ray subset: ``[N, 3, 1, 1]``).
+        alpha: ``[V, 1, H, W]`` (a subset: ``[N, 1, 1, 1]``).
+        eye_depth: ``[6, N]`` float64 (a transposed view; +inf where a heuristic is unmet or not requested),
+            ``None`` when no heuristic is requested.
+        samples: ``[N]`` int32 volume samples (slabs) evaluated per ray.
+        segments: ``(segments [N, K + 1, 8] float32, count [N] int8)`` with ``layers``, else ``None``.
+        bricks: ``[N]`` int32 empty-space checks per ray (a visible brick entered or an empty cube leapt over).
+    """
+
+    rgb: np.ndarray
+    alpha: np.ndarray
+    eye_depth: np.ndarray | None
+    samples: np.ndarray
+    segments: tuple[np.ndarray, np.ndarray] | None
+    bricks: np.ndarray
+
+
+#: edge of the screen tiles a ray subset is marched in (``march_numba(tile=...)``; 0: the given order, which
+#: ``select_pixels`` makes view-major and row-major: measured as fast as 4, 8 or 16 px tiles, docs/benchmarks.md)
+TILE = 0
+
+
+def tile_order(pixels: np.ndarray, height: int, width: int, tile: int) -> np.ndarray:
+    """The permutation that groups flat pixel indices ``view·H·W + y·W + x`` by view, then by ``tile × tile``
+    screen tile (row-major), then row-major inside the tile; stable, so equal keys keep their order."""
+    q = np.asarray(pixels, dtype=np.int64)
+    v, p = np.divmod(q, height * width)
+    y, x = np.divmod(p, width)
+    tiles_x = -(-width // tile)
+    key = (v * (-(-height // tile)) + y // tile) * tiles_x + x // tile
+    key = (key * tile + y % tile) * tile + x % tile
+    return np.argsort(key, kind="stable")
+
+
 def march_numba(
     inputs: MarchInputs,
     camera: LightFieldCamera,
@@ -470,36 +522,30 @@ def march_numba(
     heuristics=_NAMES,
     pixels: np.ndarray | None = None,
     layers: tuple[int, float, float, float] | None = None,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+    tile: int = TILE,
+) -> MarchOutput:
     """March every pixel of ``views`` (or only ``pixels``), tracking only the requested ``heuristics`` (others
     stay +inf) and, with ``layers = (K, inverse-depth tolerance, stop opacity, min alpha)``, the depth layers
     (:mod:`lfnet.render.layers`).
 
-    ``pixels``: flat indices ``k·H·W + y·W + x`` into ``views`` (``k`` the position in ``views``). Each such ray
-    is marched as a one-pixel view whose window shift is that pixel's image-plane position, so the kernel computes
-    the same direction, lattice, jitter offset and early termination as in the full render (equal to float
-    rounding); the outputs are then ``[N, 3, 1, 1]`` etc. in the order of ``pixels``.
-
-    Returns:
-        ``(rgb [V, 3, H, W] float32 over the background, alpha [V, 1, H, W], eye_depth, samples [N])`` with
-        ``N = V·H·W`` rays in view-major order. ``eye_depth`` is ``[6, N]`` float64 (a transposed view; +inf where
-        a heuristic is unmet or not requested), ``None`` when no heuristic is requested. The last item is
-        ``(segments [N, K + 1, 8] float32, count [N] int8)`` with ``layers``, else ``None``. Views are marched
-        in groups within ``settings.memory_budget_mb``.
+    ``pixels``: flat indices ``k·H·W + y·W + x`` into ``views`` (``k`` the position in ``views``). The kernel sets
+    each such ray up from its view's parameters exactly as in the full render (same direction, lattice, jitter
+    offset and early termination: equal to float rounding), marching them grouped by view and by ``tile × tile``
+    screen tile (``tile=0``: in the given order) so that neighbours march together; the outputs are in the order
+    of ``pixels``. Views are marched in groups within ``settings.memory_budget_mb``.
     """
     H, W = camera.height, camera.width
     origins = np.stack([camera.view_position(v) for v in views]).astype(np.float64)
     shifts = view_shifts(camera, views)
     jit = jitter_offsets(settings.jitter_seed, views, H * W) if settings.jitter else None
-    if pixels is not None:  # one-pixel views: the window shift carries the pixel's position (see the docstring)
-        k, p = np.divmod(np.asarray(pixels, dtype=np.int64), H * W)
-        py, px = np.divmod(p, W)
-        sx = (2.0 * (px + 0.5) / W - 1.0) * camera.tan_half_fov_x + shifts[k, 0]
-        sy = (1.0 - 2.0 * (py + 0.5) / H) * camera.tan_half_fov_y + shifts[k, 1]
-        origins, shifts = origins[k], np.stack([sx, sy], axis=1)
-        jit = None if jit is None else jit[pixels]
-        views, H, W = list(range(len(k))), 1, 1
-    n = len(views) * H * W
+    pix = perm = None
+    if pixels is not None:
+        pix = np.asarray(pixels, dtype=np.int64).reshape(-1)
+        if tile and pix.size > 1:
+            perm = tile_order(pix, H, W, int(tile))
+            pix = pix[perm]
+        jit = None if jit is None else jit[pix]
+    n = len(views) * H * W if pix is None else pix.size
     basis = np.stack([camera.right, camera.true_up, camera.forward]).astype(np.float64)
     z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
     shading = settings.shading
@@ -512,10 +558,12 @@ def march_numba(
         headlight = False
     V = len(views)
     want = sum(1 << _NAMES.index(h) for h in set(heuristics))
-    out_rgb = np.empty((V, 3, H * W), np.float32)
-    out_alpha = np.empty((V, H * W), np.float32)
+    planes, per_plane = (V, H * W) if pix is None else (1, n)  # a subset writes one [1, ·, N] plane
+    out_rgb = np.empty((planes, 3, per_plane), np.float32)
+    out_alpha = np.empty((planes, per_plane), np.float32)
     out_depth = np.full((n if want else 1, 6), np.inf)  # [ray, heuristic]; only written when asked for
     out_samples = np.empty(n, np.int32)
+    out_bricks = np.empty(n, np.int32)
     seg = seg_n = None
     ltol = lterm = lmin = 0.0
     if layers is not None:
@@ -531,30 +579,46 @@ def march_numba(
     # type and prunes the branches on ``is None``, so point sampling pays nothing for the slab or jitter code
     preint = inputs.preint
     cent = inputs.centroid if shading is not None else None
+    if pix is None:  # (view slice, ray slice) of each group
+        groups = [(slice(g0, min(V, g0 + group)), slice(g0 * H * W, min(V, g0 + group) * H * W))
+                  for g0 in range(0, V, group)]  # fmt: skip
+    else:  # a subset: its outputs are per ray, one call
+        groups = [(slice(0, V), slice(0, n))]
     old = numba.get_parallel_chunksize()
-    numba.set_parallel_chunksize(max(64, W))  # rays differ in cost: hand them out in small chunks
+    # rays differ in cost: hand them out in small chunks (a subset: about one screen tile's rays)
+    numba.set_parallel_chunksize(64 if pix is not None else max(64, W))
     try:
-        for g0 in range(0, V, group):
-            g1 = min(V, g0 + group)
-            r0, r1 = g0 * H * W, g1 * H * W
+        for gv, gr in groups:
             _march_kernel(
-                origins[g0:g1], shifts[g0:g1], basis, camera.tan_half_fov_x, camera.tan_half_fov_y, W, H,
+                origins[gv], shifts[gv], basis, camera.tan_half_fov_x, camera.tan_half_fov_y, W, H,
                 float(z_start), float(camera.far),
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
                 inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
-                bool(settings.empty_space_skipping), preint, cent, None if jit is None else jit[r0:r1],
+                bool(settings.empty_space_skipping), preint, cent, None if jit is None else jit[gr],
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,
                 shading is not None, float(sh.ambient), float(sh.diffuse), float(sh.specular),
                 float(sh.shininess), headlight, light, int(getattr(sh, "surface_steps", 0)),
                 np.asarray(settings.background, dtype=np.float64),
-                out_rgb[g0:g1], out_alpha[g0:g1], out_depth[r0:r1] if want else out_depth, out_samples[r0:r1],
-                None if seg is None else seg[r0:r1], None if seg is None else seg_n[r0:r1],
-                float(ltol), float(lterm), float(lmin),
+                out_rgb[gv] if pix is None else out_rgb, out_alpha[gv] if pix is None else out_alpha,
+                out_depth[gr] if want else out_depth, out_samples[gr], out_bricks[gr],
+                None if seg is None else seg[gr], None if seg is None else seg_n[gr],
+                float(ltol), float(lterm), float(lmin), None if pix is None else pix[gr],
             )  # fmt: skip
     finally:
         numba.set_parallel_chunksize(old)
-    depth = out_depth.T if want else None
+    depth = out_depth if want else None
     segments = None if seg is None else (seg, seg_n)
-    return out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W), depth, out_samples, segments
+    if pix is None:
+        return MarchOutput(out_rgb.reshape(V, 3, H, W), out_alpha.reshape(V, 1, H, W),
+                           None if depth is None else depth.T, out_samples, segments, out_bricks)  # fmt: skip
+    rgb, alpha = out_rgb[0].T.reshape(n, 3, 1, 1), out_alpha.reshape(n, 1, 1, 1)
+    if perm is not None:  # back to the order of ``pixels``
+        inv = np.empty_like(perm)
+        inv[perm] = np.arange(perm.size)
+        rgb, alpha, out_samples, out_bricks = rgb[inv], alpha[inv], out_samples[inv], out_bricks[inv]
+        depth = None if depth is None else depth[inv]
+        segments = None if segments is None else (seg[inv], seg_n[inv])
+    return MarchOutput(np.ascontiguousarray(rgb), alpha, None if depth is None else depth.T, out_samples, segments,
+                       out_bricks)  # fmt: skip
