@@ -53,7 +53,7 @@ def test_transparency_term_needs_partial_opacity_and_a_separate_front():
 
 
 def test_score_is_the_largest_term_over_its_threshold():
-    s = ReliabilitySettings(disocclusion_px=0.5, footprint_px=3.0, outside_px=4.0)
+    s = ReliabilitySettings(disocclusion_px=0.5, footprint_px=3.0, outside_px=4.0, method="splat")
     d = _step_disparity()
     score = reliability_score(d, (1, 3), settings=s)
     terms = reliability_terms(d, (1, 3), settings=s)
@@ -62,7 +62,32 @@ def test_score_is_the_largest_term_over_its_threshold():
     assert score[0, 8, 16].item() == pytest.approx(3.0)  # the conflict (1.5 / 0.5) beats the footprint (1.5 / 3)
 
 
-@pytest.mark.parametrize("bad", [{"footprint_px": 0.0}, {"min_coverage": 1.5}, {"alpha_low": 0.9, "alpha_high": 0.1}])
+def test_the_gather_score_flags_what_the_splat_flags_on_a_step():
+    """Holes (the read lands on the far plane), the conflict (the near plane lands on the far one) and the border:
+    the same pixels at score ≥ 1 in both, the conflict at the same value, nothing on the flat planes."""
+    d = _step_disparity()
+    splat = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="splat"))
+    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather"))
+    assert torch.equal(splat >= 1, gather >= 1) and int((gather >= 1).sum()) > 0
+    row = 8
+    assert gather[0, row, 16].item() == pytest.approx(3.0) and gather[0, row, 17].item() == pytest.approx(3.0)
+    assert gather[2, row, 14].item() == pytest.approx(3.0)  # a hole: 1.5 px between the planes' disparities
+    assert torch.count_nonzero(gather[1]) == 0  # the reference view
+    assert torch.count_nonzero(gather[0, row, 2:16]) == 0 and torch.count_nonzero(gather[2, row, 16:31]) == 0
+
+
+def test_the_gather_score_finds_a_nearer_surface_several_probes_away():
+    """A near strip lands 6 px away in the far view: the max filter's guess and its fixed-point probes find it."""
+    d = torch.full((1, H, W), 0.0)
+    d[..., 20:24] = 3.0  # a near strip, 3 px per grid step in front
+    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather"))
+    # Δcol = −1: the strip moves 3 px right, onto x = 23..26; the warp reads the far plane at x = 24..26
+    assert (gather[0, 8, 24:27] >= 1).all()
+    assert torch.count_nonzero(gather[0, 8, :17]) == 0
+
+
+@pytest.mark.parametrize("bad", [{"footprint_px": 0.0}, {"min_coverage": 1.5}, {"alpha_low": 0.9, "alpha_high": 0.1},
+                                 {"method": "guess"}, {"land_px": 0.0}])  # fmt: skip
 def test_bad_settings(bad):
     with pytest.raises(ValueError, match="reliability"):
         ReliabilitySettings(**bad)

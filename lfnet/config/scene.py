@@ -162,7 +162,7 @@ def build_reliability(cfg: Mapping | None) -> ReliabilitySettings:
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"unknown reliability setting(s) {unknown}; known: {', '.join(sorted(known))}")
-    return ReliabilitySettings(**{k: float(v) for k, v in cfg.items()})
+    return ReliabilitySettings(**{k: v if k == "method" else float(v) for k, v in cfg.items()})
 
 
 def memory_fraction(cfg: Mapping | None) -> float:

@@ -15,6 +15,8 @@ is all the casts; ``warp`` holds every reference's warp, the scores of its reads
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import time
 
 import torch
@@ -26,7 +28,7 @@ from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.recast import select_pixels, write_pixels
 from lfnet.synthesis.references import ReferencePlan, nearest_references
-from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
 from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.warp import warp_light_field
@@ -77,6 +79,10 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
                 front = d + (span[:, 1] - span[:, 0]).amax(dim=0, keepdim=True)
             fronts.append(front)
 
+    # the blend's reliable / unreliable split needs the splat's holes: the gather score (the default for ranking
+    # re-cast pixels with one reference) calls reads that no surface lands on between two plates reliable
+    # (tests/test_references.py, the two-plate scene)
+    blend_terms = replace(s.reliability or ReliabilitySettings(), method="splat")
     pairs = nearest_references(camera.grid, tuple(views))
     table = CandidateTable(pairs, tuple(views), cols)
     ms = {"warp": 0.0, "score": 0.0, "blend": 0.0}
@@ -107,7 +113,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
                 cand[sl, 3:] = warp_light_field(d[None], d[None], grid=camera.grid, ref_index=ref_index,
                                                 refine_steps=s.refine_steps, views=targets)[0]  # fmt: skip
             t1 = time.perf_counter()
-            score[sl] = reliability_score(d, camera.grid, fronts[k], ref.alpha[k], s.reliability, rgb,
+            score[sl] = reliability_score(d, camera.grid, fronts[k], ref.alpha[k], blend_terms, rgb,
                                           ref_index=ref_index, views=targets)  # fmt: skip
             ms["warp"] += 1e3 * (t1 - t0)
             ms["score"] += 1e3 * (time.perf_counter() - t1)

@@ -43,8 +43,10 @@ import numpy as np
 import torch
 
 from lfnet.lightfield import view_offsets
+from lfnet.synthesis.gather_score import gather_score
 
 __all__ = [
+    "SCORE_METHODS",
     "TERMS",
     "ReliabilitySettings",
     "contrast_weight",
@@ -55,6 +57,8 @@ __all__ = [
 
 #: the named terms, in the order of :func:`reliability_terms`' first axis
 TERMS = ("disocclusion", "footprint", "transparency", "outside")
+#: how the score is computed (``ReliabilitySettings.method``)
+SCORE_METHODS = ("gather", "splat")
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,9 @@ class ReliabilitySettings:
         min_coverage: forward-splat weight below which a target pixel counts as a hole.
         alpha_low, alpha_high: the accumulated-opacity range where a ray counts as semi-transparent.
         contrast_min: the colour range around the read at which a term counts in full (less: scaled down).
+        method: ``"gather"`` (the default: the score from what the warp reads, :mod:`lfnet.synthesis.gather_score`)
+            or ``"splat"`` (the forward splat of this module; the terms themselves always come from it).
+        land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement.
     """
 
     disocclusion_px: float = 0.5
@@ -78,8 +85,14 @@ class ReliabilitySettings:
     alpha_low: float = 0.02
     alpha_high: float = 0.98
     contrast_min: float = 0.1
+    method: str = "gather"
+    land_px: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.method not in SCORE_METHODS:
+            raise ValueError(f"reliability.method must be one of {SCORE_METHODS}; got {self.method!r}")
+        if not (math.isfinite(self.land_px) and self.land_px > 0):
+            raise ValueError(f"reliability.land_px must be a positive number of pixels; got {self.land_px}")
         for name in ("disocclusion_px", "footprint_px", "transparency_px", "outside_px", "hole_px"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
@@ -242,15 +255,17 @@ def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, 
     if views is not None:
         shifts = np.ascontiguousarray(shifts[np.asarray(list(views), dtype=np.int64)])
     V = shifts.shape[0]
+    weight = contrast_weight(colour, s.contrast_min, (H, W))
+    col = np.zeros((3, 1, 1), np.float32) if colour is None else np.ascontiguousarray(
+        colour.detach().reshape(-1, H, W).to("cpu", torch.float32).numpy())  # fmt: skip
+    if not want_terms and s.method == "gather" and min(H, W) >= 2:
+        return torch.from_numpy(gather_score(d, f, a, None if colour is None else col, weight, shifts, s)), None
     score = np.empty((V, H, W), np.float32)
     terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
     cov = np.empty((V, H, W), np.float32)
     dmax = np.empty((V, H, W), np.float32)
     inv_th = (1.0 / s.thresholds()).astype(np.float32)
     f32 = np.float32
-    weight = contrast_weight(colour, s.contrast_min, (H, W))
-    col = np.zeros((3, 1, 1), np.float32) if colour is None else np.ascontiguousarray(
-        colour.detach().reshape(-1, H, W).to("cpu", torch.float32).numpy())  # fmt: skip
     best = np.empty((V, H, W), np.int32)
     _terms_kernel(d, f, a, col, colour is not None, np.float32(1.0 / s.contrast_min), weight,
                   shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
