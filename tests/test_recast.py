@@ -17,7 +17,7 @@ from lfnet.render import render, render_rays
 from lfnet.render.settings import Shading
 from lfnet.synthesis.pipeline import synthesise
 from lfnet.synthesis.recast import oracle_pixels
-from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
@@ -129,6 +129,12 @@ def test_the_mask_flags_the_disoccluded_band_and_ranks_it_first():
     rank = torch.empty_like(order)
     rank[order] = torch.arange(order.numel())
     assert int(rank[band.reshape(-1)].max()) < 0.1 * order.numel()  # ... and ranks in the top tenth
+    # the gather score (what ranks a budget) ranks the band in the top tenth too
+    gather = reliability_score(res.disparity, cam.grid, alpha=alpha, colour=res.reference,
+                               settings=ReliabilitySettings(method="gather"))  # fmt: skip
+    order = torch.argsort(gather.reshape(-1), descending=True)
+    rank[order] = torch.arange(order.numel())
+    assert int(rank[band.reshape(-1)].max()) < 0.1 * order.numel()
     fixed = synthesise(vol, tf, cam, heuristic="first_hit", recast="auto")
     assert fixed.recast_fraction < 0.15
     assert (fixed.lightfield - truth).pow(2).sum() < 0.2 * err.sum()  # most of the error is gone

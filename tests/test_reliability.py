@@ -121,3 +121,14 @@ def test_oracle_picks_the_largest_true_errors_and_write_pixels_places_them():
     assert flat.tolist() == [2]  # view 0, (y, x) = (1, 0)
     fixed = write_pixels(warped.clone(), flat, truth.reshape(3, 3, 4)[0, :, 2][None])
     assert fixed[0, :, 1, 0].tolist() == [0.0, 0.0, 0.0] and fixed[2, 1, 0, 1].item() == pytest.approx(0.1)
+
+
+def test_auto_method_ranks_budgets_by_the_gather_and_thresholds_by_the_splat():
+    from lfnet.synthesis.reliability import score_settings
+
+    assert score_settings(None, ranking_only=True).method == "gather"
+    assert score_settings(None, ranking_only=False).method == "splat"
+    assert score_settings(ReliabilitySettings(method="splat"), ranking_only=True).method == "splat"
+    d = _step_disparity()
+    default = reliability_score(d, (1, 3))  # "auto" on its own: the calibrated splat
+    torch.testing.assert_close(default, reliability_score(d, (1, 3), settings=ReliabilitySettings(method="splat")))

@@ -13,7 +13,7 @@ VALUES = st.sampled_from([0.0, 1.0, 2.5, -1.0, 2.0**-100, -(2.0**-100), 2.0**127
 
 
 def _reference(score, k, skip):
-    V, N = score.shape
+    N = score.shape[1]
     flat = score.reshape(-1)
     cand = np.array([i for i in range(flat.size) if i // N not in set(skip)], dtype=np.int64)
     if cand.size == 0:

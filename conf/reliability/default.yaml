@@ -9,5 +9,5 @@ min_coverage: 0.6        # forward-splat weight below which a target pixel is a 
 alpha_low: 0.02          # accumulated opacity strictly between these: a semi-transparent ray
 alpha_high: 0.98
 contrast_min: 0.1        # colour range around the read at which a term counts in full (flat areas cost nothing)
-method: gather           # gather: the score from what the warp reads (no splat); splat: the forward splat
+method: auto             # auto: gather to rank a re-cast budget, splat for recast=auto's threshold; or gather / splat
 land_px: 0.5             # gather: a nearer surface lands on a pixel when its probe agrees within this many pixels

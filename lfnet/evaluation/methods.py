@@ -43,7 +43,7 @@ from lfnet.render import HEURISTICS, render_rays
 from lfnet.synthesis.disparity import zbuffer_to_disparity
 from lfnet.synthesis.pipeline import FRONT_HEURISTIC, synthesise, warp_reference
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
-from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.reliability import reliability_score, score_settings
 from lfnet.synthesis.settings import SynthesisSettings, parse_references
 
 __all__ = ["Method", "build_model", "mask_model", "parse_method", "parse_methods", "predict"]
@@ -309,7 +309,9 @@ def _recast(lightfield, reference, disparity, camera, m: Method, scene, warped, 
     if m.mask_checkpoint:
         score = mask_model(m.mask_checkpoint).score(warped, reference, disparity, front, camera.grid)
     else:
-        score = reliability_score(disparity, camera.grid, colour=reference)
+        recast = parse_recast(m.recast)
+        terms = score_settings(None, ranking_only=recast != "auto")
+        score = reliability_score(disparity, camera.grid, colour=reference, settings=terms)
     flat = select_pixels(score, parse_recast(m.recast), camera.reference_view)
     if flat.numel():
         backend = kw.get("backend", "auto") if lightfield.device.type == "cpu" else "auto"

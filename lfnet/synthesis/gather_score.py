@@ -12,15 +12,20 @@ more gather pass (issue 20):
 ``disocclusion``, from two reads of the disparity:
     * *the read disagrees with the disparity that placed it*: ``|d(s) − d(t)|·|Δ|``. Where the read lands on a
       farther surface (``d(s) < d(t)``) the pixel is being filled with background the reference saw beside the
-      edge: a disocclusion; where it lands on a nearer one, the edge is misplaced.
+      edge: a disocclusion (measured by the gap, not given the splat's large ``hole_px``: that made the budgets'
+      ranking worse on the heart and the 4× baseline, docs/benchmarks.md); where it lands on a nearer one, the
+      edge is misplaced.
     * *a nearer surface lands here*: ``M`` is the largest disparity within reach of ``t`` (a max filter over
       ``R`` pixels, ``R`` the largest ``|Δ|`` times the disparity spread); the probe ``t + M·Δ`` tests whether
       that surface lands on ``t`` (its own disparity within ``land_px`` of ``M``, in pixels of misplacement);
       if not, the probe's disparity is the next guess (a fixed-point step, :data:`N_PROBES` at most), which walks
-      down to the nearest surface that does. Then the warp reads the farther surface behind it: ``(M − d(t))·|Δ|``, weighted by the colour difference
-      between that surface and the read, as the splat's occlusion conflict is.
+      down to the nearest surface that does. Then the warp reads the farther surface behind it:
+      ``(M − d(t))·|Δ|``, weighted by the colour difference between that surface and the read, as the splat's
+      occlusion conflict is.
 
-The contrast weighting is the splat's. It is an approximation of the splat's disocclusion term, checked where it
+The contrast weighting is the splat's. It approximates the splat's disocclusion term and is not calibrated as the
+splat is (a hole the splat scores 16 may score 0.6 here), so it *ranks* the pixels of a re-cast budget
+(``method="auto"``), and ``recast=auto``'s threshold (score ≥ 1) keeps the splat. The ranking is checked where it
 matters: the share of the oracle's gain that re-casting by it reaches (``scripts/bench_recast.py``).
 """
 

@@ -15,18 +15,17 @@ is all the casts; ``warp`` holds every reference's warp, the scores of its reads
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import time
+from dataclasses import replace
 
 import torch
 
-from lfnet.render import RenderSettings, render, render_rays
+from lfnet.render import RenderSettings, render
 from lfnet.render.layers import Layers, grid_reach
 from lfnet.synthesis.blend import CandidateTable, blend_candidates
 from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
-from lfnet.synthesis.recast import select_pixels, write_pixels
+from lfnet.synthesis.recast import cast_pixels, select_pixels, write_pixels
 from lfnet.synthesis.references import ReferencePlan, nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
 from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
@@ -79,9 +78,8 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
                 front = d + (span[:, 1] - span[:, 0]).amax(dim=0, keepdim=True)
             fronts.append(front)
 
-    # the blend's reliable / unreliable split needs the splat's holes: the gather score (the default for ranking
-    # re-cast pixels with one reference) calls reads that no surface lands on between two plates reliable
-    # (tests/test_references.py, the two-plate scene)
+    # the blend's reliable / unreliable split (score < 1) needs the calibrated splat, whatever ranks a budget: the
+    # gather score calls reads that no surface lands on between two plates reliable (tests/test_references.py)
     blend_terms = replace(s.reliability or ReliabilitySettings(), method="splat")
     pairs = nearest_references(camera.grid, tuple(views))
     table = CandidateTable(pairs, tuple(views), cols)
@@ -126,16 +124,16 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
         ms["blend"] = 1e3 * (time.perf_counter() - t0)
     warped = warped.to(device)
 
-    flat, exact = torch.empty(0, dtype=torch.int64), None
+    flat, exact, cost = torch.empty(0, dtype=torch.int64), None, {}
     if s.recast:
         with timer("recast"):
             if s.mask is not None:
                 raise ValueError("a learned mask ranks the warp of one reference; use references=1 with it")
+            t0 = time.perf_counter()
             flat = select_pixels(blended, s.recast, views)
-            if flat.numel():
-                exact = render_rays(volume, tf, camera, flat, settings=s.render, backend=s.render_backend,
-                                    device=device).rgb  # fmt: skip
-                write_pixels(warped, flat, exact)
+            cost = {"score_ms": 0.0, "select_ms": 1e3 * (time.perf_counter() - t0)}  # the score is the blend's
+            exact = cast_pixels(volume, tf, camera, flat, warped, cost, settings=s.render, backend=s.render_backend,
+                                device=device)  # fmt: skip
     centre = min(range(len(views)), key=lambda k: _distance(views[k], camera.reference_view, cols))
     out = warped
     if model is not None:
@@ -167,6 +165,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
         references={**plan.to_dict(), "ms": ms},
         reference_views=plan.views,
         blend_score=blended,
+        recast_cost=cost,
     )
 
 

@@ -255,6 +255,7 @@ def run_synthesis(cfg: Mapping) -> dict:
         "recast_fraction": res.recast_fraction,
         "layer_count": layer_count(res),
         "references": res.references,
+        "recast_cost": res.recast_cost,
         "warnings": warned,
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
     }

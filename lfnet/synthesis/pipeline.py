@@ -7,18 +7,20 @@ one definition given in :mod:`lfnet.synthesis.timing`.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import LayerSettings, RenderSettings, render, render_rays
+from lfnet.render import LayerSettings, RenderSettings, render
 from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.multi_reference import synthesise_references
-from lfnet.synthesis.recast import select_pixels, write_pixels
+from lfnet.synthesis.recast import cast_pixels, select_pixels, write_pixels
 from lfnet.synthesis.references import ReferencePlan, auto_references, place_references
-from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.reliability import reliability_score, score_settings
 from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
 from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
@@ -178,21 +180,23 @@ def synthesise(
             merge = layering.merge_px / max(grid_reach(camera), 1e-12)
             warped = warp_layers(ref.layers, layer_disp, camera.grid, camera.reference_index, refine_steps, bg,
                                  method=layering.warp, span=layer_span, merge=merge, backend=warp_backend)  # fmt: skip
-    flat, exact = torch.empty(0, dtype=torch.int64), None
+    flat, exact, cost = torch.empty(0, dtype=torch.int64), None, {}
     if recast:
         with timer("recast"):
+            t0 = time.perf_counter()
             front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
             if mask_model is not None:  # trained on single-depth warps: it sees the heuristic's front
                 score = mask_model.score(warped, ref.rgb[0], disparity, front, camera.grid)
             else:
                 if layering is not None:  # what the layers leave misplaced: their largest in-layer span
                     front = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
-                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], reliability, ref.rgb[0])
+                terms = score_settings(reliability, ranking_only=recast != "auto")
+                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], terms, ref.rgb[0])
+            t1 = time.perf_counter()
             flat = select_pixels(score, recast, camera.reference_view)
-            if flat.numel():
-                exact = render_rays(volume, tf, camera, flat, settings=settings, backend=render_backend,
-                                    device=device).rgb  # fmt: skip
-                write_pixels(warped, flat, exact)
+            cost = {"score_ms": 1e3 * (t1 - t0), "select_ms": 1e3 * (time.perf_counter() - t1)}
+            exact = cast_pixels(volume, tf, camera, flat, warped, cost, settings=settings, backend=render_backend,
+                                device=device)  # fmt: skip
     out = warped
     if model is not None:
         from lfnet.learn.models import apply_residual
@@ -221,6 +225,7 @@ def synthesise(
         reference_render=ref,
         references=plan.to_dict(),
         reference_views=plan.views,
+        recast_cost=cost,
     )
 
 

@@ -10,13 +10,14 @@ every view, and ``"auto"`` re-casts every pixel whose score is ≥ 1 (a term at 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 import torch
 
 from lfnet.synthesis.threshold_select import select_above, select_largest
 
-__all__ = ["RECAST_FORMS", "oracle_pixels", "parse_recast", "select_pixels", "write_pixels"]
+__all__ = ["RECAST_FORMS", "cast_pixels", "oracle_pixels", "parse_recast", "select_pixels", "write_pixels"]
 
 RECAST_FORMS = "0 (off), a fraction of the non-reference pixels in (0, 1], or 'auto'"
 
@@ -88,3 +89,24 @@ def write_pixels(lightfield: torch.Tensor, flat: torch.Tensor, rgb: torch.Tensor
     lf = lightfield.view(V, C, H * W)
     lf[v, :, p] = rgb.to(lightfield)
     return lightfield
+
+
+def cast_pixels(volume, tf, camera, flat: torch.Tensor, lightfield: torch.Tensor, cost: dict, **render_options):
+    """Ray-cast the pixels ``flat`` exactly (:func:`lfnet.render.render_rays`) into ``lightfield`` (in place) and
+    return their colours ``[N, 3]`` (``None`` when there are none). Records the cost model's counts in ``cost``:
+    ``select_ms`` is the caller's; this adds ``prepare_ms``, ``march_ms``, ``rays`` and, with the numba backend,
+    ``samples`` and ``bricks`` (totals over the rays) and ``samples_per_ray``."""
+    from lfnet.render import render_rays
+
+    cost["rays"] = int(flat.numel())
+    if not flat.numel():
+        return None
+    t0 = time.perf_counter()
+    rays = render_rays(volume, tf, camera, flat, **render_options)
+    cost["prepare_ms"], cost["march_ms"] = rays.timings["prepare"], rays.timings["march"]
+    cost["setup_ms"] = 1e3 * (time.perf_counter() - t0) - rays.timings["prepare"] - rays.timings["march"]
+    if rays.samples is not None:
+        cost["samples"], cost["bricks"] = int(rays.samples.sum()), int(rays.bricks.sum())
+        cost["samples_per_ray"] = cost["samples"] / cost["rays"]
+    write_pixels(lightfield, flat, rays.rgb)
+    return rays.rgb

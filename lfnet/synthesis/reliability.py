@@ -36,7 +36,7 @@ order, ``Δrow`` positive downwards, disparity in pixels per grid step, positive
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numba
 import numpy as np
@@ -53,12 +53,13 @@ __all__ = [
     "reliability_score",
     "reliability_score_and_terms",
     "reliability_terms",
+    "score_settings",
 ]
 
 #: the named terms, in the order of :func:`reliability_terms`' first axis
 TERMS = ("disocclusion", "footprint", "transparency", "outside")
 #: how the score is computed (``ReliabilitySettings.method``)
-SCORE_METHODS = ("gather", "splat")
+SCORE_METHODS = ("auto", "gather", "splat")
 
 
 @dataclass(frozen=True)
@@ -71,8 +72,10 @@ class ReliabilitySettings:
         min_coverage: forward-splat weight below which a target pixel counts as a hole.
         alpha_low, alpha_high: the accumulated-opacity range where a ray counts as semi-transparent.
         contrast_min: the colour range around the read at which a term counts in full (less: scaled down).
-        method: ``"gather"`` (the default: the score from what the warp reads, :mod:`lfnet.synthesis.gather_score`)
-            or ``"splat"`` (the forward splat of this module; the terms themselves always come from it).
+        method: ``"gather"`` (the score from what the warp reads, :mod:`lfnet.synthesis.gather_score`: cheaper, an
+            uncalibrated ranking), ``"splat"`` (the forward splat of this module; the terms always come from it) or
+            ``"auto"`` (the default: the gather where only the ranking counts, a re-cast budget, and the splat
+            otherwise: ``recast=auto``'s threshold, the multi-reference blend; :func:`score_settings`).
         land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement.
     """
 
@@ -85,7 +88,7 @@ class ReliabilitySettings:
     alpha_low: float = 0.02
     alpha_high: float = 0.98
     contrast_min: float = 0.1
-    method: str = "gather"
+    method: str = "auto"
     land_px: float = 0.5
 
     def __post_init__(self) -> None:
@@ -258,7 +261,7 @@ def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, 
     weight = contrast_weight(colour, s.contrast_min, (H, W))
     col = np.zeros((3, 1, 1), np.float32) if colour is None else np.ascontiguousarray(
         colour.detach().reshape(-1, H, W).to("cpu", torch.float32).numpy())  # fmt: skip
-    if not want_terms and s.method == "gather" and min(H, W) >= 2:
+    if not want_terms and s.method == "gather" and min(H, W) >= 2:  # ("auto" here: the calibrated splat)
         return torch.from_numpy(gather_score(d, f, a, None if colour is None else col, weight, shifts, s)), None
     score = np.empty((V, H, W), np.float32)
     terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
@@ -271,6 +274,15 @@ def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, 
                   shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
                   want_terms, score, terms, cov, dmax, best)  # fmt: skip
     return torch.from_numpy(score), torch.from_numpy(terms) if want_terms else None
+
+
+def score_settings(settings: ReliabilitySettings | None, ranking_only: bool) -> ReliabilitySettings:
+    """``settings`` with ``method="auto"`` resolved: the gather score when ``ranking_only`` (a re-cast budget
+    takes the highest scores, whatever their scale), else the calibrated splat."""
+    s = settings or ReliabilitySettings()
+    if s.method != "auto":
+        return s
+    return replace(s, method="gather" if ranking_only else "splat")
 
 
 def reliability_terms(

@@ -35,6 +35,9 @@ class SynthesisResult:
         those of the one nearest the grid's centre.
     blend_score: ``[V, H, W]`` with several references: the blended reliability score (the smallest of each
         pixel's candidates; ``None`` with one reference).
+    recast_cost: the re-cast stage's cost model (``timings.json["recast_cost"]``): ``score_ms``, ``select_ms``,
+        ``prepare_ms``, ``setup_ms``, ``march_ms``, ``rays``, ``samples``, ``bricks``, ``samples_per_ray``
+        (:func:`lfnet.synthesis.recast.cast_pixels`); empty without re-casting.
     """
 
     lightfield: torch.Tensor
@@ -53,3 +56,4 @@ class SynthesisResult:
     references: dict = field(default_factory=dict)
     reference_views: tuple[int, ...] = ()
     blend_score: torch.Tensor | None = None
+    recast_cost: dict = field(default_factory=dict)
