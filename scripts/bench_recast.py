@@ -7,15 +7,25 @@ oracle (the pixels with the largest true error re-cast) is scored at the same bu
 Ray-casting all views with lfnet, and VTK's full light field (``lfnet-bench``'s separate-process runner, when vtk is
 installed), are timed in the same run. Also measures the per-ray cost of a ray subset against the full render.
 
+The cost model (issue 20), at the 5 % budget: the stage's sub-times (score, selection, ray set-up, marching; medians
+of ``--repeats`` calls) and its work (rays, samples, brick checks), against the *same rays* inside the full render
+(their share of its samples: their counts are identical, so ``per_ray_cost_ratio`` is pure overhead); the gather
+score against the splat, the rays in screen tiles against view/row order, a random 5 % subset, and the layered
+splat against the backward gather. ``mask`` points rank by the default score (the gather), ``mask_splat`` points by
+the splat (the ranking before issue 20).
+
     python scripts/bench_recast.py --out runs/bench_recast.json [--size 256] [--repeats 3] [--no-vtk]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import statistics
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from lfnet.config.hydra import compose
@@ -25,9 +35,15 @@ from lfnet.evaluation.provenance import environment
 from lfnet.jsonio import write_json
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render, render_rays
-from lfnet.synthesis.pipeline import time_synthesis
+from lfnet.render.layers import LayerSettings
+from lfnet.synthesis.disparity import zbuffer_to_disparity
+from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
+from lfnet.synthesis.pipeline import synthesise, time_synthesis
 from lfnet.synthesis.recast import oracle_pixels, write_pixels
+from lfnet.synthesis.reliability import reliability_score
+from lfnet.synthesis.result import FRONT_HEURISTIC
 from lfnet.synthesis.timing import median_ms
+from lfnet.synthesis.warp import warp_light_field
 
 BUDGETS = [0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, "auto"]
 SCENES = {
@@ -49,7 +65,8 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
     cfg, volume, tf, cam, settings, rel = _scene(overrides, size)
     log(f"[{name}] full light field ...")
     full_ms = median_ms(lambda: render(volume, tf, cam, views="all", heuristics=(), settings=settings), repeats)
-    truth = render(volume, tf, cam, views="all", heuristics=(), settings=settings).rgb
+    full = render(volume, tf, cam, views="all", heuristics=(), settings=settings)
+    truth, work = full.rgb, full.work
     ref = cam.reference_view
     out = {"overrides": overrides, "full_render_ms": full_ms, "points": []}
     warp_lf = None
@@ -63,6 +80,22 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
         log(f"  mask {b}: {row['psnr']:.2f} dB, {row['time_ms']:.1f} ms, {100 * res.recast_fraction:.2f} %")
         if b == 0:
             warp_lf, warp_ms = res.lightfield.clone(), stages["total"]
+        if b in (0.02, 0.05):  # the ranking before issue 20: the splat
+            splat = dataclasses.replace(rel, method="splat")
+            st_s, res_s = time_synthesis(volume, tf, cam, 1, settings=settings, recast=b, reliability=splat)
+            sc = lightfield_scores(res_s.lightfield.cpu(), truth, ref)
+            out["points"].append(
+                {
+                    "budget": b,
+                    "method": "mask_splat",
+                    "recast_fraction": res_s.recast_fraction,
+                    "time_ms": st_s["total"],
+                    "psnr": sc["psnr"]["mean"],
+                    "ssim": sc["ssim"]["mean"],
+                    "speedup_vs_lfnet": full_ms / st_s["total"],
+                }
+            )
+            log(f"  mask (splat ranking) {b}: {sc['psnr']['mean']:.2f} dB")
     for b in [x for x in BUDGETS if x not in (0, "auto")]:
         flat = oracle_pixels(warp_lf, truth, b, ref)
         ms = median_ms(lambda flat=flat: render_rays(volume, tf, cam, flat, settings=settings), repeats)
@@ -71,6 +104,8 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
         out["points"].append({"budget": b, "method": "oracle", "time_ms": warp_ms + ms, "psnr": s["psnr"]["mean"],
                               "ssim": s["ssim"]["mean"]})  # fmt: skip
         log(f"  oracle {b}: {s['psnr']['mean']:.2f} dB")
+    out["cost_model"] = cost_model(volume, tf, cam, settings, rel, full_ms, work, repeats, log)
+    out["shares"] = oracle_shares(out["points"])
     # per-ray cost: a 5 % subset against the full render
     n = cam.n_views * cam.height * cam.width
     flat = torch.randperm(n, generator=torch.Generator().manual_seed(0))[: n // 20]
@@ -86,6 +121,96 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
     for p in out["points"]:
         if out.get("vtk_lightfield_ms"):
             p["speedup_vs_vtk"] = out["vtk_lightfield_ms"] / p["time_ms"]
+    return out
+
+
+def _interleaved(fns: dict, repeats: int) -> dict:
+    """Median ms of each callable, the calls interleaved (one warm-up each) so that drift hits all alike."""
+    for f in fns.values():
+        f()
+    ts = {k: [] for k in fns}
+    for _ in range(max(3, repeats)):
+        for k, f in fns.items():
+            t0 = time.perf_counter()
+            f()
+            ts[k].append(1e3 * (time.perf_counter() - t0))
+    return {k: statistics.median(v) for k, v in ts.items()}
+
+
+def cost_model(volume, tf, cam, settings, rel, full_ms, work, repeats, log=print, budget=0.05) -> dict:
+    """The re-cast stage at ``budget`` as time and work, against the same rays inside the full render."""
+    calls = [synthesise(volume, tf, cam, settings=settings, recast=budget, reliability=rel) for _ in range(repeats + 1)]
+    res = calls[-1]
+    med = {k: statistics.median(c.recast_cost[k] for c in calls[1:]) for k in
+           ("score_ms", "select_ms", "prepare_ms", "setup_ms", "march_ms")}  # fmt: skip
+    flat = res.recast_pixels.numpy()
+    samples, bricks = work["samples"].astype(np.int64), work["bricks"].astype(np.int64)
+    share = samples[flat].sum() / max(1, samples.sum())
+    same_rays_ms = full_ms * share  # their share of the full render's work
+    stages = calls[-1].timings
+    # the score two ways, the warp it ranks and the selection, interleaved
+    ref, disp = res.reference_render, res.disparity
+    front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], cam).to(torch.float32)
+    score_of = {m: (lambda m=m: reliability_score(disp, cam.grid, front, ref.alpha[0],
+                                                  dataclasses.replace(rel, method=m), ref.rgb[0]))
+                for m in ("gather", "splat")}  # fmt: skip
+    parts = _interleaved({
+        "score_gather_ms": score_of["gather"], "score_splat_ms": score_of["splat"],
+        "warp_ms": lambda: warp_light_field(ref.rgb[0][None], disp[None], grid=cam.grid,
+                                            ref_index=cam.reference_index),
+        "march_rowmajor_ms": lambda: render_rays(volume, tf, cam, res.recast_pixels, settings=settings, tile=0),
+        "march_tile8_ms": lambda: render_rays(volume, tf, cam, res.recast_pixels, settings=settings, tile=8),
+    }, repeats)  # fmt: skip
+    layered = _layered_warps(volume, tf, cam, settings, repeats)
+    cm = {
+        "budget": budget,
+        **med,
+        "rays": int(flat.size),
+        "samples_per_ray": float(samples[flat].mean()) if flat.size else 0.0,
+        "bricks_per_ray": float(bricks[flat].mean()) if flat.size else 0.0,
+        "full_samples_per_ray": float(samples.mean()),
+        "full_bricks_per_ray": float(bricks.mean()),
+        "samples_ratio": float(samples[flat].mean() / max(samples.mean(), 1e-12)) if flat.size else 0.0,
+        "same_rays_in_full_ms": same_rays_ms,
+        "per_ray_cost_ratio": med["march_ms"] / max(same_rays_ms, 1e-12),
+        "pro_rata_ms": full_ms * flat.size / samples.size,  # f × the full render: the floor if rays were average
+        "stage_ms": dict(stages),
+        "score_select_over_warp": (med["score_ms"] + med["select_ms"]) / max(stages["warp"], 1e-12),
+        **parts,
+        "layered": layered,
+    }
+    log(f"  cost model: score {med['score_ms']:.1f} ms, select {med['select_ms']:.1f} ms, march {med['march_ms']:.1f}"
+        f" ms for {flat.size} rays of {cm['samples_per_ray']:.1f} samples (full render {samples.mean():.1f}); "
+        f"per-ray cost ratio {cm['per_ray_cost_ratio']:.2f}")  # fmt: skip
+    return cm
+
+
+def _layered_warps(volume, tf, cam, settings, repeats) -> dict:
+    """The layered warp (K = 2) by its forward splat against its backward gather, and the plain warp."""
+    ls = LayerSettings(max_layers=2)
+    cast = render(volume, tf, cam, views="reference", heuristics=("two_layer",), settings=settings, layers=ls)
+    zb = cast.depth["two_layer"][0]
+    disp = zbuffer_to_disparity(zb, cam).to(torch.float32)
+    ld, span = layer_disparities(cast.layers, disp, cam)
+    bg = settings.background
+    fns = {f"layered_{m}_ms": (lambda m=m: warp_layers(cast.layers, ld, cam.grid, cam.reference_index, 0, bg,
+                                                       method=m, span=span))
+           for m in ("splat", "backward")}  # fmt: skip
+    fns["plain_warp_ms"] = lambda: warp_light_field(cast.rgb[0][None], disp[None], grid=cam.grid,
+                                                    ref_index=cam.reference_index)  # fmt: skip
+    t = _interleaved(fns, repeats)
+    t["splat_over_backward"] = t["layered_splat_ms"] / max(t["layered_backward_ms"], 1e-12)
+    return t
+
+
+def oracle_shares(points) -> dict:
+    """Share (%) of the oracle's gain in dB that each ranking reaches, per budget."""
+    base = next(p["psnr"] for p in points if p["method"] == "mask" and p["budget"] == 0)
+    oracle = {p["budget"]: p["psnr"] for p in points if p["method"] == "oracle"}
+    out = {}
+    for p in points:
+        if p["method"] in ("mask", "mask_splat") and p["budget"] in oracle and oracle[p["budget"]] > base:
+            out.setdefault(p["method"], {})[str(p["budget"])] = 100 * (p["psnr"] - base) / (oracle[p["budget"]] - base)
     return out
 
 
@@ -114,16 +239,28 @@ def table(result) -> str:
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for name, sc in result["scenes"].items():
         oracle = {p["budget"]: p for p in sc["points"] if p["method"] == "oracle"}
-        for p in (q for q in sc["points"] if q["method"] == "mask"):
-            o = oracle.get(p["budget"])
+        for p in (q for q in sc["points"] if q["method"] in ("mask", "mask_splat")):
+            o = oracle.get(p["budget"]) if p["method"] == "mask" else None
             b = p["budget"] if p["budget"] == "auto" else f"{100 * p['budget']:g} %"
             vtk = f"{p['speedup_vs_vtk']:.1f}×" if p.get("speedup_vs_vtk") else "n/a"
             orc = f"{o['psnr']:.2f}" if o else "–"
+            b = b if p["method"] == "mask" else f"{b} (splat)"
             rows.append(f"| {name} | {b} | {100 * p['recast_fraction']:.2f} % | {p['psnr']:.2f} | {orc} | "
                         f"{p['ssim']:.4f} | {p['time_ms']:.1f} | {p['speedup_vs_lfnet']:.1f}× | {vtk} |")  # fmt: skip
         r = sc["per_ray_ns"]
         rows.append(f"| {name} | per ray | full {r['full']:.0f} ns, 5 % subset {r['subset_5pct_random']:.0f} ns "
                     f"({sc['per_ray_ratio']:.2f}×) | | | | | | |")  # fmt: skip
+    head = ("| scene | score ms (splat) | select ms | warp ms | (score + select) / warp | rays | samples/ray (full "
+            "render) | march ms | same rays in the full render | per-ray cost ratio | rows / 8 px tiles ms | layered "
+            "splat / backward |")  # fmt: skip
+    rows += ["", head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for name, sc in result["scenes"].items():
+        c = sc["cost_model"]
+        rows.append(f"| {name} | {c['score_ms']:.1f} ({c['score_splat_ms']:.1f}) | {c['select_ms']:.1f} | "
+                    f"{c['stage_ms']['warp']:.1f} | {c['score_select_over_warp']:.2f} | {c['rays']} | "
+                    f"{c['samples_per_ray']:.1f} ({c['full_samples_per_ray']:.1f}) | {c['march_ms']:.1f} | "
+                    f"{c['same_rays_in_full_ms']:.1f} | {c['per_ray_cost_ratio']:.2f} | {c['march_rowmajor_ms']:.0f} / "
+                    f"{c['march_tile8_ms']:.0f} | {c['layered']['splat_over_backward']:.2f} |")  # fmt: skip
     return "\n".join(rows)
 
 
