@@ -103,7 +103,7 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
         s = lightfield_scores(write_pixels(warp_lf.clone(), flat, rays.rgb), truth, ref)
         out["points"].append({"budget": b, "method": "oracle", "time_ms": warp_ms + ms, "psnr": s["psnr"]["mean"],
                               "ssim": s["ssim"]["mean"]})  # fmt: skip
-        log(f"  oracle {b}: {s['psnr']['mean']:.2f} dB")
+        log(f"  oracle {b}: {_db(s['psnr']['mean'])} dB")
     out["cost_model"] = cost_model(volume, tf, cam, settings, rel, full_ms, work, repeats, log)
     out["shares"] = oracle_shares(out["points"])
     # per-ray cost: a 5 % subset against the full render
@@ -203,10 +203,15 @@ def _layered_warps(volume, tf, cam, settings, repeats) -> dict:
     return t
 
 
+def _db(x) -> str:
+    return "n/a" if x is None else f"{x:.2f}"
+
+
 def oracle_shares(points) -> dict:
     """Share (%) of the oracle's gain in dB that each ranking reaches, per budget."""
     base = next(p["psnr"] for p in points if p["method"] == "mask" and p["budget"] == 0)
-    oracle = {p["budget"]: p["psnr"] for p in points if p["method"] == "oracle"}
+    # (an oracle that leaves no error has PSNR null: no share to take of it)
+    oracle = {p["budget"]: p["psnr"] for p in points if p["method"] == "oracle" and p["psnr"] is not None}
     out = {}
     for p in points:
         if p["method"] in ("mask", "mask_splat") and p["budget"] in oracle and oracle[p["budget"]] > base:
@@ -243,7 +248,7 @@ def table(result) -> str:
             o = oracle.get(p["budget"]) if p["method"] == "mask" else None
             b = p["budget"] if p["budget"] == "auto" else f"{100 * p['budget']:g} %"
             vtk = f"{p['speedup_vs_vtk']:.1f}×" if p.get("speedup_vs_vtk") else "n/a"
-            orc = f"{o['psnr']:.2f}" if o else "–"
+            orc = _db(o["psnr"]) if o else "–"
             b = b if p["method"] == "mask" else f"{b} (splat)"
             rows.append(f"| {name} | {b} | {100 * p['recast_fraction']:.2f} % | {p['psnr']:.2f} | {orc} | "
                         f"{p['ssim']:.4f} | {p['time_ms']:.1f} | {p['speedup_vs_lfnet']:.1f}× | {vtk} |")  # fmt: skip

@@ -47,7 +47,7 @@ N_PROBES = 3
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
 def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin, shifts, inv_th, land_px,
-                   n_probe, score):  # fmt: skip  # pragma: no cover - compiled
+                   n_probe, sat, score):  # fmt: skip  # pragma: no cover - compiled
     """disp, trans, weight, near (max-filtered disparity) [H, W]; foot [H, W] (2×2 ranges at each top-left tap);
     colour [C, H, W]; shifts [V, 2]; inv_th [4] → score [V, H, W]. One job per view and row, as the warp."""
     V = shifts.shape[0]
@@ -105,7 +105,11 @@ def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin
                     for ch in range(colour.shape[0]):
                         diff = max(diff, abs(colour[ch, qy, qx] - colour[ch, ny, nx]))
                     wd = min(one, diff * inv_cmin)
-            row[x] = max(dis * inv_th[0] * wd, rest * w)
+            a = dis * inv_th[0]
+            if sat > zero:  # a misplaced edge is at most all wrong: x·S / (S + x), monotone, no ties
+                a = a * sat / (sat + a)
+                rest = rest * sat / (sat + rest)
+            row[x] = max(a * wd, rest * w)
 
 
 def _tap_ranges(d: np.ndarray) -> np.ndarray:
@@ -139,5 +143,6 @@ def gather_score(d, front, alpha, colour, weight, shifts, settings) -> np.ndarra
     score = np.empty((len(shifts), H, W), np.float32)
     _gather_kernel(d, _tap_ranges(d), trans, weight, np.ascontiguousarray(near), col, colour is not None,
                    np.float32(1.0 / s.contrast_min), shifts, (1.0 / s.thresholds()).astype(np.float32),
-                   np.float32(s.land_px), N_PROBES, score)  # fmt: skip
+                   np.float32(s.land_px), N_PROBES,
+                   np.float32(s.saturate), score)  # fmt: skip
     return score

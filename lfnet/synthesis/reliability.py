@@ -77,6 +77,9 @@ class ReliabilitySettings:
             ``"auto"`` (the default: the gather where only the ranking counts, a re-cast budget, and the splat
             otherwise: ``recast=auto``'s threshold, the multi-reference blend; :func:`score_settings`).
         land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement.
+        saturate: the gather's terms saturate at this score (``x·S / (S + x)`` before the contrast weight: a
+            misplaced edge is at most all wrong; 2, 1 px at the default thresholds: +0.1 to +1.7 points of the
+            oracle's gain on the head, the heart and the 4× baseline at 2 % and 5 %); 0: they do not.
     """
 
     disocclusion_px: float = 0.5
@@ -90,10 +93,13 @@ class ReliabilitySettings:
     contrast_min: float = 0.1
     method: str = "auto"
     land_px: float = 0.5
+    saturate: float = 2.0
 
     def __post_init__(self) -> None:
         if self.method not in SCORE_METHODS:
             raise ValueError(f"reliability.method must be one of {SCORE_METHODS}; got {self.method!r}")
+        if not (math.isfinite(self.saturate) and self.saturate >= 0):
+            raise ValueError(f"reliability.saturate must be 0 (off) or a positive score; got {self.saturate}")
         if not (math.isfinite(self.land_px) and self.land_px > 0):
             raise ValueError(f"reliability.land_px must be a positive number of pixels; got {self.land_px}")
         for name in ("disocclusion_px", "footprint_px", "transparency_px", "outside_px", "hole_px"):
