@@ -67,8 +67,11 @@ def test_the_gather_score_flags_what_the_splat_flags_on_a_step():
     the same pixels at score ≥ 1 in both, the conflict at the same value, nothing on the flat planes."""
     d = _step_disparity()
     splat = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="splat"))
-    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather"))
+    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather", saturate=0.0))
     assert torch.equal(splat >= 1, gather >= 1) and int((gather >= 1).sum()) > 0
+    # saturating at S maps a score x to x·S / (S + x), the same order on a flat weight
+    saturated = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather", saturate=2.0))
+    torch.testing.assert_close(saturated, gather * 2.0 / (2.0 + gather))
     row = 8
     assert gather[0, row, 16].item() == pytest.approx(3.0) and gather[0, row, 17].item() == pytest.approx(3.0)
     assert gather[2, row, 14].item() == pytest.approx(3.0)  # a hole: 1.5 px between the planes' disparities
