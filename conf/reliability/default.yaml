@@ -11,4 +11,4 @@ alpha_high: 0.98
 contrast_min: 0.1        # colour range around the read at which a term counts in full (flat areas cost nothing)
 method: auto             # auto: gather to rank a re-cast budget, splat for recast=auto's threshold; or gather / splat
 land_px: 0.5             # gather: a nearer surface lands on a pixel when its probe agrees within this many pixels
-saturate: 2.0            # gather: a term saturates at this score (x·S / (S + x)): a misplaced edge is at most all wrong
+saturate: 0.0            # gather: a term saturates at this score (x·S / (S + x)); 0: never (2 lost 2.4 dB at 10 %, 4x baseline)

@@ -78,8 +78,9 @@ class ReliabilitySettings:
             otherwise: ``recast=auto``'s threshold, the multi-reference blend; :func:`score_settings`).
         land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement.
         saturate: the gather's terms saturate at this score (``x·S / (S + x)`` before the contrast weight: a
-            misplaced edge is at most all wrong; 2, 1 px at the default thresholds: +0.1 to +1.7 points of the
-            oracle's gain on the head, the heart and the 4× baseline at 2 % and 5 %); 0: they do not.
+            misplaced edge is at most all wrong); 0, the default: they do not. Measured at 2 (1 px at the default
+            thresholds): +0.1 to +1.7 points of the oracle's gain on the head, the heart and the 4× baseline at 2 %
+            and 5 %, but 2.4 dB lost at 10 % on the 4× baseline (docs/benchmarks.md).
     """
 
     disocclusion_px: float = 0.5
@@ -93,7 +94,7 @@ class ReliabilitySettings:
     contrast_min: float = 0.1
     method: str = "auto"
     land_px: float = 0.5
-    saturate: float = 2.0
+    saturate: float = 0.0
 
     def __post_init__(self) -> None:
         if self.method not in SCORE_METHODS:
