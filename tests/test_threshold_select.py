@@ -38,6 +38,11 @@ def test_select_largest_equals_a_sort(score, k, data):
     np.testing.assert_array_equal(select_above(score, 1.0, skip), np.sort(cand[vals >= 1.0]))
 
 
+def test_negative_zero_ties_with_zero():
+    score = np.array([[-0.0, 0.0, -0.0]], np.float32)
+    np.testing.assert_array_equal(select_largest(score, 2), [0, 1])
+
+
 def test_many_ties_fill_in_index_order():
     score = np.zeros((3, 1000), np.float32)
     score[1, 500:] = 0.5

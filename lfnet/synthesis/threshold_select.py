@@ -22,10 +22,12 @@ _BINS = 1 << 16
 
 @numba.njit(cache=True, inline="always")
 def _key(x, b):  # pragma: no cover - compiled
-    """The float32 ``x`` (bits ``b``) as a uint32 whose unsigned order is the float order; NaN and -inf get 0,
-    below every finite score."""
+    """The float32 ``x`` (bits ``b``) as a uint32 whose unsigned order is the float order (-0.0 and 0.0 alike); NaN
+    and -inf get 0, below every finite score."""
     if x != x or x == -np.inf:
         return np.uint32(0)
+    if x == 0:  # -0.0 equals 0.0: one key, so that the two tie (in index order) as the floats do
+        return np.uint32(0x80000000)
     if b & np.uint32(0x80000000):
         return ~b
     return b | np.uint32(0x80000000)
