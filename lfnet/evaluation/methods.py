@@ -306,13 +306,13 @@ def _recast(lightfield, reference, disparity, camera, m: Method, scene, warped, 
     if scene is None:
         raise ValueError(f"method {m.name!r} re-casts pixels: it needs the data set's scenes (timing.scenes)")
     volume, tf, kw = scene
+    recast = parse_recast(m.recast)
     if m.mask_checkpoint:
         score = mask_model(m.mask_checkpoint).score(warped, reference, disparity, front, camera.grid)
     else:
-        recast = parse_recast(m.recast)
         terms = score_settings(None, ranking_only=recast != "auto")
         score = reliability_score(disparity, camera.grid, colour=reference, settings=terms)
-    flat = select_pixels(score, parse_recast(m.recast), camera.reference_view)
+    flat = select_pixels(score, recast, camera.reference_view)
     if flat.numel():
         backend = kw.get("backend", "auto") if lightfield.device.type == "cpu" else "auto"
         rays = render_rays(volume.to(lightfield.device), tf, camera, flat, settings=kw["settings"], backend=backend)

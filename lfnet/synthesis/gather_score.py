@@ -1,9 +1,9 @@
 """The reliability score from gathers only: what the backward warp reads, without a forward splat.
 
 :mod:`lfnet.synthesis.reliability` finds disocclusions by splatting every reference pixel into every view (a
-scatter and a second pass per view: ~2× the warp's cost). This computes the same four terms, in the same units,
-from reads at the warp's own source position ``s = t + d(t)·Δ`` and one probe, so the score costs about one
-more gather pass (issue 20):
+scatter and a second pass per view: 2–4× the warp's cost, measured). This computes the same four terms, in the
+same units, from reads at the warp's own source position ``s = t + d(t)·Δ`` and at most :data:`N_PROBES` probes,
+so the score costs about one more gather pass, about the warp's own cost (issue 20):
 
 ``footprint``, ``transparency``, ``outside``
     as there: the disparity range of the 2×2 taps at the read (one lookup in a per-reference table of 2×2

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import torch
 
+from lfnet.render import render_rays
 from lfnet.synthesis.threshold_select import select_above, select_largest
 
 __all__ = ["RECAST_FORMS", "cast_pixels", "oracle_pixels", "parse_recast", "select_pixels", "write_pixels"]
@@ -96,8 +97,6 @@ def cast_pixels(volume, tf, camera, flat: torch.Tensor, lightfield: torch.Tensor
     return their colours ``[N, 3]`` (``None`` when there are none). Records the cost model's counts in ``cost``:
     ``select_ms`` is the caller's; this adds ``prepare_ms``, ``march_ms``, ``rays`` and, with the numba backend,
     ``samples`` and ``bricks`` (totals over the rays) and ``samples_per_ray``."""
-    from lfnet.render import render_rays
-
     cost["rays"] = int(flat.numel())
     if not flat.numel():
         return None
