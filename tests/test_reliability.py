@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import pytest
 import torch
 
@@ -67,10 +69,11 @@ def test_the_gather_score_flags_what_the_splat_flags_on_a_step():
     the same pixels at score ≥ 1 in both, the conflict at the same value, nothing on the flat planes."""
     d = _step_disparity()
     splat = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="splat"))
-    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather", saturate=0.0))
+    unbalanced = ReliabilitySettings(method="gather", saturate=0.0, view_balance=0.0)  # in the thresholds' units
+    gather = reliability_score(d, (1, 3), settings=unbalanced)
     assert torch.equal(splat >= 1, gather >= 1) and int((gather >= 1).sum()) > 0
     # saturating at S maps a score x to x·S / (S + x), the same order on a flat weight
-    saturated = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather", saturate=2.0))
+    saturated = reliability_score(d, (1, 3), settings=replace(unbalanced, saturate=2.0))
     torch.testing.assert_close(saturated, gather * 2.0 / (2.0 + gather))
     row = 8
     assert gather[0, row, 16].item() == pytest.approx(3.0) and gather[0, row, 17].item() == pytest.approx(3.0)
@@ -83,14 +86,15 @@ def test_the_gather_score_finds_a_nearer_surface_several_probes_away():
     """A near strip lands 6 px away in the far view: the max filter's guess and its fixed-point probes find it."""
     d = torch.full((1, H, W), 0.0)
     d[..., 20:24] = 3.0  # a near strip, 3 px per grid step in front
-    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather"))
+    gather = reliability_score(d, (1, 3), settings=ReliabilitySettings(method="gather", view_balance=0.0))
     # Δcol = −1: the strip moves 3 px right, onto x = 23..26; the warp reads the far plane at x = 24..26
     assert (gather[0, 8, 24:27] >= 1).all()
     assert torch.count_nonzero(gather[0, 8, :17]) == 0
 
 
 @pytest.mark.parametrize("bad", [{"footprint_px": 0.0}, {"min_coverage": 1.5}, {"alpha_low": 0.9, "alpha_high": 0.1},
-                                 {"method": "guess"}, {"land_px": 0.0}])  # fmt: skip
+                                 {"method": "guess"}, {"land_px": 0.0}, {"relocation": -1.0},
+                                 {"view_balance": float("nan")}])  # fmt: skip
 def test_bad_settings(bad):
     with pytest.raises(ValueError, match="reliability"):
         ReliabilitySettings(**bad)
@@ -135,3 +139,108 @@ def test_auto_method_ranks_budgets_by_the_gather_and_thresholds_by_the_splat():
     d = _step_disparity()
     default = reliability_score(d, (1, 3))  # "auto" on its own: the calibrated splat
     torch.testing.assert_close(default, reliability_score(d, (1, 3), settings=ReliabilitySettings(method="splat")))
+
+
+def test_a_thresholded_score_is_never_view_balanced():
+    from lfnet.synthesis.reliability import score_settings
+
+    forced = ReliabilitySettings(method="gather")
+    assert score_settings(forced, ranking_only=True).view_balance == 1.0
+    assert score_settings(forced, ranking_only=False).view_balance == 0.0
+
+
+def _textured_scene(seed: int = 0):
+    """A tilted, striped plane (the paper's read misplaces it) behind a near, striped square, on black."""
+    g = torch.Generator().manual_seed(seed)
+    h, w = 40, 48
+    y, x = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    d = (0.2 + 0.02 * x)[None].clone()  # a ramp: d changes 0.02 px per grid step and pixel
+    colour = torch.zeros(3, h, w)
+    colour[:, 8:32, 6:42] = 0.5 + 0.4 * torch.sin(x[8:32, 6:42] * 1.3)  # stripes on the plane, black around it
+    d[:, 14:22, 18:26] = 2.0  # the near square
+    colour[:, 14:22, 18:26] = torch.rand(3, 8, 8, generator=g)
+    return d, colour
+
+
+def test_the_flat_read_shortcut_changes_no_score(monkeypatch):
+    """Skipping reads whose one-colour neighbourhood covers every colour the terms read is exact: the score with
+    the shortcut disabled is bit-identical, and the black border scores 0."""
+    import numpy as np
+
+    import lfnet.synthesis.gather_score as gs
+
+    d, colour = _textured_scene()
+    s = ReliabilitySettings(method="gather")
+    fast = reliability_score(d, (3, 3), colour=colour, settings=s)
+    monkeypatch.setattr(gs, "_flat_reach", lambda weight, has_colour: np.zeros(weight.shape, np.int32))
+    slow = reliability_score(d, (3, 3), colour=colour, settings=s)
+    assert torch.equal(fast, slow)
+    assert int((fast == 0).sum()) > fast.numel() // 4 and int((fast > 0).sum()) > 0
+
+
+def test_the_flat_distance_is_the_chessboard_distance_to_contrast():
+    import numpy as np
+    from scipy.ndimage import distance_transform_cdt
+
+    from lfnet.synthesis.gather_score import _flat_reach
+
+    rng = np.random.default_rng(3)
+    weight = (rng.random((23, 31)) > 0.97).astype(np.float32)
+    weight[0, 0] = 1.0
+    want = distance_transform_cdt(weight == 0, metric="chessboard")
+    np.testing.assert_array_equal(_flat_reach(weight, True), want)
+    assert (_flat_reach(weight, False) == 0).all()  # without a colour image nothing is flat
+    assert (_flat_reach(np.zeros((4, 5), np.float32), True) == 4 + 5).all()  # one colour everywhere
+
+
+def test_the_relocation_is_the_colour_change_to_the_surface_that_lands(monkeypatch):
+    """On a ramp the surface that lands on a pixel is the warp's fixed point: the relocation term (the score with
+    it less the score without) is the squared colour change between the paper's read and the fixed point's read,
+    over contrast_min² (the refined warp computes that read independently). Without the skip of landings within
+    SKIP_PX of the read, which trades exactly this on fine stripes for time."""
+    import lfnet.synthesis.gather_score as gs
+    from lfnet.synthesis.warp import warp_light_field
+
+    monkeypatch.setattr(gs, "SKIP_PX", 0.0)
+    d, colour = _textured_scene()
+    d = (0.2 + 0.06 * torch.arange(d.shape[-1], dtype=torch.float32)).expand_as(d).clone()  # one steep ramp
+    grid = (1, 5)
+    s = ReliabilitySettings(method="gather", view_balance=0.0, contrast_min=0.1)
+    with_it = reliability_score(d, grid, colour=colour, settings=s)
+    without = reliability_score(d, grid, colour=colour, settings=replace(s, relocation=0.0))
+    plain = warp_light_field(colour[None], d[None], grid=grid)[0]
+    fixed = warp_light_field(colour[None], d[None], grid=grid, refine_steps=30)[0]
+    want = (fixed - plain).pow(2).sum(dim=1) / 0.1**2
+    got = with_it - without
+    inner = (slice(None), slice(10, 30), slice(10, 38))  # away from the clamped border
+    assert float(want[inner].max()) > 1.0  # the stripes are misplaced by a visible amount
+    # the search steps 0.5 px on nearest reads and interpolates the crossing: the same change to within a fifth
+    assert float((got[inner] - want[inner]).abs().mean()) < 0.2 * float(want[inner].mean())
+    assert torch.corrcoef(torch.stack([got[inner].reshape(-1), want[inner].reshape(-1)]))[0, 1] > 0.95
+
+
+def test_the_view_balance_divides_each_view_by_its_mean_score():
+    from lfnet.synthesis.gather_score import BALANCE_FLOOR
+
+    d, colour = _textured_scene()
+    s = ReliabilitySettings(method="gather")
+    flat = reliability_score(d, (3, 3), colour=colour, settings=replace(s, view_balance=0.0))
+    balanced = reliability_score(d, (3, 3), colour=colour, settings=s)
+    mean = flat.double().mean(dim=(1, 2))
+    mean = mean + BALANCE_FLOOR * mean.mean()
+    want = torch.where(mean[:, None, None] > 0, flat.double() / mean[:, None, None], flat.double())
+    torch.testing.assert_close(balanced.double(), want, rtol=1e-4, atol=1e-6)
+    assert torch.count_nonzero(balanced[4]) == 0  # the reference view stays 0
+
+
+def test_the_gather_reads_the_warps_colours_when_given_them():
+    """Passing the warp's light field gives the score of reading the plain warp's colours again."""
+    from lfnet.synthesis.warp import warp_light_field
+
+    d, colour = _textured_scene()
+    s = ReliabilitySettings(method="gather")
+    warped = warp_light_field(colour[None], d[None], grid=(3, 3))[0]
+    torch.testing.assert_close(reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped),
+                               reliability_score(d, (3, 3), colour=colour, settings=s), rtol=1e-4, atol=1e-4)  # fmt: skip
+    with pytest.raises(ValueError, match="warped"):
+        reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped[:4])

@@ -10,5 +10,7 @@ alpha_low: 0.02          # accumulated opacity strictly between these: a semi-tr
 alpha_high: 0.98
 contrast_min: 0.1        # colour range around the read at which a term counts in full (flat areas cost nothing)
 method: auto             # auto: gather to rank a re-cast budget, splat for recast=auto's threshold; or gather / splat
-land_px: 0.5             # gather: a nearer surface lands on a pixel when its probe agrees within this many pixels
+land_px: 0.5             # gather: a nearer surface lands on a pixel within this many pixels (probes; the landing search's step)
+relocation: 1.0          # gather: + squared colour change to the surface that lands, / contrast_min² (0: off)
+view_balance: 1.0        # gather, budgets only: each view's scores / its mean score ** this (0: off)
 saturate: 0.0            # gather: a term saturates at this score (x·S / (S + x)); 0: never (2 lost 2.4 dB at 10 %, 4x baseline)

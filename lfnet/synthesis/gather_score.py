@@ -3,7 +3,7 @@
 :mod:`lfnet.synthesis.reliability` finds disocclusions by splatting every reference pixel into every view (a
 scatter and a second pass per view: 2–4× the warp's cost, measured). This computes the same four terms, in the
 same units, from reads at the warp's own source position ``s = t + d(t)·Δ`` and at most :data:`N_PROBES` probes,
-so the score costs about one more gather pass, about the warp's own cost (issue 20):
+and an epipolar search, so the score costs one gather pass and a search (1.4–3.1 steps a pixel, measured; issue 20):
 
 ``footprint``, ``transparency``, ``outside``
     as there: the disparity range of the 2×2 taps at the read (one lookup in a per-reference table of 2×2
@@ -22,6 +22,25 @@ so the score costs about one more gather pass, about the warp's own cost (issue 
       down to the nearest surface that does. Then the warp reads the farther surface behind it:
       ``(M − d(t))·|Δ|``, weighted by the colour difference between that surface and the read, as the splat's
       occlusion conflict is.
+
+``relocation`` (a fifth term, in colour; ``ReliabilitySettings.relocation``, 0: off)
+    The warp takes the disparity at the target (the paper's read), but the surface that really lands on ``t`` is
+    the nearest ``c`` with ``d(t + c·Δ) = c``. That is searched along the epipolar segment, from the largest
+    disparity on it (a max filter read at the segment's middle) downwards in ``land_px`` steps of misplacement.
+    The term is the squared colour change between what the warp shows and the landing surface's colour, over
+    ``contrast_min²``: a change of ``contrast_min`` weighs as much as a term at its threshold. It is *added* to
+    the largest term. It is what the other terms miss on the heart and the 4× baseline: there the mask spent
+    the budget on reads that land on the black background beside a vessel, where the paper's read is right,
+    and missed the misplaced vessel edges (``scripts/recast_diagnostics.py``, docs/benchmarks.md).
+
+**View balance** (``ReliabilitySettings.view_balance``, a power ``γ``; 0: off). The quality is the mean of the
+views' PSNR, and a pixel's error is worth more in a view with less error: each view's scores are divided by the
+view's mean score to the power ``γ`` (plus :data:`BALANCE_FLOOR` of the views' mean). Only a ranking is balanced;
+:func:`lfnet.synthesis.reliability.score_settings` turns it off for a thresholded score.
+
+**Flat reads cost nothing.** A read whose one-colour neighbourhood reaches every colour its terms could read (a
+landing or a probe at most ``(d_max − d_min)·|Δ|`` away, plus the taps) scores exactly 0 with one lookup in a
+chessboard distance map (the black background: 64–81 % of the pixels of the scenes of ``bench_recast.py``).
 
 The contrast weighting is the splat's. It approximates the splat's disocclusion term and is not calibrated as the
 splat is (a hole the splat scores 16 may score 0.6 here), so it *ranks* the pixels of a re-cast budget
@@ -43,13 +62,60 @@ __all__ = ["gather_score"]
 MAX_REACH_PX = 32
 #: fixed-point probes for a nearer surface that lands on a pixel
 N_PROBES = 3
+#: the relocation is not read where the landing surface is within this many pixels of the read
+SKIP_PX = 0.25
+#: the view balance's floor: a view's mean score plus this share of all views' mean (no view divides by ~0)
+BALANCE_FLOOR = 0.01
+
+
+@numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def _bilinear(img, sx, sy):  # pragma: no cover - compiled
+    """``img [H, W]`` read bilinearly at ``(sx, sy)``, already clamped inside the image (H, W ≥ 2)."""
+    H, W = img.shape
+    x0 = min(np.int32(sx), W - 2)
+    y0 = min(np.int32(sy), H - 2)
+    fx = sx - np.float32(x0)
+    fy = sy - np.float32(y0)
+    top = img[y0, x0] + (img[y0, x0 + 1] - img[y0, x0]) * fx
+    bot = img[y0 + 1, x0] + (img[y0 + 1, x0 + 1] - img[y0 + 1, x0]) * fx
+    return top + (bot - top) * fy
+
+
+@numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no cover - compiled
+    """The nearest disparity ``c`` in ``[c_low, c_top]`` whose surface lands on ``(xf, yf)``: ``d(t + c·Δ) = c``.
+
+    Searched from ``c_top`` (no surface nearer than it can land here) downwards in steps of ``step_px`` pixels of
+    misplacement (nearest reads), linear between the two steps that bracket the first crossing. Every disparity is
+    ≥ ``c_low``, so the search ends at ``c_low`` at the latest; a depth edge with nothing landing in between (a
+    disocclusion) is found as a crossing at the edge."""
+    H, W = disp.shape
+    zero = np.float32(0.0)
+    half = np.float32(0.5)
+    wmax = np.float32(W - 1)
+    hmax = np.float32(H - 1)
+    c_prev = c_top
+    f_prev = disp[int(min(max(yf + c_top * dr, zero), hmax) + half), int(min(max(xf + c_top * dc, zero), wmax) + half)] - c_top
+    if f_prev >= zero:
+        return c_top
+    dcst = step_px / mag
+    n = int(math.ceil((c_top - c_low) / dcst))
+    for i in range(1, n + 1):
+        c = max(c_top - np.float32(i) * dcst, c_low)
+        f = disp[int(min(max(yf + c * dr, zero), hmax) + half), int(min(max(xf + c * dc, zero), wmax) + half)] - c
+        if f >= zero:
+            return c + (c_prev - c) * (f / (f - f_prev))
+        c_prev = c
+        f_prev = f
+    return c_low
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
-def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin, shifts, inv_th, land_px,
-                   n_probe, sat, score):  # fmt: skip  # pragma: no cover - compiled
-    """disp, trans, weight, near (max-filtered disparity) [H, W]; foot [H, W] (2×2 ranges at each top-left tap);
-    colour [C, H, W]; shifts [V, 2]; inv_th [4] → score [V, H, W]. One job per view and row, as the warp."""
+def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low, c_high, colour, has_colour, warped,
+                   has_warped, inv_cmin, shifts, inv_th, step_px, n_probe, reloc, skip_px, sat, score, row_sum):  # fmt: skip  # pragma: no cover - compiled
+    """disp, trans, weight, near (max-filtered disparity, read at ``t + c_mid·Δ``) [H, W]; foot [H, W] (2×2 ranges
+    at each top-left tap); colour [C, H, W]; shifts [V, 2]; inv_th [4] → score [V, H, W]. One job per view and
+    row, as the warp."""
     V = shifts.shape[0]
     H, W = disp.shape
     zero = np.float32(0.0)
@@ -63,13 +129,16 @@ def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin
         dc, dr = shifts[v, 0], shifts[v, 1]
         mag = np.float32(math.sqrt(dc * dc + dr * dr))
         row = score[v, y]
+        total = zero
         if mag == zero:
             row[:] = zero
+            row_sum[v, y] = zero
             continue
         yf = np.float32(y)
         for x in range(W):
+            xf = np.float32(x)
             dd = disp[y, x]
-            sx = np.float32(x) + dd * dc
+            sx = xf + dd * dc
             sy = yf + dd * dr
             outside = max(zero, -sx, sx - wmax, -sy, sy - hmax)
             cx = min(max(sx, zero), wmax)
@@ -78,6 +147,11 @@ def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin
             y0 = min(int(cy), H - 2)
             nx = int(cx + half)
             ny = int(cy + half)
+            # every colour this pixel's terms read (a landing or a probe at t + c·Δ, c in [c_low, c_high], and their
+            # taps) lies within the read's one-colour reach: all of them weigh 0, the score is exactly 0
+            if np.float32(flat[ny, nx]) >= max(c_high - dd, dd - c_low) * mag + np.float32(2.0):
+                row[x] = zero
+                continue
             w = weight[ny, nx]
             rest = max(foot[y0, x0] * mag * inv_th[1], trans[ny, nx] * mag * inv_th[2], outside * inv_th[3])
             dis = abs(disp[ny, nx] - dd) * mag
@@ -91,10 +165,10 @@ def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin
             for _ in range(n_probe):
                 if (m - dd) * mag <= dis:
                     break
-                qx = int(min(max(np.float32(x) + m * dc, zero), wmax) + half)
+                qx = int(min(max(xf + m * dc, zero), wmax) + half)
                 qy = int(min(max(yf + m * dr, zero), hmax) + half)
                 dq = disp[qy, qx]
-                if abs(dq - m) * mag <= land_px:
+                if abs(dq - m) * mag <= step_px:
                     landed = True
                     break
                 m = dq
@@ -109,7 +183,24 @@ def _gather_kernel(disp, foot, trans, weight, near, colour, has_colour, inv_cmin
             if sat > zero:  # a misplaced edge is at most all wrong: x·S / (S + x), monotone, no ties
                 a = a * sat / (sat + a)
                 rest = rest * sat / (sat + rest)
-            row[x] = max(a * wd, rest * w)
+            out = max(a * wd, rest * w)
+            if has_colour and reloc > zero:  # how much the colour changes if the read moves to the surface that
+                # lands here (searched down from the nearest disparity on the epipolar segment)
+                mx = int(min(max(xf + c_mid * dc, zero), wmax) + half)
+                my = int(min(max(yf + c_mid * dr, zero), hmax) + half)
+                c = _landing(disp, xf, yf, dc, dr, mag, seg_near[my, mx], c_low, step_px)
+                if abs(c - dd) * mag > skip_px:
+                    lx = min(max(xf + c * dc, zero), wmax)
+                    ly = min(max(yf + c * dr, zero), hmax)
+                    moved = zero
+                    for ch in range(colour.shape[0]):
+                        read = warped[v, ch, y, x] if has_warped else _bilinear(colour[ch], cx, cy)
+                        e = _bilinear(colour[ch], lx, ly) - read
+                        moved += e * e
+                    out += reloc * moved * inv_cmin * inv_cmin
+            row[x] = out
+            total += out
+        row_sum[v, y] = total
 
 
 def _tap_ranges(d: np.ndarray) -> np.ndarray:
@@ -124,7 +215,70 @@ def _tap_ranges(d: np.ndarray) -> np.ndarray:
     return out
 
 
-def gather_score(d, front, alpha, colour, weight, shifts, settings) -> np.ndarray:
+@numba.njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
+def _scale_views(score, factor):  # pragma: no cover - compiled
+    """``score [V, H, W] *= factor [V]`` in place, one job per view and row."""
+    V, H, W = score.shape
+    for job in numba.prange(V * H):
+        v = job // H
+        row = score[v, job - v * H]
+        f = factor[v]
+        for x in range(W):
+            row[x] *= f
+
+
+def _max_filter(d: np.ndarray, reach: int) -> np.ndarray:
+    """The largest disparity within ``reach`` pixels (a square window), as a contiguous array."""
+    k = 2 * reach + 1
+    return np.ascontiguousarray(maximum_filter1d(maximum_filter1d(d, k, axis=0), k, axis=1))
+
+
+@numba.njit(cache=True, boundscheck=False)
+def _flat_distance(weight, out):  # pragma: no cover - compiled
+    """``out [H, W]`` int32: the chessboard distance from each pixel to the nearest pixel of non-zero 3×3 contrast
+    (two chamfer passes, exact for this metric; ``H + W`` where there is none)."""
+    H, W = weight.shape
+    big = H + W
+    for y in range(H):
+        for x in range(W):
+            if weight[y, x] != 0:
+                out[y, x] = 0
+                continue
+            m = big
+            if y > 0:
+                m = min(m, out[y - 1, x] + 1)
+                if x > 0:
+                    m = min(m, out[y - 1, x - 1] + 1)
+                if x < W - 1:
+                    m = min(m, out[y - 1, x + 1] + 1)
+            if x > 0:
+                m = min(m, out[y, x - 1] + 1)
+            out[y, x] = m
+    for y in range(H - 1, -1, -1):
+        for x in range(W - 1, -1, -1):
+            m = out[y, x]
+            if y < H - 1:
+                m = min(m, out[y + 1, x] + 1)
+                if x > 0:
+                    m = min(m, out[y + 1, x - 1] + 1)
+                if x < W - 1:
+                    m = min(m, out[y + 1, x + 1] + 1)
+            if x < W - 1:
+                m = min(m, out[y, x + 1] + 1)
+            out[y, x] = m
+
+
+def _flat_reach(weight: np.ndarray, has_colour: bool) -> np.ndarray:
+    """``[H, W]`` int32: how far around each pixel the colour is one colour (0 where it is not, and everywhere
+    without a colour image). Within the chessboard distance ``k`` to the nearest pixel of non-zero 3×3 contrast,
+    every 3×3 block is of one colour, and they chain into one colour over the ``(2·k + 1)²`` window."""
+    out = np.zeros(weight.shape, np.int32)
+    if has_colour:
+        _flat_distance(weight, out)
+    return out
+
+
+def gather_score(d, front, alpha, colour, weight, shifts, settings, warped=None) -> np.ndarray:
     """``[V, H, W]`` float32: the score of :func:`lfnet.synthesis.reliability.reliability_score` from gathers.
 
     Args:
@@ -134,15 +288,30 @@ def gather_score(d, front, alpha, colour, weight, shifts, settings) -> np.ndarra
     """
     H, W = d.shape
     s = settings
+    lo, hi = (float(d.min()), float(d.max())) if d.size else (0.0, 0.0)
     mag = float(np.sqrt((shifts.astype(np.float64) ** 2).sum(axis=1)).max()) if len(shifts) else 0.0
-    reach = int(min(MAX_REACH_PX, math.ceil(mag * float(d.max() - d.min())) + 1)) if d.size else 0
-    near = maximum_filter1d(maximum_filter1d(d, 2 * reach + 1, axis=0), 2 * reach + 1, axis=1)
+    reach = int(min(MAX_REACH_PX, math.ceil(mag * (hi - lo)) + 1))
+    near = _max_filter(d, reach)
+    # the relocation's search: the epipolar segment t + c·Δ, c in [lo, hi], lies within 0.5·(hi − lo)·|Δ| of
+    # t + c_mid·Δ (+1 for the taps); wider than the filter reaches: search from the nearest disparity in the image
+    seg_reach = int(math.ceil(0.5 * (hi - lo) * mag)) + 1
+    seg_near = _max_filter(d, seg_reach) if seg_reach <= MAX_REACH_PX else np.full_like(d, hi)
     semi = (alpha > s.alpha_low) & (alpha < s.alpha_high)
     trans = np.where(semi, np.abs(front - d), 0.0).astype(np.float32)
     col = np.zeros((3, 1, 1), np.float32) if colour is None else colour
+    flat = _flat_reach(weight, colour is not None)
+    lf = np.zeros((1, 1, 1, 1), np.float32) if warped is None else warped
+    if warped is not None and warped.shape != (len(shifts), col.shape[0], H, W):
+        raise ValueError(f"warped must be [V, C, H, W] = {(len(shifts), col.shape[0], H, W)}; got {warped.shape}")
     score = np.empty((len(shifts), H, W), np.float32)
-    _gather_kernel(d, _tap_ranges(d), trans, weight, np.ascontiguousarray(near), col, colour is not None,
-                   np.float32(1.0 / s.contrast_min), shifts, (1.0 / s.thresholds()).astype(np.float32),
-                   np.float32(s.land_px), N_PROBES,
-                   np.float32(s.saturate), score)  # fmt: skip
+    row_sum = np.empty((len(shifts), H), np.float32)
+    _gather_kernel(d, _tap_ranges(d), trans, weight, flat, near, seg_near, np.float32(0.5 * (lo + hi)), np.float32(lo),
+                   np.float32(hi), col, colour is not None, lf, warped is not None, np.float32(1.0 / s.contrast_min),
+                   shifts, (1.0 / s.thresholds()).astype(np.float32), np.float32(s.land_px), N_PROBES,
+                   np.float32(s.relocation), np.float32(SKIP_PX), np.float32(s.saturate), score, row_sum)  # fmt: skip
+    if s.view_balance > 0 and len(shifts):
+        # the mean of views' PSNR gains most where a view's error is small: each view's scores over its mean score
+        mean = row_sum.sum(axis=1, dtype=np.float64) / max(1, H * W)
+        mean += BALANCE_FLOOR * mean.mean()
+        _scale_views(score, np.where(mean > 0, mean ** -s.view_balance, 1.0).astype(np.float32))
     return score

@@ -76,7 +76,15 @@ class ReliabilitySettings:
             uncalibrated ranking), ``"splat"`` (the forward splat of this module; the terms always come from it) or
             ``"auto"`` (the default: the gather where only the ranking counts, a re-cast budget, and the splat
             otherwise: ``recast=auto``'s threshold, the multi-reference blend; :func:`score_settings`).
-        land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement.
+        land_px: the gather's test that a nearer surface lands on a pixel, in pixels of misplacement (its probes'
+            tolerance and its landing search's step).
+        relocation: the weight of the gather's relocation term (:mod:`lfnet.synthesis.gather_score`: the squared
+            colour change from what the warp shows to the surface that lands there, over ``contrast_min²``),
+            added to the largest term; 0 turns it off. What it gains on the heart and the 4× baseline, and what
+            it costs, is measured in docs/benchmarks.md ("At its cost floor").
+        view_balance: the gather's ranking divides each view's scores by the view's mean score to this power
+            (the mean of the views' PSNR gains most where a view's error is small); 0 turns it off, and a
+            thresholded score never has it (:func:`score_settings`).
         saturate: the gather's terms saturate at this score (``x·S / (S + x)`` before the contrast weight: a
             misplaced edge is at most all wrong); 0, the default: they do not. Measured at 2 (1 px at the default
             thresholds): +0.1 to +1.7 points of the oracle's gain on the head, the heart and the 4× baseline at 2 %
@@ -94,6 +102,8 @@ class ReliabilitySettings:
     contrast_min: float = 0.1
     method: str = "auto"
     land_px: float = 0.5
+    relocation: float = 1.0
+    view_balance: float = 1.0
     saturate: float = 0.0
 
     def __post_init__(self) -> None:
@@ -101,6 +111,10 @@ class ReliabilitySettings:
             raise ValueError(f"reliability.method must be one of {SCORE_METHODS}; got {self.method!r}")
         if not (math.isfinite(self.saturate) and self.saturate >= 0):
             raise ValueError(f"reliability.saturate must be 0 (off) or a positive score; got {self.saturate}")
+        if not (math.isfinite(self.view_balance) and self.view_balance >= 0):
+            raise ValueError(f"reliability.view_balance must be 0 (off) or a positive power; got {self.view_balance}")
+        if not (math.isfinite(self.relocation) and self.relocation >= 0):
+            raise ValueError(f"reliability.relocation must be 0 (off) or a positive weight; got {self.relocation}")
         if not (math.isfinite(self.land_px) and self.land_px > 0):
             raise ValueError(f"reliability.land_px must be a positive number of pixels; got {self.land_px}")
         for name in ("disocclusion_px", "footprint_px", "transparency_px", "outside_px", "hole_px"):
@@ -254,7 +268,8 @@ def contrast_weight(colour: torch.Tensor | None, contrast_min: float, shape: tup
     return out
 
 
-def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None):
+def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None,
+         warped=None):
     s = settings or ReliabilitySettings()
     d = disparity.detach().reshape(disparity.shape[-2:]).to("cpu", torch.float32).contiguous().numpy()
     H, W = d.shape
@@ -269,7 +284,9 @@ def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, 
     col = np.zeros((3, 1, 1), np.float32) if colour is None else np.ascontiguousarray(
         colour.detach().reshape(-1, H, W).to("cpu", torch.float32).numpy())  # fmt: skip
     if not want_terms and s.method == "gather" and min(H, W) >= 2:  # ("auto" here: the calibrated splat)
-        return torch.from_numpy(gather_score(d, f, a, None if colour is None else col, weight, shifts, s)), None
+        lf = None if warped is None or colour is None else np.ascontiguousarray(
+            warped.detach().to("cpu", torch.float32).numpy())  # fmt: skip
+        return torch.from_numpy(gather_score(d, f, a, None if colour is None else col, weight, shifts, s, lf)), None
     score = np.empty((V, H, W), np.float32)
     terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
     cov = np.empty((V, H, W), np.float32)
@@ -285,8 +302,11 @@ def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, 
 
 def score_settings(settings: ReliabilitySettings | None, ranking_only: bool) -> ReliabilitySettings:
     """``settings`` with ``method="auto"`` resolved: the gather score when ``ranking_only`` (a re-cast budget
-    takes the highest scores, whatever their scale), else the calibrated splat."""
+    takes the highest scores, whatever their scale), else the calibrated splat. A score that is thresholded
+    (not ``ranking_only``) is never view-balanced: its units must stay those of the thresholds."""
     s = settings or ReliabilitySettings()
+    if not ranking_only and s.view_balance:
+        s = replace(s, view_balance=0.0)
     if s.method != "auto":
         return s
     return replace(s, method="gather" if ranking_only else "splat")
@@ -324,13 +344,16 @@ def reliability_score(
     *,
     ref_index: tuple[int, int] | None = None,
     views=None,
+    warped: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """``[V, H, W]`` float32 (CPU): the largest term over its threshold, times the contrast weight of the read;
     ≥ 1 is as unreliable as a threshold says, 0 on the reference view. Arguments as :func:`reliability_terms`
     (computed in the same pass, without storing the terms); ``colour``: the reference view ``[3, H, W]`` (``None``:
     no contrast weighting); ``ref_index``: the reference's ``(row, col)`` (default the grid's); ``views``: score
-    only these views (``V`` = their number, in that order)."""
-    return _run(disparity, grid, front_disparity, alpha, colour, settings, False, ref_index, views)[0]
+    only these views (``V`` = their number, in that order); ``warped``: the warp's light field ``[V, 3, H, W]`` of
+    those views (the gather's relocation compares the colour it shows with the landing surface's; ``None``: the
+    plain read's, read again)."""
+    return _run(disparity, grid, front_disparity, alpha, colour, settings, False, ref_index, views, warped)[0]
 
 
 def reliability_score_and_terms(
