@@ -311,7 +311,7 @@ def _recast(lightfield, reference, disparity, camera, m: Method, scene, warped, 
         score = mask_model(m.mask_checkpoint).score(warped, reference, disparity, front, camera.grid)
     else:
         terms = score_settings(None, ranking_only=recast != "auto")
-        score = reliability_score(disparity, camera.grid, colour=reference, settings=terms)
+        score = reliability_score(disparity, camera.grid, colour=reference, settings=terms, warped=warped)
     flat = select_pixels(score, recast, camera.reference_view)
     if flat.numel():
         backend = kw.get("backend", "auto") if lightfield.device.type == "cpu" else "auto"
