@@ -12,7 +12,8 @@ of ``--repeats`` calls) and its work (rays, samples, brick checks), against the 
 (their share of its samples: their counts are identical, so ``per_ray_cost_ratio`` is pure overhead); the gather
 score against the splat, the rays in screen tiles against view/row order, a random 5 % subset, and the layered
 splat against the backward gather. ``mask`` points rank by the default score (the gather), ``mask_splat`` points by
-the splat (the ranking before issue 20).
+the splat (the ranking before issue 20), ``mask_terms`` by the gather's terms alone (no relocation, no view
+balance: the gather as it first landed); ``score_terms_ms`` times that score.
 
     python scripts/bench_recast.py --out runs/bench_recast.json [--size 256] [--repeats 3] [--no-vtk]
 """
@@ -46,6 +47,12 @@ from lfnet.synthesis.timing import median_ms
 from lfnet.synthesis.warp import warp_light_field
 
 BUDGETS = [0, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, "auto"]
+#: the rankings compared with the default at 2, 5 and 10 %: the splat (before issue 20) and the gather's terms
+#: alone (no relocation, no view balance: the gather as it first landed)
+COMPARED = {
+    "mask_splat": {"method": "splat"},
+    "mask_terms": {"method": "gather", "relocation": 0.0, "view_balance": 0.0},
+}
 SCENES = {
     "head": [],
     "heart": ["volume=heart"],
@@ -80,14 +87,16 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
         log(f"  mask {b}: {row['psnr']:.2f} dB, {row['time_ms']:.1f} ms, {100 * res.recast_fraction:.2f} %")
         if b == 0:
             warp_lf, warp_ms = res.lightfield.clone(), stages["total"]
-        if b in (0.02, 0.05):  # the ranking before issue 20: the splat
-            splat = dataclasses.replace(rel, method="splat")
-            st_s, res_s = time_synthesis(volume, tf, cam, 1, settings=settings, recast=b, reliability=splat)
+        for method, variant in COMPARED.items():
+            if b not in (0.02, 0.05, 0.1):
+                continue
+            other = dataclasses.replace(rel, **variant)
+            st_s, res_s = time_synthesis(volume, tf, cam, 1, settings=settings, recast=b, reliability=other)
             sc = lightfield_scores(res_s.lightfield.cpu(), truth, ref)
             out["points"].append(
                 {
                     "budget": b,
-                    "method": "mask_splat",
+                    "method": method,
                     "recast_fraction": res_s.recast_fraction,
                     "time_ms": st_s["total"],
                     "psnr": sc["psnr"]["mean"],
@@ -95,7 +104,7 @@ def bench_scene(name, overrides, size, repeats, vtk, log=print) -> dict:
                     "speedup_vs_lfnet": full_ms / st_s["total"],
                 }
             )
-            log(f"  mask (splat ranking) {b}: {sc['psnr']['mean']:.2f} dB")
+            log(f"  {method} {b}: {sc['psnr']['mean']:.2f} dB")
     for b in [x for x in BUDGETS if x not in (0, "auto")]:
         flat = oracle_pixels(warp_lf, truth, b, ref)
         ms = median_ms(lambda flat=flat: render_rays(volume, tf, cam, flat, settings=settings), repeats)
@@ -151,11 +160,14 @@ def cost_model(volume, tf, cam, settings, rel, full_ms, work, repeats, log=print
     # the score two ways, the warp it ranks and the selection, interleaved
     ref, disp = res.reference_render, res.disparity
     front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], cam).to(torch.float32)
-    score_of = {m: (lambda m=m: reliability_score(disp, cam.grid, front, ref.alpha[0],
-                                                  dataclasses.replace(rel, method=m), ref.rgb[0]))
-                for m in ("gather", "splat")}  # fmt: skip
+    variants = {"gather": {"method": "gather"}, "splat": {"method": "splat"},
+                "terms": COMPARED["mask_terms"]}  # fmt: skip
+    score_of = {m: (lambda v=v: reliability_score(disp, cam.grid, front, ref.alpha[0],
+                                                  dataclasses.replace(rel, **v), ref.rgb[0], warped=res.warped))
+                for m, v in variants.items()}  # fmt: skip
     parts = _interleaved({
         "score_gather_ms": score_of["gather"], "score_splat_ms": score_of["splat"],
+        "score_terms_ms": score_of["terms"],
         "warp_ms": lambda: warp_light_field(ref.rgb[0][None], disp[None], grid=cam.grid,
                                             ref_index=cam.reference_index),
         "march_rowmajor_ms": lambda: render_rays(volume, tf, cam, res.recast_pixels, settings=settings, tile=0),
@@ -214,7 +226,7 @@ def oracle_shares(points) -> dict:
     oracle = {p["budget"]: p["psnr"] for p in points if p["method"] == "oracle" and p["psnr"] is not None}
     out = {}
     for p in points:
-        if p["method"] in ("mask", "mask_splat") and p["budget"] in oracle and oracle[p["budget"]] > base:
+        if p["method"] in ("mask", *COMPARED) and p["budget"] in oracle and oracle[p["budget"]] > base:
             out.setdefault(p["method"], {})[str(p["budget"])] = 100 * (p["psnr"] - base) / (oracle[p["budget"]] - base)
     return out
 
@@ -244,24 +256,25 @@ def table(result) -> str:
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for name, sc in result["scenes"].items():
         oracle = {p["budget"]: p for p in sc["points"] if p["method"] == "oracle"}
-        for p in (q for q in sc["points"] if q["method"] in ("mask", "mask_splat")):
+        for p in (q for q in sc["points"] if q["method"] in ("mask", *COMPARED)):
             o = oracle.get(p["budget"]) if p["method"] == "mask" else None
             b = p["budget"] if p["budget"] == "auto" else f"{100 * p['budget']:g} %"
             vtk = f"{p['speedup_vs_vtk']:.1f}×" if p.get("speedup_vs_vtk") else "n/a"
             orc = _db(o["psnr"]) if o else "–"
-            b = b if p["method"] == "mask" else f"{b} (splat)"
+            b = b if p["method"] == "mask" else f"{b} ({p['method'][5:]})"
             rows.append(f"| {name} | {b} | {100 * p['recast_fraction']:.2f} % | {p['psnr']:.2f} | {orc} | "
                         f"{p['ssim']:.4f} | {p['time_ms']:.1f} | {p['speedup_vs_lfnet']:.1f}× | {vtk} |")  # fmt: skip
         r = sc["per_ray_ns"]
         rows.append(f"| {name} | per ray | full {r['full']:.0f} ns, 5 % subset {r['subset_5pct_random']:.0f} ns "
                     f"({sc['per_ray_ratio']:.2f}×) | | | | | | |")  # fmt: skip
-    head = ("| scene | score ms (splat) | select ms | warp ms | (score + select) / warp | rays | samples/ray (full "
+    head = ("| scene | score ms (terms alone / splat) | select ms | warp ms | (score + select) / warp | rays | samples/ray (full "
             "render) | march ms | same rays in the full render | per-ray cost ratio | rows / 8 px tiles ms | layered "
             "splat / backward |")  # fmt: skip
     rows += ["", head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, sc in result["scenes"].items():
         c = sc["cost_model"]
-        rows.append(f"| {name} | {c['score_ms']:.1f} ({c['score_splat_ms']:.1f}) | {c['select_ms']:.1f} | "
+        rows.append(f"| {name} | {c['score_ms']:.1f} ({c.get('score_terms_ms', float('nan')):.1f} / "
+                    f"{c['score_splat_ms']:.1f}) | {c['select_ms']:.1f} | "
                     f"{c['stage_ms']['warp']:.1f} | {c['score_select_over_warp']:.2f} | {c['rays']} | "
                     f"{c['samples_per_ray']:.1f} ({c['full_samples_per_ray']:.1f}) | {c['march_ms']:.1f} | "
                     f"{c['same_rays_in_full_ms']:.1f} | {c['per_ray_cost_ratio']:.2f} | {c['march_rowmajor_ms']:.0f} / "

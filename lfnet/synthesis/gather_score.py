@@ -62,6 +62,9 @@ __all__ = ["gather_score"]
 MAX_REACH_PX = 32
 #: fixed-point probes for a nearer surface that lands on a pixel
 N_PROBES = 3
+#: the landing search's most steps per pixel (a wider segment is searched in coarser steps; the scenes of
+#: bench_recast.py take at most 33 at land_px = 0.5)
+MAX_SEARCH_STEPS = 64
 #: the relocation is not read where the landing surface is within this many pixels of the read
 SKIP_PX = 0.25
 #: the view balance's floor: a view's mean score plus this share of all views' mean (no view divides by ~0)
@@ -98,8 +101,9 @@ def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no co
     f_prev = disp[int(min(max(yf + c_top * dr, zero), hmax) + half), int(min(max(xf + c_top * dc, zero), wmax) + half)] - c_top
     if f_prev >= zero:
         return c_top
-    dcst = step_px / mag
-    n = int(math.ceil((c_top - c_low) / dcst))
+    # land_px steps, or coarser ones where the segment would take more than MAX_SEARCH_STEPS (extreme disparities)
+    dcst = max(step_px / mag, (c_top - c_low) / np.float32(MAX_SEARCH_STEPS))
+    n = min(int(math.ceil((c_top - c_low) / dcst)), MAX_SEARCH_STEPS)
     for i in range(1, n + 1):
         c = max(c_top - np.float32(i) * dcst, c_low)
         f = disp[int(min(max(yf + c * dr, zero), hmax) + half), int(min(max(xf + c * dc, zero), wmax) + half)] - c
