@@ -56,6 +56,8 @@ import numba
 import numpy as np
 from scipy.ndimage import maximum_filter1d
 
+from lfnet.synthesis.warp import bilinear_at
+
 __all__ = ["gather_score"]
 
 #: the farthest reach of the max filter, in pixels (a wider spread is clipped to it)
@@ -69,19 +71,6 @@ MAX_SEARCH_STEPS = 64
 SKIP_PX = 0.25
 #: the view balance's floor: a view's mean score plus this share of all views' mean (no view divides by ~0)
 BALANCE_FLOOR = 0.01
-
-
-@numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
-def _bilinear(img, sx, sy):  # pragma: no cover - compiled
-    """``img [H, W]`` read bilinearly at ``(sx, sy)``, already clamped inside the image (H, W ≥ 2)."""
-    H, W = img.shape
-    x0 = min(np.int32(sx), W - 2)
-    y0 = min(np.int32(sy), H - 2)
-    fx = sx - np.float32(x0)
-    fy = sy - np.float32(y0)
-    top = img[y0, x0] + (img[y0, x0 + 1] - img[y0, x0]) * fx
-    bot = img[y0 + 1, x0] + (img[y0 + 1, x0 + 1] - img[y0 + 1, x0]) * fx
-    return top + (bot - top) * fy
 
 
 @numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
@@ -198,8 +187,8 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
                     ly = min(max(yf + c * dr, zero), hmax)
                     moved = zero
                     for ch in range(colour.shape[0]):
-                        read = warped[v, ch, y, x] if has_warped else _bilinear(colour[ch], cx, cy)
-                        e = _bilinear(colour[ch], lx, ly) - read
+                        read = warped[v, ch, y, x] if has_warped else bilinear_at(colour[ch], cx, cy)
+                        e = bilinear_at(colour[ch], lx, ly) - read
                         moved += e * e
                     out += reloc * moved * inv_cmin * inv_cmin
             row[x] = out

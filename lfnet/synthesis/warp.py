@@ -136,6 +136,19 @@ def _warp_kernel(ref, disp, shifts, out, buf_i, buf_f):  # pragma: no cover - co
 
 
 @numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def bilinear_at(img, sx, sy):  # pragma: no cover - compiled
+    """``img [H, W]`` read bilinearly at ``(sx, sy)``, already clamped inside the image (H, W ≥ 2)."""
+    H, W = img.shape
+    x0 = min(np.int32(sx), W - 2)
+    y0 = min(np.int32(sy), H - 2)
+    fx = sx - np.float32(x0)
+    fy = sy - np.float32(y0)
+    top = img[y0, x0] + (img[y0, x0 + 1] - img[y0, x0]) * fx
+    bot = img[y0 + 1, x0] + (img[y0 + 1, x0 + 1] - img[y0 + 1, x0]) * fx
+    return top + (bot - top) * fy
+
+
+@numba.njit(fastmath=_FASTMATH, cache=True, error_model="numpy", boundscheck=False, inline="always")
 def refined_read(dmap, x, y, dc, dr, refine_steps):  # pragma: no cover - compiled
     """Where pixel ``(x, y)`` of the view at offset ``(dc, dr)`` reads the reference: ``x + d·Δ`` with ``d`` read at
     the pixel, then ``refine_steps`` times at the estimate (the fixed point ``x_ref = x + d(x_ref)·Δ``), clamped to
@@ -150,13 +163,7 @@ def refined_read(dmap, x, y, dc, dr, refine_steps):  # pragma: no cover - compil
     sx = min(max(xf + dd * dc, zero), wmax)
     sy = min(max(yf + dd * dr, zero), hmax)
     for _ in range(refine_steps):  # read the disparity where the estimate lands, again
-        x0 = min(np.int32(sx), W - 2)
-        y0 = min(np.int32(sy), H - 2)
-        fx = sx - np.float32(x0)
-        fy = sy - np.float32(y0)
-        top = dmap[y0, x0] + (dmap[y0, x0 + 1] - dmap[y0, x0]) * fx
-        bot = dmap[y0 + 1, x0] + (dmap[y0 + 1, x0 + 1] - dmap[y0 + 1, x0]) * fx
-        dd = top + (bot - top) * fy
+        dd = bilinear_at(dmap, sx, sy)
         sx = min(max(xf + dd * dc, zero), wmax)
         sy = min(max(yf + dd * dr, zero), hmax)
     return sx, sy, dd
