@@ -181,7 +181,11 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
                 # lands here (searched down from the nearest disparity on the epipolar segment)
                 mx = int(min(max(xf + c_mid * dc, zero), wmax) + half)
                 my = int(min(max(yf + c_mid * dr, zero), hmax) + half)
-                c = _landing(disp, xf, yf, dc, dr, mag, seg_near[my, mx], c_low, step_px)
+                c_top = seg_near[my, mx]
+                if (c_top - dd) * mag <= skip_px and abs(disp[ny, nx] - dd) * mag <= skip_px:
+                    c = dd  # nothing nearer on the segment and the read lands on its own disparity: no search
+                else:
+                    c = _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px)
                 if abs(c - dd) * mag > skip_px:
                     lx = min(max(xf + c * dc, zero), wmax)
                     ly = min(max(yf + c * dr, zero), hmax)
