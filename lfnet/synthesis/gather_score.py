@@ -11,10 +11,13 @@ and an epipolar search, so the score costs one gather pass and a search (1.4–3
     read's distance outside the image.
 ``disocclusion``, from two reads of the disparity:
     * *the read disagrees with the disparity that placed it*: ``|d(s) − d(t)|·|Δ|``. Where the read lands on a
-      farther surface (``d(s) < d(t)``) the pixel is being filled with background the reference saw beside the
-      edge: a disocclusion (measured by the gap, not given the splat's large ``hole_px``: that made the budgets'
-      ranking worse on the heart and the 4× baseline, docs/benchmarks.md); where it lands on a nearer one, the
-      edge is misplaced.
+      nearer surface, the edge is misplaced. Where it lands on a farther one (``d(s) < d(t)``) and no surface
+      lands on ``t`` (the landing search below crosses a depth edge), the pixel is being filled with background
+      the reference saw beside the edge: a hole, measured by the gap (not given the splat's large ``hole_px``:
+      that made the budgets' ranking worse on the heart and the 4× baseline, docs/benchmarks.md), weighted by how
+      much the background varies over the gap beyond the read (a stretched black background is right). Where a
+      surface does land, the relocation term scores the colour that changes, and the gap counts for nothing
+      (without the relocation, every farther read is scored by its gap).
     * *a nearer surface lands here*: ``M`` is the largest disparity within reach of ``t`` (a max filter over
       ``R`` pixels, ``R`` the largest ``|Δ|`` times the disparity spread); the probe ``t + M·Δ`` tests whether
       that surface lands on ``t`` (its own disparity within ``land_px`` of ``M``, in pixels of misplacement);
@@ -89,18 +92,18 @@ def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no co
     c_prev = c_top
     f_prev = disp[int(min(max(yf + c_top * dr, zero), hmax) + half), int(min(max(xf + c_top * dc, zero), wmax) + half)] - c_top
     if f_prev >= zero:
-        return c_top
+        return c_top, zero
     # land_px steps, or coarser ones where the segment would take more than MAX_SEARCH_STEPS (extreme disparities)
     dcst = max(step_px / mag, (c_top - c_low) / np.float32(MAX_SEARCH_STEPS))
     n = min(int(math.ceil((c_top - c_low) / dcst)), MAX_SEARCH_STEPS)
     for i in range(1, n + 1):
         c = max(c_top - np.float32(i) * dcst, c_low)
         f = disp[int(min(max(yf + c * dr, zero), hmax) + half), int(min(max(xf + c * dc, zero), wmax) + half)] - c
-        if f >= zero:
-            return c + (c_prev - c) * (f / (f - f_prev))
+        if f >= zero:  # the jump: how much more the disparity changes across the step than the step itself
+            return c + (c_prev - c) * (f / (f - f_prev)), (f - f_prev - (c_prev - c)) * mag
         c_prev = c
         f_prev = f
-    return c_low
+    return c_low, zero
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
@@ -116,6 +119,7 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
     half = np.float32(0.5)
     wmax = np.float32(W - 1)
     hmax = np.float32(H - 1)
+    relocating = has_colour and reloc > zero
     for job in numba.prange(V * H):
         v = job // H
         y = job - v * H
@@ -147,8 +151,33 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
                 continue
             w = weight[ny, nx]
             rest = max(foot[y0, x0] * mag * inv_th[1], trans[ny, nx] * mag * inv_th[2], outside * inv_th[3])
-            dis = abs(disp[ny, nx] - dd) * mag
+            gap = (disp[ny, nx] - dd) * mag
+            c = dd
+            hole = True
+            if relocating:  # the surface that lands here, searched down from the nearest on the epipolar segment
+                mx = int(min(max(xf + c_mid * dc, zero), wmax) + half)
+                my = int(min(max(yf + c_mid * dr, zero), hmax) + half)
+                c_top = seg_near[my, mx]
+                if (c_top - dd) * mag <= skip_px and abs(gap) <= skip_px:
+                    hole = False  # nothing nearer on the segment, and the read lands on its own disparity
+                else:
+                    c, jump = _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px)
+                    hole = jump > step_px
+            # a read on a farther surface is a hole where nothing lands; where a surface does, the relocation
+            # scores the colour it changes, not the gap (beside a thin vessel on black the paper's read is right,
+            # and the gap was the mask's waste)
+            dis = abs(gap) if hole else max(gap, zero)
             wd = w
+            if relocating and hole and gap < zero:
+                # the hidden background is worth a ray where it varies: the read against the read moved on by the
+                # gap, away from the near surface (+Δ)
+                u = min(max(-gap, one), np.float32(8.0)) / mag
+                px = int(min(max(cx + u * dc, zero), wmax) + half)
+                py = int(min(max(cy + u * dr, zero), hmax) + half)
+                diff = zero
+                for ch in range(colour.shape[0]):
+                    diff = max(diff, abs(colour[ch, py, px] - colour[ch, ny, nx]))
+                wd = min(w, diff * inv_cmin)
             m = near[y, x]
             # a nearer surface within reach: does it land on this pixel? Fixed-point steps m ← d(t + m·Δ) from
             # the nearest disparity within reach walk down to the nearest surface that does
@@ -177,24 +206,15 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
                 a = a * sat / (sat + a)
                 rest = rest * sat / (sat + rest)
             out = max(a * wd, rest * w)
-            if has_colour and reloc > zero:  # how much the colour changes if the read moves to the surface that
-                # lands here (searched down from the nearest disparity on the epipolar segment)
-                mx = int(min(max(xf + c_mid * dc, zero), wmax) + half)
-                my = int(min(max(yf + c_mid * dr, zero), hmax) + half)
-                c_top = seg_near[my, mx]
-                if (c_top - dd) * mag <= skip_px and abs(disp[ny, nx] - dd) * mag <= skip_px:
-                    c = dd  # nothing nearer on the segment and the read lands on its own disparity: no search
-                else:
-                    c = _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px)
-                if abs(c - dd) * mag > skip_px:
-                    lx = min(max(xf + c * dc, zero), wmax)
-                    ly = min(max(yf + c * dr, zero), hmax)
-                    moved = zero
-                    for ch in range(colour.shape[0]):
-                        read = warped[v, ch, y, x] if has_warped else bilinear_at(colour[ch], cx, cy)
-                        e = bilinear_at(colour[ch], lx, ly) - read
-                        moved += e * e
-                    out += reloc * moved * inv_cmin * inv_cmin
+            if relocating and abs(c - dd) * mag > skip_px:  # the colour change if the read moved there
+                lx = min(max(xf + c * dc, zero), wmax)
+                ly = min(max(yf + c * dr, zero), hmax)
+                moved = zero
+                for ch in range(colour.shape[0]):
+                    read = warped[v, ch, y, x] if has_warped else bilinear_at(colour[ch], cx, cy)
+                    e = bilinear_at(colour[ch], lx, ly) - read
+                    moved += e * e
+                out += reloc * moved * inv_cmin * inv_cmin
             row[x] = out
             total += out
         row_sum[v, y] = total
