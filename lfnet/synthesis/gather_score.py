@@ -83,7 +83,9 @@ def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no co
     Searched from ``c_top`` (no surface nearer than it can land here) downwards in steps of ``step_px`` pixels of
     misplacement (nearest reads), linear between the two steps that bracket the first crossing. Every disparity is
     ≥ ``c_low``, so the search ends at ``c_low`` at the latest; a depth edge with nothing landing in between (a
-    disocclusion) is found as a crossing at the edge."""
+    disocclusion) is found as a crossing at the edge. Returns ``(c, jump)``: ``jump`` is how much more the
+    disparity changes across the bracketing step than the step itself, in pixels of misplacement (about 0 where a
+    surface lands, large at such an edge)."""
     H, W = disp.shape
     zero = np.float32(0.0)
     half = np.float32(0.5)
