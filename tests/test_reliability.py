@@ -244,3 +244,40 @@ def test_the_gather_reads_the_warps_colours_when_given_them():
                                reliability_score(d, (3, 3), colour=colour, settings=s), rtol=1e-4, atol=1e-4)  # fmt: skip
     with pytest.raises(ValueError, match="warped"):
         reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped[:4])
+
+
+def _random_scene(seed: int, h: int, w: int, spread: float, offset: float, flat_share: float):
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    d = offset + spread * rng.random((1, h, w)).astype(np.float32)
+    d[:, : h // 2] = offset  # a plane, and noise below it
+    colour = rng.random((3, h, w)).astype(np.float32)
+    colour[:, rng.random((h, w)) < flat_share] = 0.0  # black patches: the flat-read shortcut
+    return torch.from_numpy(d), torch.from_numpy(colour)
+
+
+def test_the_gather_score_is_finite_and_its_shortcuts_exact_on_any_scene(monkeypatch):
+    """Random disparities (up to a spread of 60 px per grid step: the search's step cap), colours with black
+    patches, grids of 1×2 to 5×5: finite, ≥ 0, 0 on the reference view, and the flat-read shortcut changes nothing."""
+    import numpy as np
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    import lfnet.synthesis.gather_score as gs
+
+    @settings(max_examples=25, deadline=None)
+    @given(st.integers(0, 10_000), st.integers(2, 14), st.integers(2, 14), st.sampled_from([0.0, 0.3, 4.0, 60.0]),
+           st.sampled_from([-3.0, 0.0, 1.5]), st.sampled_from([0.0, 0.5, 0.95]),
+           st.sampled_from([(1, 2), (3, 3), (5, 5), (2, 4)]))  # fmt: skip
+    def check(seed, h, w, spread, offset, flat_share, grid):
+        d, colour = _random_scene(seed, h, w, spread, offset, flat_share)
+        s = ReliabilitySettings(method="gather")
+        score = reliability_score(d, grid, colour=colour, settings=s)
+        assert bool(torch.isfinite(score).all()) and float(score.min()) >= 0.0
+        assert torch.count_nonzero(score[(grid[0] // 2) * grid[1] + grid[1] // 2]) == 0
+        with monkeypatch.context() as m:
+            m.setattr(gs, "_flat_reach", lambda weight, has_colour: np.zeros(weight.shape, np.int32))
+            assert torch.equal(score, reliability_score(d, grid, colour=colour, settings=s))
+
+    check()

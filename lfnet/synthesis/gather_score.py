@@ -332,5 +332,7 @@ def gather_score(d, front, alpha, colour, weight, shifts, settings, warped=None)
         # the mean of views' PSNR gains most where a view's error is small: each view's scores over its mean score
         mean = row_sum.sum(axis=1, dtype=np.float64) / max(1, H * W)
         mean += BALANCE_FLOOR * mean.mean()
-        _scale_views(score, np.where(mean > 0, mean ** -s.view_balance, 1.0).astype(np.float32))
+        factor = np.ones(len(mean), np.float64)
+        factor[mean > 0] = mean[mean > 0] ** -s.view_balance  # an all-zero view (the reference) stays as it is
+        _scale_views(score, np.minimum(factor, 1e30).astype(np.float32))  # (denormal means: no inf, no 0·inf)
     return score
