@@ -267,9 +267,9 @@ def table(result) -> str:
         r = sc["per_ray_ns"]
         rows.append(f"| {name} | per ray | full {r['full']:.0f} ns, 5 % subset {r['subset_5pct_random']:.0f} ns "
                     f"({sc['per_ray_ratio']:.2f}×) | | | | | | |")  # fmt: skip
-    head = ("| scene | score ms (terms alone / splat) | select ms | warp ms | (score + select) / warp | rays | samples/ray (full "
-            "render) | march ms | same rays in the full render | per-ray cost ratio | rows / 8 px tiles ms | layered "
-            "splat / backward |")  # fmt: skip
+    head = ("| scene | score ms (terms alone / splat) | select ms | warp ms | (score + select) / warp | rays | "
+            "samples/ray (full render) | march ms | same rays in the full render | per-ray cost ratio | "
+            "rows / 8 px tiles ms | layered splat / backward |")  # fmt: skip
     rows += ["", head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for name, sc in result["scenes"].items():
         c = sc["cost_model"]

@@ -153,7 +153,7 @@ def _textured_scene(seed: int = 0):
     """A tilted, striped plane (the paper's read misplaces it) behind a near, striped square, on black."""
     g = torch.Generator().manual_seed(seed)
     h, w = 40, 48
-    y, x = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
+    _, x = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
     d = (0.2 + 0.02 * x)[None].clone()  # a ramp: d changes 0.02 px per grid step and pixel
     colour = torch.zeros(3, h, w)
     colour[:, 8:32, 6:42] = 0.5 + 0.4 * torch.sin(x[8:32, 6:42] * 1.3)  # stripes on the plane, black around it
@@ -178,16 +178,17 @@ def test_the_flat_read_shortcut_changes_no_score(monkeypatch):
     assert int((fast == 0).sum()) > fast.numel() // 4 and int((fast > 0).sum()) > 0
 
 
-def test_the_flat_distance_is_the_chessboard_distance_to_contrast():
+def test_the_flat_reach_is_the_chessboard_distance_to_contrast():
     import numpy as np
-    from scipy.ndimage import distance_transform_cdt
 
     from lfnet.synthesis.gather_score import _flat_reach
 
     rng = np.random.default_rng(3)
     weight = (rng.random((23, 31)) > 0.97).astype(np.float32)
     weight[0, 0] = 1.0
-    want = distance_transform_cdt(weight == 0, metric="chessboard")
+    ys, xs = np.nonzero(weight)
+    yy, xx = np.mgrid[0:23, 0:31]
+    want = np.min(np.maximum(np.abs(yy[..., None] - ys), np.abs(xx[..., None] - xs)), axis=-1)  # by brute force
     np.testing.assert_array_equal(_flat_reach(weight, True), want)
     assert (_flat_reach(weight, False) == 0).all()  # without a colour image nothing is flat
     assert (_flat_reach(np.zeros((4, 5), np.float32), True) == 4 + 5).all()  # one colour everywhere
@@ -240,8 +241,8 @@ def test_the_gather_reads_the_warps_colours_when_given_them():
     d, colour = _textured_scene()
     s = ReliabilitySettings(method="gather")
     warped = warp_light_field(colour[None], d[None], grid=(3, 3))[0]
-    torch.testing.assert_close(reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped),
-                               reliability_score(d, (3, 3), colour=colour, settings=s), rtol=1e-4, atol=1e-4)  # fmt: skip
+    given = reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped)
+    torch.testing.assert_close(given, reliability_score(d, (3, 3), colour=colour, settings=s), rtol=1e-4, atol=1e-4)
     with pytest.raises(ValueError, match="warped"):
         reliability_score(d, (3, 3), colour=colour, settings=s, warped=warped[:4])
 

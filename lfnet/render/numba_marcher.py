@@ -531,7 +531,8 @@ def march_numba(
     ``pixels``: flat indices ``k·H·W + y·W + x`` into ``views`` (``k`` the position in ``views``). The kernel sets
     each such ray up from its view's parameters exactly as in the full render (same direction, lattice, jitter
     offset and early termination: equal to float rounding), in the given order (``tile=0``, the default) or grouped
-    by view and by ``tile × tile`` screen tile; the outputs are in the order of ``pixels``. Views are marched in groups within ``settings.memory_budget_mb``.
+    by view and by ``tile × tile`` screen tile; the outputs are in the order of ``pixels``. Views are marched in
+    groups within ``settings.memory_budget_mb``.
     """
     H, W = camera.height, camera.width
     origins = np.stack([camera.view_position(v) for v in views]).astype(np.float64)

@@ -57,7 +57,7 @@ import math
 
 import numba
 import numpy as np
-from scipy.ndimage import maximum_filter1d
+from scipy.ndimage import distance_transform_cdt, maximum_filter1d
 
 from lfnet.synthesis.warp import bilinear_at
 
@@ -77,6 +77,15 @@ BALANCE_FLOOR = 0.01
 
 
 @numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
+def colour_gap(colour, ay, ax, by, bx):  # pragma: no cover - compiled
+    """The largest channel difference of ``colour [C, H, W]`` between pixels ``(ay, ax)`` and ``(by, bx)``."""
+    diff = np.float32(0.0)
+    for ch in range(colour.shape[0]):
+        diff = max(diff, abs(colour[ch, ay, ax] - colour[ch, by, bx]))
+    return diff
+
+
+@numba.njit(fastmath=True, cache=True, error_model="numpy", boundscheck=False, inline="always")
 def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no cover - compiled
     """The nearest disparity ``c`` in ``[c_low, c_top]`` whose surface lands on ``(xf, yf)``: ``d(t + c·Δ) = c``.
 
@@ -92,7 +101,8 @@ def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no co
     wmax = np.float32(W - 1)
     hmax = np.float32(H - 1)
     c_prev = c_top
-    f_prev = disp[int(min(max(yf + c_top * dr, zero), hmax) + half), int(min(max(xf + c_top * dc, zero), wmax) + half)] - c_top
+    py = int(min(max(yf + c_top * dr, zero), hmax) + half)
+    f_prev = disp[py, int(min(max(xf + c_top * dc, zero), wmax) + half)] - c_top
     if f_prev >= zero:
         return c_top, zero
     # land_px steps, or coarser ones where the segment would take more than MAX_SEARCH_STEPS (extreme disparities)
@@ -110,7 +120,8 @@ def _landing(disp, xf, yf, dc, dr, mag, c_top, c_low, step_px):  # pragma: no co
 
 @numba.njit(parallel=True, fastmath=True, cache=True, error_model="numpy", boundscheck=False)
 def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low, c_high, colour, has_colour, warped,
-                   has_warped, inv_cmin, shifts, inv_th, step_px, n_probe, reloc, skip_px, sat, score, row_sum):  # fmt: skip  # pragma: no cover - compiled
+                   has_warped, inv_cmin, shifts, inv_th, step_px, n_probe, reloc, skip_px, sat, score,
+                   row_sum):  # fmt: skip  # pragma: no cover - compiled
     """disp, trans, weight, near (max-filtered disparity, read at ``t + c_mid·Δ``) [H, W]; foot [H, W] (2×2 ranges
     at each top-left tap); colour [C, H, W]; shifts [V, 2]; inv_th [4] → score [V, H, W]. One job per view and
     row, as the warp."""
@@ -176,10 +187,7 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
                 u = min(max(-gap, one), np.float32(8.0)) / mag
                 px = int(min(max(cx + u * dc, zero), wmax) + half)
                 py = int(min(max(cy + u * dr, zero), hmax) + half)
-                diff = zero
-                for ch in range(colour.shape[0]):
-                    diff = max(diff, abs(colour[ch, py, px] - colour[ch, ny, nx]))
-                wd = min(w, diff * inv_cmin)
+                wd = min(w, colour_gap(colour, py, px, ny, nx) * inv_cmin)
             m = near[y, x]
             # a nearer surface within reach: does it land on this pixel? Fixed-point steps m ← d(t + m·Δ) from
             # the nearest disparity within reach walk down to the nearest surface that does
@@ -199,10 +207,7 @@ def _gather_kernel(disp, foot, trans, weight, flat, near, seg_near, c_mid, c_low
             if landed:
                 dis = (m - dd) * mag
                 if has_colour:  # its colour against the colour read instead
-                    diff = zero
-                    for ch in range(colour.shape[0]):
-                        diff = max(diff, abs(colour[ch, qy, qx] - colour[ch, ny, nx]))
-                    wd = min(one, diff * inv_cmin)
+                    wd = min(one, colour_gap(colour, qy, qx, ny, nx) * inv_cmin)
             a = dis * inv_th[0]
             if sat > zero:  # a misplaced edge is at most all wrong: x·S / (S + x), monotone, no ties
                 a = a * sat / (sat + a)
@@ -234,67 +239,23 @@ def _tap_ranges(d: np.ndarray) -> np.ndarray:
     return out
 
 
-@numba.njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-def _scale_views(score, factor):  # pragma: no cover - compiled
-    """``score [V, H, W] *= factor [V]`` in place, one job per view and row."""
-    V, H, W = score.shape
-    for job in numba.prange(V * H):
-        v = job // H
-        row = score[v, job - v * H]
-        f = factor[v]
-        for x in range(W):
-            row[x] *= f
-
-
 def _max_filter(d: np.ndarray, reach: int) -> np.ndarray:
     """The largest disparity within ``reach`` pixels (a square window), as a contiguous array."""
     k = 2 * reach + 1
     return np.ascontiguousarray(maximum_filter1d(maximum_filter1d(d, k, axis=0), k, axis=1))
 
 
-@numba.njit(cache=True, boundscheck=False)
-def _flat_distance(weight, out):  # pragma: no cover - compiled
-    """``out [H, W]`` int32: the chessboard distance from each pixel to the nearest pixel of non-zero 3×3 contrast
-    (two chamfer passes, exact for this metric; ``H + W`` where there is none)."""
-    H, W = weight.shape
-    big = H + W
-    for y in range(H):
-        for x in range(W):
-            if weight[y, x] != 0:
-                out[y, x] = 0
-                continue
-            m = big
-            if y > 0:
-                m = min(m, out[y - 1, x] + 1)
-                if x > 0:
-                    m = min(m, out[y - 1, x - 1] + 1)
-                if x < W - 1:
-                    m = min(m, out[y - 1, x + 1] + 1)
-            if x > 0:
-                m = min(m, out[y, x - 1] + 1)
-            out[y, x] = m
-    for y in range(H - 1, -1, -1):
-        for x in range(W - 1, -1, -1):
-            m = out[y, x]
-            if y < H - 1:
-                m = min(m, out[y + 1, x] + 1)
-                if x > 0:
-                    m = min(m, out[y + 1, x - 1] + 1)
-                if x < W - 1:
-                    m = min(m, out[y + 1, x + 1] + 1)
-            if x < W - 1:
-                m = min(m, out[y, x + 1] + 1)
-            out[y, x] = m
-
-
 def _flat_reach(weight: np.ndarray, has_colour: bool) -> np.ndarray:
     """``[H, W]`` int32: how far around each pixel the colour is one colour (0 where it is not, and everywhere
     without a colour image). Within the chessboard distance ``k`` to the nearest pixel of non-zero 3×3 contrast,
-    every 3×3 block is of one colour, and they chain into one colour over the ``(2·k + 1)²`` window."""
-    out = np.zeros(weight.shape, np.int32)
-    if has_colour:
-        _flat_distance(weight, out)
-    return out
+    every 3×3 block is of one colour, and they chain into one colour over the ``(2·k + 1)²`` window; where no
+    pixel has contrast, ``H + W``."""
+    if not has_colour:
+        return np.zeros(weight.shape, np.int32)
+    flat = weight == 0
+    if flat.all():
+        return np.full(weight.shape, sum(weight.shape), np.int32)
+    return distance_transform_cdt(flat, metric="chessboard").astype(np.int32)
 
 
 def gather_score(d, front, alpha, colour, weight, shifts, settings, warped=None) -> np.ndarray:
@@ -314,7 +275,10 @@ def gather_score(d, front, alpha, colour, weight, shifts, settings, warped=None)
     # the relocation's search: the epipolar segment t + c·Δ, c in [lo, hi], lies within 0.5·(hi − lo)·|Δ| of
     # t + c_mid·Δ (+1 for the taps); wider than the filter reaches: search from the nearest disparity in the image
     seg_reach = int(math.ceil(0.5 * (hi - lo) * mag)) + 1
-    seg_near = _max_filter(d, seg_reach) if seg_reach <= MAX_REACH_PX else np.full_like(d, hi)
+    if colour is None or s.relocation == 0:
+        seg_near = near  # (not read)
+    else:
+        seg_near = _max_filter(d, seg_reach) if seg_reach <= MAX_REACH_PX else np.full_like(d, hi)
     semi = (alpha > s.alpha_low) & (alpha < s.alpha_high)
     trans = np.where(semi, np.abs(front - d), 0.0).astype(np.float32)
     col = np.zeros((3, 1, 1), np.float32) if colour is None else colour
@@ -334,5 +298,5 @@ def gather_score(d, front, alpha, colour, weight, shifts, settings, warped=None)
         mean += BALANCE_FLOOR * mean.mean()
         factor = np.ones(len(mean), np.float64)
         factor[mean > 0] = mean[mean > 0] ** -s.view_balance  # an all-zero view (the reference) stays as it is
-        _scale_views(score, np.minimum(factor, 1e30).astype(np.float32))  # (denormal means: no inf, no 0·inf)
+        score *= np.minimum(factor, 1e30).astype(np.float32)[:, None, None]  # (denormal means: no inf, no 0·inf)
     return score

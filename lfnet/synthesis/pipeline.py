@@ -191,8 +191,7 @@ def synthesise(
                 if layering is not None:  # what the layers leave misplaced: their largest in-layer span
                     front = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
                 terms = score_settings(reliability, ranking_only=recast != "auto")
-                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], terms, ref.rgb[0],
-                                          warped=warped)
+                score = reliability_score(disparity, camera.grid, front, ref.alpha[0], terms, ref.rgb[0], warped=warped)
             t1 = time.perf_counter()
             flat = select_pixels(score, recast, camera.reference_view)
             cost = {"score_ms": 1e3 * (t1 - t0), "select_ms": 1e3 * (time.perf_counter() - t1)}

@@ -43,7 +43,7 @@ import numpy as np
 import torch
 
 from lfnet.lightfield import view_offsets
-from lfnet.synthesis.gather_score import gather_score
+from lfnet.synthesis.gather_score import colour_gap, gather_score
 
 __all__ = [
     "SCORE_METHODS",
@@ -221,10 +221,7 @@ def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shif
                         k = src[y, x]
                         ky = k // W
                         kx = k - ky * W
-                        diff = zero
-                        for ch in range(colour.shape[0]):
-                            diff = max(diff, abs(colour[ch, ky, kx] - colour[ch, ny, nx]))
-                        wd = min(one, diff * inv_cmin)
+                        wd = min(one, colour_gap(colour, ky, kx, ny, nx) * inv_cmin)
                 ws = weight[ny, nx]
                 rest = max(foot * inv_th[1], tr * inv_th[2], outside * inv_th[3])
                 sc[y, x] = max(dis * inv_th[0] * wd, rest * ws)
@@ -268,8 +265,9 @@ def contrast_weight(colour: torch.Tensor | None, contrast_min: float, shape: tup
     return out
 
 
-def _run(disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None,
-         warped=None):
+def _run(
+    disparity, grid, front_disparity, alpha, colour, settings, want_terms, ref_index=None, views=None, warped=None
+):
     s = settings or ReliabilitySettings()
     d = disparity.detach().reshape(disparity.shape[-2:]).to("cpu", torch.float32).contiguous().numpy()
     H, W = d.shape
