@@ -20,6 +20,7 @@ recast: auto          # what the refined frame re-casts: auto | a fraction | 0 (
 quality: 85           # JPEG quality of the frames
 format: jpeg          # jpeg | png (lossless)
 exact: true           # send the exact frame once the user holds still
+drag_step: 1.0        # the reference cast's step (voxels) while input keeps coming (client warp); 0: full quality
 display: null         # a Looking Glass device (lkg_portrait, ...): its sweep and quilt
 display_view_cone: null
 warmup: true          # compile the kernels before the address line, so the first frame is fast

@@ -9,12 +9,15 @@ Routes (DESIGN §6):
   (the last frame's stage times in ms with ``encode`` and ``send``), ``median`` (per stage, last 100 frames);
 - ``GET /config`` → what the page needs to start: grid, quilt layout, view size, initial pose and settings, the
   TF presets with their control points (for the opacity window) and the bounds;
-- ``WS /ws`` → :class:`lfnet.serve.session.Session`, one per connection, at most ``max_clients`` at once.
+- ``WS /ws`` → :class:`lfnet.serve.session.Session`, one per connection, at most ``max_clients`` at once; the
+  query string may set the connection's first settings (``/ws?warp=client``: the page's first frame is then
+  already a reference frame), checked as a ``settings`` message is.
 """
 
 from __future__ import annotations
 
 import asyncio
+import json
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
@@ -27,7 +30,8 @@ from starlette.websockets import WebSocket, WebSocketDisconnect
 from lfnet.display.viewer import view_picking_script
 from lfnet.transfer import TransferFunction
 
-from .protocol import LIMITS, SETTINGS, Limits
+from .protocol import LIMITS, SETTINGS, Limits, ProtocolError, parse_settings
+from .reference_frame import camera_dict, depth_model
 from .scene import LiveScene
 from .session import ServeStats, Session
 
@@ -61,7 +65,22 @@ def page_config(scene: LiveScene, limits: Limits, refine_after_ms: float) -> dic
         "presets": _presets(),
         "limits": {"elevation": list(limits.elevation), "distance": list(limits.distance)},
         "refine_after_ms": refine_after_ms,
+        "camera": camera_dict(cam),
+        "depth": depth_model(cam),
+        "keep_cone": bool(scene.keep_cone),
+        "background": [float(c) for c in scene.render_settings.background],
     }
+
+
+def query_settings(params) -> dict:
+    """The settings a ``/ws`` query string sets (values as JSON where they parse, else as text), checked."""
+    raw = {}
+    for key, value in params.items():
+        try:
+            raw[key] = json.loads(value)
+        except ValueError:
+            raw[key] = value
+    return parse_settings(raw)
 
 
 def create_app(
@@ -101,9 +120,15 @@ def create_app(
             await websocket.send_json({"type": "error", "message": f"too many clients: at most {max_clients}"})
             await websocket.close(code=1013)
             return
+        try:
+            initial = query_settings(websocket.query_params)
+        except ProtocolError as exc:
+            await websocket.send_json({"type": "error", "message": str(exc)})
+            await websocket.close(code=1008)
+            return
         stats.clients += 1
         try:
-            await Session(websocket, scene, executor, stats, refine_after_ms, limits).run()
+            await Session(websocket, scene, executor, stats, refine_after_ms, limits, initial).run()
         except (WebSocketDisconnect, asyncio.CancelledError, RuntimeError, OSError):
             pass  # the client went away: its session ends, the others go on
         finally:

@@ -25,6 +25,7 @@ from lfnet.transfer import TransferFunction
 
 __all__ = [
     "LIMITS",
+    "MAX_DRAG_STEP",
     "SETTINGS",
     "Limits",
     "Message",
@@ -67,6 +68,12 @@ class Settings:
         quality: JPEG quality, 1–100.
         format: ``"jpeg"`` (fast) or ``"png"`` (lossless).
         exact: send the ``exact`` frame (every view ray-cast) once the user holds still.
+        warp: ``"client"`` (the page warps: interactive frames are ``reference`` frames, the reference view(s)
+            with their disparity; :mod:`lfnet.serve.reference_frame`) or ``"server"`` (interactive frames are
+            ``warp`` quilts, warped here). The page asks for ``"client"`` when it has WebGL2.
+        drag_step: the marcher's step, in voxels, of the reference cast answering input that keeps coming (a
+            drag): a cheaper cast at once, the full-quality one (``render.step``) once the user holds still for
+            ``refine_after_ms``; ``0`` casts at full quality every time. Client warp only.
     """
 
     recast: float | str = "auto"
@@ -76,13 +83,17 @@ class Settings:
     quality: int = 85
     format: str = "jpeg"
     exact: bool = True
+    warp: str = "server"
+    drag_step: float = 1.0
 
 
+#: the largest ``drag_step`` (voxels) a client may ask for
+MAX_DRAG_STEP = 8.0
 #: the most reference views a client may ask for (each is a ray cast per frame)
 MAX_REFERENCES = 16
 
 #: the keys of a ``settings`` message
-SETTINGS = ("recast", "layers", "references", "heuristic", "quality", "format", "exact")
+SETTINGS = ("recast", "layers", "references", "heuristic", "quality", "format", "exact", "warp", "drag_step")
 
 
 @dataclass(frozen=True)
@@ -190,6 +201,15 @@ def parse_settings(msg: dict) -> dict[str, object]:
         if not isinstance(msg["exact"], bool):
             raise ProtocolError(f"exact must be true or false; got {msg['exact']!r}")
         out["exact"] = msg["exact"]
+    if "warp" in msg:
+        if msg["warp"] not in ("client", "server"):
+            raise ProtocolError(f"warp must be 'client' or 'server'; got {msg['warp']!r}"[:300])
+        out["warp"] = msg["warp"]
+    if "drag_step" in msg:
+        v = msg["drag_step"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not 0 <= v <= MAX_DRAG_STEP:
+            raise ProtocolError(f"drag_step must be a number of voxels in [0, {MAX_DRAG_STEP:g}]; got {v!r}"[:300])
+        out["drag_step"] = float(v)
     return out
 
 

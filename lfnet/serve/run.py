@@ -23,7 +23,7 @@ from lfnet.config.scene import (
 )
 from lfnet.synthesis.recast import parse_recast
 
-from .protocol import ProtocolError, Settings, parse_settings
+from .protocol import SETTINGS, ProtocolError, Settings, parse_settings
 from .scene import LiveScene
 
 __all__ = ["LOOPBACK", "build_scene", "check_host", "launch", "serve"]
@@ -40,8 +40,7 @@ def check_host(host: str) -> str | None:
 
 
 def _initial_settings(cfg: Mapping) -> Settings:
-    keys = {k: cfg[k] for k in ("recast", "layers", "references", "heuristic", "quality", "format", "exact")
-            if k in cfg}  # fmt: skip
+    keys = {k: cfg[k] for k in SETTINGS if k in cfg}
     if "recast" in keys:
         parse_recast(keys["recast"])  # the synthesis's own message for a bad value
         keys["recast"] = keys["recast"] if keys["recast"] == "auto" else float(keys["recast"])

@@ -33,16 +33,21 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import LayerSettings, RenderSettings, render
-from lfnet.synthesis.pipeline import SynthesisResult, synthesise
+from lfnet.render import LayerSettings, RenderResult, RenderSettings, render
+from lfnet.render.layers import Layers
+from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
+from lfnet.synthesis.layered_warp import layer_disparities
+from lfnet.synthesis.pipeline import SynthesisResult, plan_references, resolve_settings, synthesise
+from lfnet.synthesis.references import nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings
-from lfnet.synthesis.timing import with_total
+from lfnet.synthesis.result import FRONT_HEURISTIC
+from lfnet.synthesis.timing import StageTimer, with_total
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
 from .protocol import Settings
 
-__all__ = ["LiveScene", "Pose", "ViewState", "orbit_camera"]
+__all__ = ["LiveScene", "Pose", "ReferenceCast", "ViewState", "orbit_camera"]
 
 
 @dataclass(frozen=True)
@@ -97,6 +102,41 @@ def orbit_camera(base: LightFieldCamera, pose: Pose, keep_cone: bool = False) ->
         convergence=None if base.convergence is None else max(base.convergence + shift, 1e-3),
         baseline=base.baseline * pose.distance / dist0 if keep_cone else base.baseline,
     )
+
+
+@dataclass
+class ReferenceCast:
+    """The reference view(s) of one pose, as the page's warp needs them (a ``reference`` frame).
+
+    Attributes:
+        camera: the pose's light-field camera.
+        views: the reference views' indices (ascending).
+        rgba: ``[N, K, 4, H, W]`` float32: each reference's layers, premultiplied colour and opacity (``K = 1``:
+            the reference view's colour, opacity 1).
+        disparity: ``[N, K, H, W]`` float32: the disparity each layer is warped by (pixels per grid step; unused
+            layer slots filled as :func:`lfnet.synthesis.layered_warp.layer_disparities` fills them).
+        nearest: per view, the slot in ``views`` of its nearest reference (what the page warps it from).
+        render: the cast, reusable by :meth:`LiveScene.refine` (one reference, full quality).
+        lod: the level of detail: ``{"level": "drag"|"full", "step": world units or None, "step_voxels": ...}``.
+        ms: stage times (``render_reference``, ``disparity``).
+    """
+
+    camera: LightFieldCamera
+    views: list[int]
+    rgba: torch.Tensor
+    disparity: torch.Tensor
+    nearest: list[int]
+    render: RenderResult
+    lod: dict
+    ms: dict[str, float]
+
+    @property
+    def layers(self) -> int:
+        return int(self.rgba.shape[1])
+
+
+def _layers_of(layers: Layers, k: int) -> Layers:
+    return Layers(**{name: getattr(layers, name)[k : k + 1] for name in layers.__dataclass_fields__})
 
 
 class LiveScene:
@@ -176,13 +216,67 @@ class LiveScene:
         """The warp-only light field; its reference cast also tracks the front, for :meth:`refine`."""
         return self._synthesise(state, recast=0, track_front=True)
 
-    def refine(self, state: ViewState, warped: SynthesisResult) -> SynthesisResult:
-        """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`) is unreliable, reusing its
-        reference cast (with one reference; several are cast again)."""
-        if len(warped.reference_views) > 1:
+    def refine(self, state: ViewState, warped: SynthesisResult | ReferenceCast) -> SynthesisResult:
+        """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`, or its full-quality
+        :meth:`reference`) is unreliable, reusing its reference cast (with one reference; several are cast
+        again)."""
+        views = warped.views if isinstance(warped, ReferenceCast) else warped.reference_views
+        cast = warped.render if isinstance(warped, ReferenceCast) else warped.reference_render
+        if len(views) > 1 or (isinstance(warped, ReferenceCast) and warped.lod["level"] != "full"):
             return self._synthesise(state, recast=state.settings.recast)
-        return self._synthesise(state, recast=state.settings.recast, reference=warped.reference_render,
-                                references=1)  # fmt: skip
+        return self._synthesise(state, recast=state.settings.recast, reference=cast, references=1)
+
+    def drag_render_settings(self, drag_step: float) -> RenderSettings:
+        """The marcher's settings for a cast at ``drag_step`` voxels (never finer than the configured step)."""
+        full = self.render_settings.step if self.render_settings.step is not None else 0.5 * self.volume.unit_distance
+        return replace(self.render_settings, step=max(full, float(drag_step) * self.volume.unit_distance))
+
+    def reference(self, state: ViewState, lod: str = "full") -> ReferenceCast:
+        """The reference view(s) of ``state`` with the disparity the page warps them by (no warp here).
+
+        ``lod="drag"`` casts at the state's ``drag_step`` (:class:`Settings`); ``"full"`` at the configured step.
+        The same cast as :meth:`warp`'s (the heuristic's depth and the front, the same depth path and layers),
+        so that :meth:`refine` can reuse a full one.
+        """
+        s = state.settings
+        cam = self.camera(state.pose)
+        drag = lod == "drag" and s.drag_step > 0
+        settings = self.drag_render_settings(s.drag_step) if drag else self.render_settings
+        timer = StageTimer(self.volume.data.device)
+        layering = replace(self.layering, max_layers=int(s.layers)) if s.layers > 1 else None
+        synth = resolve_settings(None, s.heuristic, {"references": s.references, "render": settings})
+        plan = plan_references(self.volume, state.tf, cam, synth, self.volume.data.device, timer)
+        views = list(plan.views)
+        path = choose_depth_path(cam, torch.float32) if self.depth_path == "auto" else self.depth_path
+        tracked = (s.heuristic,) if s.heuristic == FRONT_HEURISTIC else (s.heuristic, FRONT_HEURISTIC)
+        with timer("render_reference"):
+            ref = render(self.volume, state.tf, cam, views=views, heuristics=tracked, settings=settings,
+                         return_eye_depth=path == "linear", layers=layering)  # fmt: skip
+        with timer("disparity"):
+            N, H, W = len(views), cam.height, cam.width
+            K = 1 if layering is None else layering.max_layers
+            rgba = torch.empty(N, K, 4, H, W, dtype=torch.float32)
+            disp = torch.empty(N, K, H, W, dtype=torch.float32)
+            for k in range(N):
+                if path == "linear":
+                    d = eye_to_disparity(ref.eye_depth[s.heuristic][k].to(torch.float32), cam)
+                else:
+                    d = zbuffer_to_disparity(ref.depth[s.heuristic][k], cam)
+                d = d.to(torch.float32).cpu()
+                if layering is None:
+                    rgba[k, 0, :3], rgba[k, 0, 3] = ref.rgb[k].cpu(), 1.0
+                    disp[k, 0] = d[0]
+                else:
+                    lay = _layers_of(ref.layers, k)
+                    ld, _ = layer_disparities(lay, d, cam)
+                    rgba[k, :, :3], rgba[k, :, 3:] = lay.colour[0].cpu(), lay.alpha[0].cpu()
+                    disp[k] = ld[:, 0].cpu()
+        nearest = [p[0][0] for p in nearest_references(cam.grid, tuple(views))]
+        step = settings.step
+        voxels = None if step is None else step / self.volume.unit_distance
+        return ReferenceCast(cam, views, rgba, disp, nearest, ref,
+                             {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels},
+                             {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")})  # fmt: skip
 
     def exact_chunks(self, state: ViewState) -> list[list[int]]:
         """The view chunks of the exact stage, the reference view first (it is already known exactly)."""

@@ -5,9 +5,11 @@ Two tasks per client share the state:
 - the *receiver* parses each message (:func:`lfnet.serve.protocol.parse_message`); a bad one gets the one-line
   error reply and changes nothing; a good one replaces the state and bumps its version. Nothing queues: the
   newest state simply overwrites the one waiting, so at most one pose waits.
-- the *worker* answers the newest state: a ``warp`` frame at once; then, after ``refine_after_ms`` without
-  input, a ``refined`` frame; then the ``exact`` frame, a chunk of views per step. Any new input abandons the
-  rest (between chunks for the exact stage) and starts again with a warp frame.
+- the *worker* answers the newest state: a ``warp`` frame at once (with ``settings.warp == "client"``: a
+  ``reference`` frame, the reference view(s) cast at the drag level of detail, which the page warps itself;
+  :mod:`lfnet.serve.reference_frame`); then, after ``refine_after_ms`` without input, (client warp: the
+  full-quality reference frame, then) a ``refined`` frame; then the ``exact`` frame, a chunk of views per step.
+  Any new input abandons the rest (between chunks for the exact stage) and starts again.
 
 Synthesis runs on one worker thread that every client shares (two cores: frames are serialised, never
 interleaved), so the event loop keeps answering ``/healthz`` and new input during a frame. A client that goes
@@ -29,7 +31,8 @@ import torch
 
 from .encode import encode_quilt
 from .protocol import Limits, Message, ProtocolError, parse_message
-from .scene import LiveScene, Pose, ViewState
+from .reference_frame import reference_header
+from .scene import LiveScene, Pose, ReferenceCast, ViewState
 
 __all__ = ["ServeStats", "Session", "apply_message"]
 
@@ -51,6 +54,8 @@ class ServeStats:
         if stage == "warp":
             self._warp_times.append(time.monotonic())
         self.last, self.last_stage = dict(ms), stage
+        if stage == "reference":
+            self._warp_times.append(time.monotonic())
         self._history.setdefault(stage, deque(maxlen=100)).append(dict(ms))
 
     def fps(self, window_s: float = 10.0) -> float:
@@ -79,7 +84,7 @@ def apply_message(state: ViewState, msg: Message) -> ViewState:
 class _Frame:
     stage: str
     header: dict
-    data: bytes
+    data: list[bytes]
 
 
 class Session:
@@ -92,14 +97,18 @@ class Session:
         stats: the server's counters.
         refine_after_ms: quiet time before the refined frame.
         limits: the message bounds.
+        initial: checked settings that replace the scene's for this client (the ``/ws`` query string).
     """
 
     def __init__(self, websocket, scene: LiveScene, executor: Executor, stats: ServeStats,
-                 refine_after_ms: float = 150.0, limits: Limits | None = None) -> None:  # fmt: skip
+                 refine_after_ms: float = 150.0, limits: Limits | None = None,
+                 initial: dict | None = None) -> None:  # fmt: skip
         self.ws, self.scene, self.executor, self.stats = websocket, scene, executor, stats
         self.refine_after = max(0.0, float(refine_after_ms)) / 1e3
         self.limits = limits or Limits()
         self.state = scene.initial_state()
+        if initial:
+            self.state = replace(self.state, settings=replace(self.state.settings, **initial))
         self.version = 0
         self.seq: int | None = None
         self.frame_id = 0
@@ -113,9 +122,10 @@ class Session:
 
     async def _send_frame(self, frame: _Frame) -> None:
         t0 = time.perf_counter()
-        async with self._send_lock:  # the header and its image go out together, never split by an error reply
+        async with self._send_lock:  # the header and its images go out together, never split by an error reply
             await self.ws.send_text(json.dumps(frame.header, allow_nan=False))
-            await self.ws.send_bytes(frame.data)
+            for blob in frame.data:
+                await self.ws.send_bytes(blob)
         ms = {**frame.header["ms"], "send": 1e3 * (time.perf_counter() - t0)}
         self.stats.record(frame.stage, ms)
 
@@ -180,10 +190,21 @@ class Session:
 
     async def _answer(self, version: int, state: ViewState, seq: int | None) -> None:
         """The stages for one state, until they are done or new input makes them stale."""
-        warped, frame = await self._job(lambda: self._warp_frame(state, seq))
-        await self._send_frame(frame)
-        if self._stale(version) or not await self._quiet_for(self.refine_after):
-            return
+        if state.settings.warp == "client":
+            warped, frame = await self._job(lambda: self._reference_frame(state, seq, "drag"))
+            await self._send_frame(frame)
+            if self._stale(version) or not await self._quiet_for(self.refine_after):
+                return
+            if warped.lod["level"] != "full":  # the user holds still: the full-quality reference first
+                warped, frame = await self._job(lambda: self._reference_frame(state, seq, "full"))
+                if self._stale(version):
+                    return
+                await self._send_frame(frame)
+        else:
+            warped, frame = await self._job(lambda: self._warp_frame(state, seq))
+            await self._send_frame(frame)
+            if self._stale(version) or not await self._quiet_for(self.refine_after):
+                return
         if state.settings.recast:
             frame = await self._job(lambda: self._refined_frame(state, seq, warped))
             if self._stale(version):
@@ -220,7 +241,20 @@ class Session:
                   "width": cam.width, "height": cam.height, "format": s.format, "ms": ms,
                   "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]},
                   "seq": seq, "camera": state.pose.to_dict(), **(extra or {})}  # fmt: skip
-        return _Frame(stage, header, data)
+        return _Frame(stage, header, [data])
+
+    def _reference_frame(self, state: ViewState, seq: int | None, lod: str) -> tuple[ReferenceCast, _Frame]:
+        cast = self.scene.reference(state, lod)
+        s = state.settings
+        background = self.scene.render_settings.background
+        header, blobs = reference_header(cast, refine_steps=self.scene.refine_steps, background=background,
+                                         fmt=s.format, quality=s.quality)  # fmt: skip
+        self.frame_id += 1
+        header |= {"id": self.frame_id, "seq": seq, "camera": state.pose.to_dict(),
+                   "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]}}  # fmt: skip
+        header["ms"]["total"] = header["ms"]["render_reference"] + header["ms"]["disparity"]
+        header["bytes"] = sum(len(b) for b in blobs)
+        return cast, _Frame("reference", header, blobs)
 
     def _warp_frame(self, state: ViewState, seq: int | None):
         res = self.scene.warp(state)

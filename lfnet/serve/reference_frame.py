@@ -1,0 +1,131 @@
+"""The ``reference`` frame of ``lfnet-serve`` (DESIGN §7): the reference view(s) of a pose and everything the page's
+warp (``static/warp.js``) needs to warp them itself, so that the server only ray-casts.
+
+A reference frame is one JSON header and one binary message per entry of its ``payloads``, in that order: for
+each reference (``reference_views``, ascending) and each of its layers, its colour, then its disparity.
+
+- **colour**: one layer (``layers = 1``): the reference view's RGB as JPEG (``quality``) or PNG, quantised as
+  every image lfnet writes (:func:`lfnet.images.quantise`); several layers: each layer's premultiplied colour
+  and opacity as an RGBA PNG (opacity cannot go through JPEG).
+- **disparity**: ``f16``, little-endian IEEE half, row-major, top row first, deflated (``"encoding":
+  "deflate"``, zlib's format: the page inflates it with the browser's ``DecompressionStream``). Half precision
+  places a read to within ~0.002 px per grid step at a disparity of 4 px; background rays hold the far plane's
+  disparity, which compresses to almost nothing.
+
+The header's ``warp`` holds what the page needs beyond the pixels: the grid and its reference position, each
+reference's grid position and each view's nearest reference, the refinement steps, the layered warp's method and
+background, the depth model ``d = alpha / Z_e − beta`` (so that the page can turn disparity back into depth to
+re-project a reference to a new pose), and the pose's reference camera.
+"""
+
+from __future__ import annotations
+
+import io
+import time
+import zlib
+
+import numpy as np
+
+from lfnet.camera import LightFieldCamera
+from lfnet.images import quantise
+
+from .scene import ReferenceCast
+
+__all__ = ["camera_dict", "depth_model", "encode_reference", "reference_header"]
+
+#: what the page's shader implements (lfnet.synthesis.warp's convention, and the layered warp's backward method)
+CONVENTION = ("novel(x, y) = ref(x + d·(col − c_ref), y + d·(row − r_ref)), bilinear, coordinates clamped to the "
+              "border; d read at the novel pixel, then refine_steps times at the estimate")  # fmt: skip
+
+
+def depth_model(cam: LightFieldCamera) -> dict[str, float]:
+    """``{"alpha", "beta"}`` with ``d = alpha / Z_e − beta`` (pixels per grid step; eqs. 2–3 with ``f`` in pixels)."""
+    alpha = cam.baseline * cam.focal_px
+    beta = 0.0 if cam.convergence is None else cam.baseline * cam.focal_px / cam.convergence
+    return {"alpha": float(alpha), "beta": float(beta)}
+
+
+def camera_dict(cam: LightFieldCamera) -> dict:
+    """The camera as the page's re-projection reads it: the reference view's eye and basis, the field of view
+    (``tan`` of the half angles), near, far, baseline, convergence and size."""
+
+    def vec(v):
+        return [float(x) for x in np.asarray(v, dtype=np.float64)]
+
+    return {"eye": vec(cam.eye), "target": vec(cam.target), "right": vec(cam.right), "up": vec(cam.true_up),
+            "forward": vec(cam.forward), "tan_half_fov_x": float(cam.tan_half_fov_x),
+            "tan_half_fov_y": float(cam.tan_half_fov_y), "near": float(cam.near), "far": float(cam.far),
+            "baseline": float(cam.baseline), "focal_px": float(cam.focal_px),
+            "convergence": None if cam.convergence is None else float(cam.convergence),
+            "width": cam.width, "height": cam.height}  # fmt: skip
+
+
+def _colour(rgba: np.ndarray, layered: bool, fmt: str, quality: int) -> tuple[str, bytes]:
+    """One layer ``[4, H, W]`` float → ``(format, bytes)``."""
+    if layered:
+        from PIL import Image
+
+        buf = io.BytesIO()
+        Image.fromarray(np.ascontiguousarray(quantise(rgba).transpose(1, 2, 0)), "RGBA").save(
+            buf, format="PNG", compress_level=1
+        )
+        return "png", buf.getvalue()
+    img = np.ascontiguousarray(quantise(rgba[:3]).transpose(1, 2, 0))
+    if fmt == "jpeg":
+        import simplejpeg
+
+        return "jpeg", simplejpeg.encode_jpeg(img, quality=int(quality), colorspace="RGB", colorsubsampling="420")
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(img, "RGB").save(buf, format="PNG", compress_level=1)
+    return "png", buf.getvalue()
+
+
+def _disparity(d: np.ndarray) -> bytes:
+    return zlib.compress(np.ascontiguousarray(d, dtype="<f2").tobytes(), 1)
+
+
+def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85) -> tuple[list[dict], list[bytes]]:
+    """The payload descriptions and bytes of ``cast`` (module docstring), in the order they are sent."""
+    rgba = cast.rgba.numpy()
+    disp = cast.disparity.numpy()
+    layered = cast.layers > 1
+    entries, blobs = [], []
+    for i in range(len(cast.views)):
+        for k in range(cast.layers):
+            kind, data = _colour(rgba[i, k], layered, fmt, quality)
+            entries.append({"kind": "color", "reference": i, "layer": k, "format": kind, "bytes": len(data)})
+            blobs.append(data)
+            data = _disparity(disp[i, k])
+            entries.append({"kind": "disparity", "reference": i, "layer": k, "format": "f16", "encoding": "deflate",
+                            "bytes": len(data)})  # fmt: skip
+            blobs.append(data)
+    return entries, blobs
+
+
+def reference_header(cast: ReferenceCast, *, refine_steps: int, background, fmt: str, quality: int,
+                     extra: dict | None = None) -> tuple[dict, list[bytes]]:  # fmt: skip
+    """``(header, payloads)`` of a reference frame (DESIGN §7) without ``id``, ``seq`` and ``camera`` (the
+    session adds them)."""
+    t0 = time.perf_counter()
+    entries, blobs = encode_reference(cast, fmt, quality)
+    cam = cast.camera
+    cols = cam.cols
+    warp = {
+        "convention": CONVENTION,
+        "grid": [cam.rows, cols],
+        "ref_index": list(cam.reference_index),
+        "positions": [[v // cols, v % cols] for v in cast.views],
+        "nearest": list(cast.nearest),
+        "refine_steps": int(refine_steps),
+        "layer_warp": "backward",
+        "background": [float(c) for c in background],
+        "depth": depth_model(cam),
+        "view": camera_dict(cam),
+    }
+    ms = {**cast.ms, "encode": 1e3 * (time.perf_counter() - t0)}
+    header = {"type": "frame", "stage": "reference", "rows": cam.rows, "cols": cols, "width": cam.width,
+              "height": cam.height, "reference_views": list(cast.views), "layers": cast.layers, "warp": warp,
+              "payloads": entries, "lod": dict(cast.lod), "ms": ms, **(extra or {})}  # fmt: skip
+    return header, blobs
