@@ -3,11 +3,18 @@
 ``render(volume, tf, camera, views=..., step=..., heuristics=...)`` is the public entry point. Two backends
 share one set of semantics (:mod:`lfnet.render.prepare`): a compiled numba kernel for the CPU (the fast
 path) and a torch ``grid_sample`` marcher for CUDA, which is also the reference the kernel is tested against.
+
+The package is callable: ``lfnet.render(volume, tf, camera, ...)`` is :func:`render` (the top-level API of DESIGN §7
+names the function ``lfnet.render``, which is also this package's name; a module attribute could not hold both,
+since importing the subpackage rebinds it).
 """
 
 from __future__ import annotations
 
+import inspect
+import sys
 import time
+import types
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -301,3 +308,17 @@ def render(
         layers=layered,
         work=work,
     )
+
+
+class _CallableModule(types.ModuleType):
+    """The type of this package: calling ``lfnet.render(...)`` calls :func:`render` (module docstring)."""
+
+    def __call__(self, *args, **kwargs) -> RenderResult:
+        return render(*args, **kwargs)
+
+    @property
+    def __signature__(self) -> inspect.Signature:
+        return inspect.signature(render)
+
+
+sys.modules[__name__].__class__ = _CallableModule
