@@ -21,7 +21,7 @@ import torch
 
 from lfnet.io.orientation import orient_by_directions, ras_to_world
 
-__all__ = ["SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity", "replace_nonfinite"]
+__all__ = ["MODALITIES", "SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity", "replace_nonfinite"]
 
 SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
 DICOM_SUFFIXES = (".dcm", ".dicom", ".ima")
@@ -121,6 +121,133 @@ class Volume:
     def __repr__(self) -> str:
         return f"Volume(name={self.name!r}, shape={self.shape}, spacing={self.spacing})"
 
+    # ------------------------------------------------------------------ what users already hold
+    @classmethod
+    def from_array(
+        cls,
+        array,
+        spacing=None,
+        modality: str | None = None,
+        name: str = "",
+        normalise: bool = True,
+        *,
+        percentiles: tuple[float, float] | None = (0.5, 99.5),
+        intensity="auto",
+    ) -> Volume:
+        """Wrap raw voxels as a :class:`Volume`, mapped to [0, 1] as :func:`load_volume` maps a file's.
+
+        Args:
+            array: a ``D×H×W`` numpy array or torch tensor (any real dtype; a tensor keeps its device) indexed
+                ``[z, y, x]`` in lfnet's world axes (``y`` up, ``z`` towards the default camera, ``x`` to its
+                right; index 0 at the low end); or a nibabel image (:meth:`from_nibabel`) or a
+                ``pyvista.ImageData`` (:meth:`from_pyvista`), which carry their own spacing and orientation.
+            spacing: voxel spacing ``(sz, sy, sx)`` along the array axes, or one number for all three (default 1).
+            modality: ``"CT"`` (raw values are HU: the fixed CT window), ``"MR"`` (robust percentiles) or
+                ``None``: detected from the values (:func:`lfnet.io.intensity.detect_modality`).
+            name: the volume's label.
+            normalise: map the values to [0, 1]; ``False``: they must already lie there (mapping ``identity``).
+            percentiles, intensity: as for :func:`load_volume`.
+
+        Returns:
+            The volume on the array's device; ``meta`` holds ``modality``, ``modality_reason`` and ``intensity``
+            as for a file (and ``nonfinite_voxels`` when NaN/Inf voxels were replaced by background).
+
+        Raises:
+            ValueError: in one line, for a non-3-D array (a 2-D image, a stack of channels), an axis shorter than 2,
+                a non-real dtype, a spacing that is not three finite positive numbers, or an unknown modality.
+
+        >>> v = Volume.from_array(np.arange(24.0).reshape(2, 3, 4), spacing=(2, 1, 1))
+        >>> v.shape, v.spacing, v.meta["modality"], float(v.data.max())
+        ((2, 3, 4), (2.0, 1.0, 1.0), 'unknown', 1.0)
+        """
+        if _is_nibabel(array) or _is_pyvista(array):
+            if spacing is not None:
+                raise ValueError("a nibabel or PyVista image carries its own spacing: leave spacing out")
+            convert = cls.from_nibabel if _is_nibabel(array) else cls.from_pyvista
+            return convert(array, modality=modality, name=name, normalise=normalise, percentiles=percentiles,
+                           intensity=intensity)  # fmt: skip
+        device = array.device if isinstance(array, torch.Tensor) else None
+        data = array.detach().cpu().numpy() if isinstance(array, torch.Tensor) else np.asarray(array)
+        if data.ndim != 3:
+            raise ValueError(f"Volume.from_array needs a 3-D array (D, H, W); got shape {data.shape}")
+        vol = _wrap(data, _check_spacing(spacing), name, "array", modality, normalise, percentiles, intensity)
+        return vol if device is None or device.type == "cpu" else vol.to(device)
+
+    @classmethod
+    def from_nibabel(cls, image, modality: str | None = None, name: str = "", normalise: bool = True,
+                     **options) -> Volume:  # fmt: skip
+        """A nibabel image (``nibabel.Nifti1Image``, ``Nifti2Image``, ... — anything with an affine) as a
+        :class:`Volume`: reoriented through its affine and mapped exactly as :func:`load_volume` reads a ``.nii``
+        file; ``options`` are :meth:`from_array`'s ``percentiles`` and ``intensity``."""
+        data, spacing = _nibabel_world(image, "Volume.from_nibabel: ")
+        return _wrap(data, spacing, name, "nibabel", modality, normalise, **_options(options))
+
+    @classmethod
+    def from_pyvista(cls, grid, modality: str | None = None, name: str = "", normalise: bool = True, *,
+                     scalars: str | None = None, **options) -> Volume:  # fmt: skip
+        """A ``pyvista.ImageData`` (``UniformGrid``) as a :class:`Volume`.
+
+        VTK's world ``x, y, z`` are taken as lfnet's (array ``[z, y, x]``, spacing ``(sz, sy, sx)``); a direction
+        matrix that permutes or flips the axes is honoured, a rotated one is refused. ``scalars`` names the point
+        (or cell) array to read (default: the active scalars, point data first); ``options`` are
+        :meth:`from_array`'s ``percentiles`` and ``intensity``.
+        """
+        data, spacing = _pyvista_world(grid, scalars)
+        return _wrap(data, spacing, name, "pyvista", modality, normalise, **_options(options))
+
+
+#: the modalities :meth:`Volume.from_array` accepts (``None``: detect); CT is read in HU, MR by percentiles
+MODALITIES = ("CT", "MR")
+
+
+def _check_modality(modality: str | None) -> str | None:
+    if modality is None:
+        return None
+    m = str(modality).strip().upper()
+    if m not in MODALITIES:
+        raise ValueError(f"unknown modality {modality!r}; known: {', '.join(MODALITIES)} (or None to detect it)")
+    return m
+
+
+def _check_spacing(spacing) -> tuple[float, float, float]:
+    if spacing is None:
+        return (1.0, 1.0, 1.0)
+    try:
+        values = np.broadcast_to(np.asarray(spacing, dtype=np.float64), (3,)) if np.ndim(spacing) == 0 else None
+        values = np.asarray(spacing, dtype=np.float64).reshape(-1) if values is None else values
+    except (TypeError, ValueError):
+        values = np.array([np.nan])
+    if values.shape != (3,) or not (np.isfinite(values).all() and (values > 0).all()):
+        raise ValueError(f"spacing must be three finite positive numbers (sz, sy, sx) or one; got {spacing!r}")
+    return tuple(float(v) for v in values)  # type: ignore[return-value]
+
+
+def _wrap(data, spacing, name, source: str, modality, normalise, percentiles, intensity) -> Volume:
+    """:func:`_from_raw` for the ``Volume.from_*`` constructors: ``meta["source"]``, a given modality's reason."""
+    where = f"Volume.from_{source}: "
+    hint = _check_modality(modality)
+    vol = _from_raw(np.asarray(data), spacing, name, {"source": source}, hint=hint, keep=None, normalise=normalise,
+                    percentiles=percentiles, intensity=intensity, where=where)  # fmt: skip
+    if hint is not None:
+        vol.meta["modality_reason"] = f"{hint} given to Volume.from_{source}"
+    return vol
+
+
+def _options(options: dict) -> dict:
+    unknown = set(options) - {"percentiles", "intensity"}
+    if unknown:
+        raise TypeError(f"unexpected keyword arguments {sorted(unknown)}; expected percentiles, intensity")
+    return {"percentiles": options.get("percentiles", (0.5, 99.5)), "intensity": options.get("intensity", "auto")}
+
+
+def _is_nibabel(obj) -> bool:
+    return hasattr(obj, "affine") and hasattr(obj, "dataobj") and hasattr(obj, "header")
+
+
+def _is_pyvista(obj) -> bool:
+    return any(c.__module__.split(".")[0] == "pyvista" and c.__name__ in ("ImageData", "UniformGrid")
+               for c in type(obj).__mro__)  # fmt: skip
+
 
 def normalise_intensity(data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)) -> np.ndarray:
     """Map raw intensities to [0, 1] by robust percentiles (values outside are clipped).
@@ -219,8 +346,6 @@ def load_volume(
     mapping; zeros when no voxel is finite) and counted in ``meta["nonfinite_voxels"]``
     (:func:`replace_nonfinite`; ``lfnet-synth`` warns).
     """
-    from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
-
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"volume file not found: {path}")
@@ -260,14 +385,31 @@ def load_volume(
     data = np.asarray(data)
     if data.ndim == 4 and data.shape[-1] == 1:
         data = data[..., 0]
+    if name is not None:
+        label = name
+    elif path.is_dir():
+        label = path.name
+    else:
+        label = path.name[: -len(suffix)] if suffix else path.stem
+    hint = extra.pop("modality", None) or None
+    return _from_raw(data, spacing, label, {"path": str(path), **extra}, hint=hint, keep=keep, normalise=normalise,
+                     percentiles=percentiles, intensity=intensity, where=f"{path}: ")  # fmt: skip
+
+
+def _from_raw(data: np.ndarray, spacing, name: str, meta: dict, *, hint: str | None, keep: np.ndarray | None,
+              normalise: bool, percentiles, intensity, where: str = "") -> Volume:  # fmt: skip
+    """Raw voxels → a :class:`Volume`: the checks, NaN/Inf replacement, modality and intensity mapping shared by
+    :func:`load_volume` and :meth:`Volume.from_array` (``where`` prefixes the error messages)."""
+    from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
+
     if data.ndim != 3:
-        raise ValueError(f"{path}: expected a 3-D scalar volume, got an array of shape {data.shape}")
+        raise ValueError(f"{where}expected a 3-D scalar volume, got an array of shape {data.shape}")
     if not np.issubdtype(data.dtype, np.number) or np.iscomplexobj(data):
-        raise ValueError(f"{path}: voxel type {data.dtype} is not a real number type")
+        raise ValueError(f"{where}voxel type {data.dtype} is not a real number type")
+    meta = dict(meta)
     data, nonfinite = replace_nonfinite(data)  # NaN/Inf voxels: counted, rendered as background, never propagated
     if nonfinite:
-        extra["nonfinite_voxels"] = nonfinite
-    hint = extra.pop("modality", None) or None
+        meta["nonfinite_voxels"] = nonfinite
     if normalise:
         modality, reason = detect_modality(data, hint=hint, keep=keep)
         mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
@@ -275,14 +417,8 @@ def load_volume(
     else:
         modality, reason = (hint.upper(), "from the file") if hint else ("unknown", "normalise=False")
         mapping = IntensityMapping.identity()
-    if name is not None:
-        label = name
-    elif path.is_dir():
-        label = path.name
-    else:
-        label = path.name[: -len(suffix)] if suffix else path.stem
-    meta = {"path": str(path), **extra, "modality": modality, "modality_reason": reason, "intensity": mapping}
-    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=label, meta=meta)
+    meta |= {"modality": modality, "modality_reason": reason, "intensity": mapping}
+    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=name, meta=meta)
 
 
 def _is_dicom(path: Path) -> bool:
@@ -302,15 +438,50 @@ def _read_npy(path: Path):
 def _read_nifti(path: Path):
     import nibabel as nib
 
-    img = nib.load(str(path))
+    return _nibabel_world(nib.load(str(path)), f"{path}: ")
+
+
+def _nibabel_world(img, where: str = ""):
+    """A nibabel image's voxels in world axes and their spacing (reoriented through its affine)."""
+    import nibabel as nib
+
     img = nib.as_closest_canonical(img)  # axes now point R, A, S
     data = np.asarray(img.dataobj)
     if data.ndim == 4 and data.shape[-1] == 1:
         data = data[..., 0]
     if data.ndim != 3:
-        raise ValueError(f"{path}: expected a 3-D NIfTI image, got shape {data.shape}")
+        raise ValueError(f"{where}expected a 3-D NIfTI image, got shape {data.shape}")
     zooms = tuple(float(z) for z in img.header.get_zooms()[:3])
     return ras_to_world(data, zooms)
+
+
+def _pyvista_world(grid, scalars: str | None = None):
+    """A ``pyvista.ImageData``'s scalars as a ``(z, y, x)`` array (VTK's x, y, z are lfnet's world x, y, z) and the
+    spacing ``(sz, sy, sx)``; point data, or cell data when the image has no point scalars."""
+    dims = tuple(int(n) for n in grid.dimensions)  # points along i, j, k
+    arrays, shape = grid.point_data, dims
+    values = arrays[scalars] if scalars is not None and scalars in arrays else arrays.active_scalars
+    if values is None or (scalars is not None and scalars not in arrays):
+        arrays, shape = grid.cell_data, tuple(max(1, n - 1) for n in dims)
+        values = arrays[scalars] if scalars is not None else arrays.active_scalars
+    if values is None:
+        raise ValueError("the ImageData has no scalars (point_data or cell_data) to read as a volume")
+    values = np.asarray(values)
+    if values.ndim != 1 or values.size != int(np.prod(shape)):
+        raise ValueError(f"the ImageData's scalars must be one value per point or cell of {shape}; "
+                         f"got an array of shape {values.shape}")  # fmt: skip
+    ijk = values.reshape(shape, order="F")  # VTK stores x fastest
+    spacing_ijk = np.asarray(grid.spacing, dtype=np.float64)
+    axis_dirs = np.asarray(getattr(grid, "direction_matrix", np.eye(3)), dtype=np.float64).T  # row a: axis a's way
+    order = [int(np.argmax(np.abs(axis_dirs[:, w]))) for w in range(3)]  # the array axis along world x, y, z
+    if sorted(order) != [0, 1, 2] or not np.allclose(np.abs(axis_dirs[order, [0, 1, 2]]), 1.0, atol=1e-6):
+        raise ValueError("a rotated ImageData (direction matrix not a signed permutation) is not supported: resample "
+                         "it onto the world axes first")  # fmt: skip
+    xyz = np.transpose(ijk, order)
+    for w, a in enumerate(order):
+        if axis_dirs[a, w] < 0:
+            xyz = np.flip(xyz, axis=w)
+    return np.ascontiguousarray(np.transpose(xyz, (2, 1, 0))), tuple(float(spacing_ijk[a]) for a in order[::-1])
 
 
 def _read_nrrd(path: Path):
