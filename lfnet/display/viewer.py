@@ -29,7 +29,7 @@ import torch
 from lfnet.images import quantise
 from lfnet.lightfield import check_lightfield, reference_index
 
-__all__ = ["shift_and_add", "view_picking_script", "write_viewer"]
+__all__ = ["notebook_html", "shift_and_add", "view_picking_script", "viewer_html", "write_viewer"]
 
 
 def _png_data_uri(img: np.ndarray) -> str:
@@ -116,6 +116,25 @@ def write_viewer(
     Returns:
         The path written.
     """
+    page = viewer_html(lightfield, grid, disparity, title=title, ref=ref)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(page, encoding="utf-8")
+    return path
+
+
+def viewer_html(
+    lightfield,
+    grid: tuple[int, int],
+    disparity=None,
+    *,
+    title: str = "lfnet light field",
+    ref: tuple[int, int] | None = None,
+    display_width: int | None = None,
+) -> str:
+    """The page of :func:`write_viewer` as a string (its arguments are the same); ``display_width`` draws the
+    picture that many CSS pixels wide (pixelated; default: one CSS pixel per view pixel), which a notebook cell
+    (:func:`notebook_html`) uses to show small views large enough to drag."""
     lf = lightfield if isinstance(lightfield, torch.Tensor) else torch.as_tensor(np.asarray(lightfield))
     rows, cols = check_lightfield(lf, grid, batched=False)
     views = _to_uint8_views(lf)
@@ -139,12 +158,26 @@ def write_viewer(
         "refocus": refocus,
         "views": [_png_data_uri(views[i]) for i in range(v)],
     }
-    page = (_TEMPLATE.replace("__TITLE__", html.escape(title)).replace("__LFPICK__", view_picking_script())
-            .replace("__CONFIG__", json.dumps(config)))  # fmt: skip
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(page, encoding="utf-8")
-    return path
+    style = "" if display_width is None else f"  #lf {{ width: {int(display_width)}px; }}\n"
+    return (_TEMPLATE.replace("__TITLE__", html.escape(title)).replace("__STYLE__", style)
+            .replace("__LFPICK__", view_picking_script()).replace("__CONFIG__", json.dumps(config)))  # fmt: skip
+
+
+def notebook_html(lightfield, grid: tuple[int, int], disparity=None, *, ref: tuple[int, int] | None = None,
+                  min_width: int = 320, max_width: int = 720) -> str:  # fmt: skip
+    """The viewer page (:func:`viewer_html`) inside an ``<iframe srcdoc=...>``, for a Jupyter cell's
+    ``_repr_html_``: self-contained (the views are data URIs, the script inlined; nothing is fetched), and its
+    ids, styles and ``window.lfViewer`` stay inside the frame, so several results can be shown in one notebook.
+    The picture is drawn ``min_width``–``max_width`` CSS pixels wide (whole multiples of the view width where
+    the views are small)."""
+    lf = lightfield if isinstance(lightfield, torch.Tensor) else torch.as_tensor(np.asarray(lightfield))
+    h, w = int(lf.shape[-2]), int(lf.shape[-1])
+    width = w * max(1, -(-min_width // w)) if w < min_width else w
+    width = min(width, max_width)
+    height = round(h * width / w)
+    page = viewer_html(lf, grid, disparity, ref=ref, display_width=width)
+    return (f'<iframe srcdoc="{html.escape(page, quote=True)}" width="{width + 40}" height="{height + 90}" '
+            'style="border: 0; background: #111;" title="lfnet light field"></iframe>')  # fmt: skip
 
 
 _TEMPLATE = """<!DOCTYPE html>
@@ -160,7 +193,7 @@ _TEMPLATE = """<!DOCTYPE html>
   #lf.dragging { cursor: grabbing; }
   #bar { margin-top: .5em; display: flex; gap: 1.5em; align-items: center; flex-wrap: wrap; }
   #info { font-variant-numeric: tabular-nums; }
-</style>
+__STYLE__</style>
 </head>
 <body>
 <canvas id="lf" tabindex="0"></canvas>

@@ -166,6 +166,9 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
         reference_views=plan.views,
         blend_score=blended,
         recast_cost=cost,
+        camera=camera,
+        tf=tf,
+        volume=volume,
     )
 
 

@@ -1,22 +1,18 @@
 """What ``lfnet-synth`` does, as one library call: build the scene from a config, synthesise, write every file.
 
-:func:`run_synthesis` is the command (``lfnet-synth`` only wraps it); :func:`write_outputs` writes the files of
-one synthesis and :func:`score_against_truth` those of ``exact=true``, so a user can do from Python what the
-command does. Files (DESIGN §4, §5): ``views.png`` (grid), ``reference.png``, ``disparity.png``,
-``quilt_qs{C}x{R}a{A}.png`` (with ``display=lkg_*`` at the device's resolution, with its ``.json`` sidecar),
-``lightfield.npz``, ``views.gif``, ``viewer.html``, ``tf.png``, ``timings.json``; with ``exact=true`` also
-``groundtruth.png``, ``groundtruth.npz`` and ``metrics.json``.
+:func:`run_synthesis` is the command (``lfnet-synth`` only wraps it). It writes its files through
+:func:`lfnet.synthesis.files.save_synthesis` (re-exported here), which
+:meth:`lfnet.synthesis.result.SynthesisResult.save` calls too, so the files a user saves from Python are the
+command's, byte for byte (``timings.json`` less the command's own entries: its config, the first call's time, the
+cost estimate, the warnings); the list of files is in :mod:`lfnet.synthesis.files`.
 """
 
 from __future__ import annotations
 
 import functools
-import json
 import time
 from collections.abc import Mapping
-from pathlib import Path
 
-import numpy as np
 import torch
 from omegaconf import OmegaConf
 
@@ -30,99 +26,39 @@ from lfnet.config.scene import (
     build_volume,
     describe_volume,
 )
-from lfnet.display.tf_preview import tf_preview
-from lfnet.images import colour_map, save_gif, save_png, to_uint8
-from lfnet.io.intensity import volume_record
-from lfnet.jsonio import write_json
-from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
-from lfnet.metrics import lightfield_scores, score_text
+from lfnet.metrics import score_text
 from lfnet.render import render
 from lfnet.stability.scene_checks import once_each
-from lfnet.synthesis.pipeline import SynthesisResult, synthesise
+from lfnet.synthesis.files import (
+    layer_count,
+    recast_mask_image,
+    result_record,
+    save_synthesis,
+    truth_metrics,
+    write_outputs,
+)
+from lfnet.synthesis.pipeline import synthesise
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.timing import with_total
 
-__all__ = ["check_run", "estimate_run", "load_mask_model", "run_synthesis", "score_against_truth", "write_outputs"]
+__all__ = [
+    "cast_truth",
+    "check_run",
+    "estimate_run",
+    "layer_count",
+    "load_mask_model",
+    "recast_mask_image",
+    "result_record",
+    "run_synthesis",
+    "save_synthesis",
+    "truth_metrics",
+    "write_outputs",
+]
 
 
-def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
-    return np.stack([to_uint8(v) for v in lf])  # [V, H, W, 3] uint8
-
-
-def write_outputs(
-    out: Path,
-    res: SynthesisResult,
-    camera: LightFieldCamera,
-    quilt_aspect: float | None = None,
-    gif: bool = True,
-    display: str | None = None,
-) -> list[Path]:
-    """Write the images, arrays and the viewer of one synthesis into ``out``; returns the files written.
-
-    ``display`` (a Looking Glass device name) writes that device's quilt instead of the grid-shaped one.
-    """
-    from lfnet.display.looking_glass import write_quilt
-    from lfnet.display.viewer import write_viewer
-
-    lf, grid = res.lightfield.cpu(), camera.grid
-    files = [
-        save_png(views_to_grid_image(lf, grid, pad=2), out / "views.png"),
-        save_png(res.reference, out / "reference.png"),
-        save_png(colour_map(res.disparity[0]), out / "disparity.png"),
-    ]
-    if display:
-        files.append(write_quilt(lf, display, out))
-    else:
-        aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
-        q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
-        files.append(save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)))
-    if gif:
-        files.append(save_gif(lf, grid, out / "views.gif"))
-    files.append(write_viewer(lf, grid, out / "viewer.html", disparity=res.disparity.cpu()))
-    if res.recast_pixels.numel():
-        files.append(save_png(recast_mask_image(res, camera), out / "recast_mask.png"))
-    np.savez_compressed(
-        out / "lightfield.npz",
-        lightfield=_lightfield_u8(lf),
-        disparity=res.disparity.cpu().numpy().astype(np.float32),
-        zbuffer=res.zbuffer.cpu().numpy().astype(np.float32),
-        grid=np.array(grid),
-        reference_index=np.array(camera.reference_index),
-        camera=json.dumps(camera.to_dict()),
-    )
-    return [*files, out / "lightfield.npz"]
-
-
-def layer_count(res: SynthesisResult) -> dict:
-    """How many depth layers the reference rays kept: ``{"max": K, "mean": …, "histogram": [rays with 0, 1, …]}``
-    (single-depth synthesis: one per ray that met something)."""
-    if res.layers is None:
-        met = int((res.zbuffer < 1.0).sum())
-        return {"max": 1, "mean": met / max(1, res.zbuffer.numel()), "histogram": [res.zbuffer.numel() - met, met]}
-    count = res.layers.count.flatten().cpu()
-    hist = torch.bincount(count, minlength=res.layers.max_layers + 1)
-    return {"max": res.layers.max_layers, "mean": float(count.float().mean()), "histogram": hist.tolist()}
-
-
-def recast_mask_image(res: SynthesisResult, camera: LightFieldCamera) -> torch.Tensor:
-    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``); with several references,
-    the pixels that no reference sees reliably (blended score ≥ 1) and that were not re-cast in yellow."""
-    V, H, W = camera.n_views, camera.height, camera.width
-    mask = torch.zeros(V * H * W, dtype=torch.bool)
-    mask[res.recast_pixels] = True
-    mask = mask.reshape(V, 1, H, W)
-    magenta = torch.tensor([1.0, 0.0, 1.0]).reshape(1, 3, 1, 1)
-    img = 0.35 * res.lightfield.cpu()
-    if res.blend_score is not None:
-        unseen = (res.blend_score.cpu() >= 1.0).reshape(V, 1, H, W)
-        img = torch.where(unseen, torch.tensor([1.0, 0.85, 0.0]).reshape(1, 3, 1, 1), img)
-    img = torch.where(mask, magenta, img)
-    return views_to_grid_image(img, camera.grid, pad=2)
-
-
-def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, settings, device, timings: dict) -> dict:
-    """Ray-cast every view (after a warm-up at full size), write ``groundtruth.png``/``.npz`` and ``metrics.json``;
-    adds ``full_render`` to ``timings``; returns the metrics."""
+def cast_truth(volume, tf, camera, settings, device, timings: dict) -> torch.Tensor:
+    """Ray-cast every view (after a warm-up at full size; a progress bar when it is long), the ground truth of
+    ``exact=true``; adds ``full_render`` (ms) to ``timings``."""
     from lfnet.stability.progress import cast_all_views, is_long
 
     per_view = 1e-3 * (timings.get("render_reference", 0.0) + timings.get("depth_heuristic", 0.0))
@@ -131,13 +67,7 @@ def score_against_truth(out: Path, res: SynthesisResult, volume, tf, camera, set
     t0 = time.perf_counter()
     truth = cast_all_views(volume, tf, camera, settings, device, per_view if long else None)
     timings["full_render"] = 1e3 * (time.perf_counter() - t0)
-    save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png")
-    np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
-    scores = lightfield_scores(res.lightfield.cpu(), truth, camera.reference_view)
-    metrics = {**scores, "speedup": timings["full_render"] / timings["total"], "recast_fraction": res.recast_fraction,
-               "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
-    write_json(out / "metrics.json", metrics)
-    return metrics
+    return truth
 
 
 def display_camera(display: str, cfg: Mapping) -> LightFieldCamera:
@@ -247,8 +177,6 @@ def run_synthesis(cfg: Mapping) -> dict:
         call()
         first_ms = 1e3 * (time.perf_counter() - t0)
         res = call()
-    write_outputs(out, res, camera, cfg.get("quilt_aspect"), bool(cfg.get("gif", True)), display)
-    tf_preview(tf, volume, out / "tf.png")
     timings = {
         **with_total(res.timings),
         "first_call_ms": first_ms,
@@ -260,16 +188,19 @@ def run_synthesis(cfg: Mapping) -> dict:
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
     }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
-
+    truth = metrics = None
     if cfg.get("exact"):
         print(f"ray-casting all {camera.n_views} views for the ground truth ...", flush=True)
-        metrics = score_against_truth(out, res, volume, tf, camera, settings, device, timings)
+        truth = cast_truth(volume, tf, camera, settings, device, timings)
+        metrics = truth_metrics(res, truth, camera, timings)
         summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {"speedup": metrics["speedup"]}
         summary["scores"] = {k: metrics[k] for k in ("psnr", "ssim")}
-
     plain_cfg = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
-    write_json(out / "timings.json", {**timings, "device": str(device), "depth_path": res.depth_path,
-                                      "volume": volume_record(volume), "config": plain_cfg}, default=str)  # fmt: skip
+    own = ("first_call_ms", "warnings", "estimate", "full_render")  # the command's entries beside result_record's
+    record = {k: timings[k] for k in own if k in timings}
+    save_synthesis(out, res, camera, tf=tf, volume=volume, ground_truth=truth, metrics=metrics,
+                   record={**record, "device": str(device), "config": plain_cfg},
+                   quilt_aspect=cfg.get("quilt_aspect"), gif=bool(cfg.get("gif", True)), display=display)  # fmt: skip
     line = ", ".join(f"{k} {v:.1f} ms" for k, v in with_total(res.timings).items())
     if res.recast_fraction:
         line += f"; re-cast {100 * res.recast_fraction:.2f} % of the pixels"

@@ -226,6 +226,9 @@ def synthesise(
         references=plan.to_dict(),
         reference_views=plan.views,
         recast_cost=cost,
+        camera=camera,
+        tf=tf,
+        volume=volume,
     )
 
 

@@ -1,0 +1,173 @@
+"""The files of one synthesis, written by one function (:func:`save_synthesis`) for ``lfnet-synth``
+(:func:`lfnet.synthesis.outputs.run_synthesis`) and for :meth:`lfnet.synthesis.result.SynthesisResult.save` alike.
+
+Files (DESIGN §4, §5): ``views.png`` (the views as a grid), ``reference.png``, ``disparity.png``,
+``quilt_qs{C}x{R}a{A}.png`` (with ``display=lkg_*`` at the device's resolution, with its ``.json`` sidecar),
+``lightfield.npz``, ``views.gif``, ``viewer.html``, ``recast_mask.png`` (after re-casting), ``tf.png`` and
+``timings.json``; with a ground truth (``exact=true``) also ``groundtruth.png``, ``groundtruth.npz`` and
+``metrics.json``. ``res`` below is a :class:`~lfnet.synthesis.result.SynthesisResult` (this module sits below it:
+the result's ``save`` calls it).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lfnet.camera import LightFieldCamera
+from lfnet.display.tf_preview import tf_preview
+from lfnet.images import colour_map, save_gif, save_png, to_uint8
+from lfnet.io.intensity import volume_record
+from lfnet.jsonio import write_json
+from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
+from lfnet.metrics import lightfield_scores
+from lfnet.synthesis.timing import with_total
+
+__all__ = ["layer_count", "recast_mask_image", "result_record", "save_synthesis", "truth_metrics", "write_outputs"]
+
+
+def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
+    return np.stack([to_uint8(v) for v in lf])  # [V, H, W, 3] uint8
+
+
+def save_synthesis(
+    out: Path,
+    res,
+    camera: LightFieldCamera,
+    *,
+    tf=None,
+    volume=None,
+    ground_truth: torch.Tensor | None = None,
+    metrics: dict | None = None,
+    record: dict | None = None,
+    quilt_aspect: float | None = None,
+    gif: bool = True,
+    display: str | None = None,
+) -> list[Path]:
+    """Write every file of one synthesis into ``out`` (created); returns the files written.
+
+    Args:
+        out: the output folder.
+        res, camera: the synthesis and its camera.
+        tf, volume: the scene, for ``tf.png`` (the TF over the volume's histogram; left out when either is
+            ``None``) and the ``volume`` entry of ``timings.json``.
+        ground_truth: ``[V, 3, H, W]`` the exact light field: also ``groundtruth.png``, ``groundtruth.npz`` and
+            ``metrics.json`` (:func:`truth_metrics`, or ``metrics`` when the caller has them already).
+        record: further ``timings.json`` entries (the command's: ``first_call_ms``, ``full_render``, ``estimate``,
+            ``warnings``, ``config``); the entries of :func:`result_record` come first.
+        quilt_aspect, gif, display: ``lfnet-synth``'s options of the same names (:func:`write_outputs`).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = write_outputs(out, res, camera, quilt_aspect, gif, display)
+    if tf is not None and volume is not None:
+        files.append(tf_preview(tf, volume, out / "tf.png"))
+    record = {**result_record(res, volume), **(record or {})}
+    if ground_truth is not None:
+        truth = ground_truth.detach().cpu()
+        files.append(save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png"))
+        np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
+        files.append(out / "groundtruth.npz")
+        metrics = truth_metrics(res, truth, camera, record) if metrics is None else metrics
+        files.append(write_json(out / "metrics.json", metrics))
+    files.append(write_json(out / "timings.json", record, default=str))
+    return files
+
+
+def result_record(res, volume=None) -> dict:
+    """The ``timings.json`` entries of one synthesis: the stage times and ``total``, ``recast_fraction``,
+    ``layer_count``, ``references``, ``recast_cost``, ``device``, ``depth_path`` and ``volume``
+    (:func:`lfnet.io.intensity.volume_record`)."""
+    return {
+        **with_total(res.timings),
+        "recast_fraction": res.recast_fraction,
+        "layer_count": layer_count(res),
+        "references": res.references,
+        "recast_cost": res.recast_cost,
+        "device": str(res.lightfield.device),
+        "depth_path": res.depth_path,
+        "volume": volume_record(volume),
+    }
+
+
+def truth_metrics(res, truth: torch.Tensor, camera: LightFieldCamera, timings: dict) -> dict:
+    """``metrics.json``: PSNR and SSIM against the exact light field ``truth`` (reference view excluded from the
+    means), the speed-up ``full_render / total`` (``None`` when the truth was not timed), the re-cast fraction."""
+    scores = lightfield_scores(res.lightfield.cpu(), truth.cpu(), camera.reference_view)
+    speedup = timings["full_render"] / timings["total"] if "full_render" in timings else None
+    return {**scores, "speedup": speedup, "recast_fraction": res.recast_fraction,
+            "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
+
+
+def write_outputs(
+    out: Path,
+    res,
+    camera: LightFieldCamera,
+    quilt_aspect: float | None = None,
+    gif: bool = True,
+    display: str | None = None,
+) -> list[Path]:
+    """Write the images, arrays and the viewer of one synthesis into ``out``; returns the files written.
+
+    ``display`` (a Looking Glass device name) writes that device's quilt instead of the grid-shaped one.
+    """
+    from lfnet.display.looking_glass import write_quilt
+    from lfnet.display.viewer import write_viewer
+
+    lf, grid = res.lightfield.cpu(), camera.grid
+    files = [
+        save_png(views_to_grid_image(lf, grid, pad=2), out / "views.png"),
+        save_png(res.reference, out / "reference.png"),
+        save_png(colour_map(res.disparity[0]), out / "disparity.png"),
+    ]
+    if display:
+        files.append(write_quilt(lf, display, out))
+    else:
+        aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
+        q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
+        files.append(save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)))
+    if gif:
+        files.append(save_gif(lf, grid, out / "views.gif"))
+    files.append(write_viewer(lf, grid, out / "viewer.html", disparity=res.disparity.cpu()))
+    if res.recast_pixels.numel():
+        files.append(save_png(recast_mask_image(res, camera), out / "recast_mask.png"))
+    np.savez_compressed(
+        out / "lightfield.npz",
+        lightfield=_lightfield_u8(lf),
+        disparity=res.disparity.cpu().numpy().astype(np.float32),
+        zbuffer=res.zbuffer.cpu().numpy().astype(np.float32),
+        grid=np.array(grid),
+        reference_index=np.array(camera.reference_index),
+        camera=json.dumps(camera.to_dict()),
+    )
+    return [*files, out / "lightfield.npz"]
+
+
+def layer_count(res) -> dict:
+    """How many depth layers the reference rays kept: ``{"max": K, "mean": …, "histogram": [rays with 0, 1, …]}``
+    (single-depth synthesis: one per ray that met something)."""
+    if res.layers is None:
+        met = int((res.zbuffer < 1.0).sum())
+        return {"max": 1, "mean": met / max(1, res.zbuffer.numel()), "histogram": [res.zbuffer.numel() - met, met]}
+    count = res.layers.count.flatten().cpu()
+    hist = torch.bincount(count, minlength=res.layers.max_layers + 1)
+    return {"max": res.layers.max_layers, "mean": float(count.float().mean()), "histogram": hist.tolist()}
+
+
+def recast_mask_image(res, camera: LightFieldCamera) -> torch.Tensor:
+    """The views grid, dimmed, with the re-cast pixels in magenta (``recast_mask.png``); with several references,
+    the pixels that no reference sees reliably (blended score ≥ 1) and that were not re-cast in yellow."""
+    V, H, W = camera.n_views, camera.height, camera.width
+    mask = torch.zeros(V * H * W, dtype=torch.bool)
+    mask[res.recast_pixels] = True
+    mask = mask.reshape(V, 1, H, W)
+    magenta = torch.tensor([1.0, 0.0, 1.0]).reshape(1, 3, 1, 1)
+    img = 0.35 * res.lightfield.cpu()
+    if res.blend_score is not None:
+        unseen = (res.blend_score.cpu() >= 1.0).reshape(V, 1, H, W)
+        img = torch.where(unseen, torch.tensor([1.0, 0.85, 0.0]).reshape(1, 3, 1, 1), img)
+    img = torch.where(mask, magenta, img)
+    return views_to_grid_image(img, camera.grid, pad=2)
