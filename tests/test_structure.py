@@ -1,5 +1,6 @@
-"""The package's shape (issue #9): one timing definition, no import cycles, lfnet → data_gen only through the CLI
-or Hydra targets, old checkpoint targets still load, and a built wheel that runs ``lfnet-synth`` on its own."""
+"""The package's shape (issues #9, #32): one timing definition, no import cycles, lfnet → data_gen only through the
+CLI or Hydra targets, old checkpoint targets still load, no forwarding modules, and a built wheel that runs
+``lfnet-synth`` on its own."""
 
 from __future__ import annotations
 
@@ -94,15 +95,21 @@ def test_no_import_cycles_between_modules():
     assert cycles == []
 
 
-def test_old_checkpoint_targets_still_resolve():
-    import hydra.utils
-
+def test_old_checkpoint_targets_still_load(tmp_path):
+    """Checkpoints store their network's ``_target_``; those written when the networks lived in ``lfnet.models``
+    load through :data:`lfnet.learn.models.io.LEGACY_TARGETS` (the forwarding package is gone, issue #32)."""
     import lfnet.learn.models as new
+    from lfnet.learn.models import load_network
 
-    for name in ("AngularEDSR", "StackedEDSR", "Srinivasan3D", "C3D", "GeometryAwareEDSR", "Identity"):
-        assert hydra.utils.get_class(f"lfnet.models.{name}") is getattr(new, name)
-    net = hydra.utils.instantiate({"_target_": "lfnet.models.AngularEDSR", "grid": [3, 3]})
-    assert isinstance(net, new.AngularEDSR)
+    net = new.AngularEDSR(grid=[3, 3])
+    state = {f"net.{k}": v for k, v in net.state_dict().items()}
+    path = tmp_path / "old.ckpt"
+    torch.save({"state_dict": state, "hyper_parameters": {"net": {"_target_": "lfnet.models.AngularEDSR",
+                                                                  "grid": [3, 3]}}}, path)  # fmt: skip
+    loaded = load_network(path)
+    assert type(loaded) is new.AngularEDSR
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(loaded.state_dict()[k], v, rtol=0, atol=0)
 
 
 def test_pyproject_lists_every_package():
@@ -116,11 +123,14 @@ def test_pyproject_lists_every_package():
 
 
 def test_documented_public_names_are_importable():
-    from lfnet.disparity import eye_to_disparity, zbuffer_to_eye  # noqa: F401
-    from lfnet.pipeline import synthesise as s
-    from lfnet.warp import warp_light_field  # noqa: F401
+    """DESIGN §4's functions, at their homes since the forwarding modules went, and the top level of DESIGN §7."""
+    import lfnet
+    from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_eye  # noqa: F401
+    from lfnet.synthesis.warp import warp_light_field  # noqa: F401
 
-    assert s is synthesise
+    assert lfnet.synthesise is synthesise
+    for name in ("pipeline", "warp", "disparity", "models"):
+        assert not (ROOT / "lfnet" / f"{name}.py").exists() and not (ROOT / "lfnet" / name).exists()
 
 
 def test_stage_timer_splits_the_heuristic_out_of_the_reference_cast(monkeypatch):

@@ -10,10 +10,13 @@ from torch import nn
 
 from lfnet.learn.models.prepare import use_channels_last
 
-__all__ = ["NET_PREFIX", "load_network"]
+__all__ = ["LEGACY_TARGETS", "NET_PREFIX", "load_network"]
 
 #: the LightningModule keeps the network as ``self.net``: its weights are ``state_dict["net.…"]``
 NET_PREFIX = "net."
+
+#: where the networks lived when older checkpoints were written → where they live now (``_target_`` prefixes)
+LEGACY_TARGETS = {"lfnet.models.": "lfnet.learn.models."}
 
 
 def load_network(
@@ -23,7 +26,8 @@ def load_network(
 
     The network's Hydra config (``_target_`` and arguments) is read from the checkpoint's hyper-parameters
     (key ``net``, saved by :class:`lfnet.learn.module.LightFieldModule`), instantiated, and given the ``net.*``
-    weights of the checkpoint's ``state_dict``. Only plain data is unpickled (``weights_only=True``).
+    weights of the checkpoint's ``state_dict``. Only plain data is unpickled (``weights_only=True``). A
+    ``_target_`` of an older layout (``lfnet.models.AngularEDSR``, :data:`LEGACY_TARGETS`) names today's class.
 
     Args:
         path: a ``.ckpt`` file (e.g. ``…/checkpoints/best_unseen_volume.ckpt`` or ``last.ckpt``).
@@ -55,6 +59,7 @@ def load_network(
     from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
+    net_cfg = {**net_cfg, "_target_": _current_target(str(net_cfg["_target_"]))}
     try:
         net = instantiate(net_cfg)
     except InstantiationException as exc:
@@ -68,3 +73,15 @@ def load_network(
     if channels_last or (channels_last is None and torch.device(map_location).type == "cpu"):
         use_channels_last(net)
     return net
+
+
+def _current_target(target: str) -> str:
+    """``target`` with an old module prefix (:data:`LEGACY_TARGETS`) replaced by today's.
+
+    >>> _current_target("lfnet.models.AngularEDSR"), _current_target("lfnet.learn.models.C3D")
+    ('lfnet.learn.models.AngularEDSR', 'lfnet.learn.models.C3D')
+    """
+    for old, new in LEGACY_TARGETS.items():
+        if target.startswith(old):
+            return new + target[len(old) :]
+    return target
