@@ -9,6 +9,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -389,3 +390,40 @@ def test_save_takes_the_display_quilt_and_another_camera(scene, tmp_path):
     assert {"quilt_qs8x6a0.75.png", "quilt_qs8x6a0.75.png.json"} <= {p.name for p in tmp_path.iterdir()}
     with pytest.raises(ValueError, match="camera"):
         res.save(tmp_path / "x", camera=tiny_camera())
+
+
+@pytest.mark.slow
+def test_repr_html_drags_through_the_views_in_headless_chromium(result, tmp_path):
+    """Two results in one page (as in a notebook): each frame decodes its views, starts at the reference view and
+    moves one column per grid step dragged, without touching the other (a browser start takes seconds)."""
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    from .browser import chromium
+
+    page = tmp_path / "notebook.html"
+    page.write_text(f"<!DOCTYPE html><html><body>{result._repr_html_()}{result._repr_html_()}</body></html>")
+    with chromium(window=(900, 1200), screenshot_on_failure=tmp_path / "notebook.png") as drv:
+        drv.get(page.as_uri())
+        frames = drv.find_elements("tag name", "iframe")
+        assert len(frames) == 2
+        for frame in frames:
+            drv.switch_to.frame(frame)
+            for _ in range(100):
+                if drv.execute_script("return !!(window.lfViewer && window.lfViewer.ready)"):
+                    break
+                time.sleep(0.05)
+            else:
+                pytest.fail("the notebook frame did not finish decoding its views")
+            assert drv.execute_script("return window.lfViewer.view") == 4
+            fits = "const e = document.documentElement; return [e.scrollWidth, e.scrollHeight, innerWidth, innerHeight]"
+            sw, sh, w, h = drv.execute_script(fits)
+            assert sw <= w and sh <= h, (sw, sh, w, h)  # no scroll bars: the frame holds the page
+            drv.switch_to.default_content()
+        drv.switch_to.frame(frames[0])
+        canvas = drv.find_element("id", "lf")
+        assert canvas.size["width"] == 320  # 16 px views drawn 20× (pixelated)
+        ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(120, 0).release().perform()
+        assert drv.execute_script("return window.lfViewer.view") == 5
+        drv.switch_to.default_content()
+        drv.switch_to.frame(frames[1])
+        assert drv.execute_script("return window.lfViewer.view") == 4

@@ -176,7 +176,9 @@ def notebook_html(lightfield, grid: tuple[int, int], disparity=None, *, ref: tup
     width = min(width, max_width)
     height = round(h * width / w)
     page = viewer_html(lf, grid, disparity, ref=ref, display_width=width)
-    return (f'<iframe srcdoc="{html.escape(page, quote=True)}" width="{width + 40}" height="{height + 90}" '
+    # the page's margins (1em) and its bar under the picture, which wraps to up to three lines in a narrow frame
+    frame_w, frame_h = max(width + 32, 480), height + 150
+    return (f'<iframe srcdoc="{html.escape(page, quote=True)}" width="{frame_w}" height="{frame_h}" '
             'style="border: 0; background: #111;" title="lfnet light field"></iframe>')  # fmt: skip
 
 
