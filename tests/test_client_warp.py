@@ -37,6 +37,9 @@ def _client(scene, refine_after_ms=20.0):
 def receive(ws) -> tuple[dict, list[bytes]]:
     """One frame: its header and its binary messages (one for a quilt, one per payload for a reference frame)."""
     header = ws.receive_json()
+    while header["type"] == "progress":  # the exact stage's chunks (client-warp sessions)
+        assert 0 < header["done"] <= header["total"]
+        header = ws.receive_json()
     assert header["type"] == "frame", header
     n = len(header["payloads"]) if header["stage"] == "reference" else 1
     return header, [ws.receive_bytes() for _ in range(n)]
@@ -174,15 +177,145 @@ def test_page_config_has_the_camera_for_reprojection(scene):
     assert cfg["depth"]["alpha"] == pytest.approx(cam.baseline * cam.focal_px)
 
 
-def python_layered_warp(rgba_u8: np.ndarray, disp: np.ndarray, grid, ref_index, background) -> torch.Tensor:
-    """The Python side of the page's layered warp: ``warp_layers(method="backward")`` on the decoded layers."""
-    from lfnet.render.layers import Layers
+def test_reading_every_layer_slot_is_the_backward_layered_warp():
+    """The page's shader reads all K layer slots of every pixel; the backward method reads only the slots some
+    pixel within reach uses. Unused slots are transparent, so the two agree (the page needs no layer count)."""
+    from lfnet.render import LayerSettings, RenderSettings
+    from lfnet.serve.scene import LiveScene
 
-    K, H, W, _ = rgba_u8.shape
-    f = torch.from_numpy(rgba_u8.astype(np.float32) / 255).permute(0, 3, 1, 2)  # [K, 4, H, W]
-    alpha = f[:, 3:]
-    layers = Layers(colour=f[None, :, :3], alpha=alpha[None], depth=torch.ones(1, K, 1, H, W),
-                    near=torch.ones(1, K, 1, H, W), far=torch.ones(1, K, 1, H, W),
-                    count=torch.full((1, 1, H, W), K, dtype=torch.int32))  # fmt: skip
-    d = torch.from_numpy(disp)[:, None]
-    return warp_layers(layers, d, grid, ref_index, 0, background, method="backward")
+    from .test_layers import slab_camera, slab_scene
+
+    vol, tf = slab_scene()
+    scene = LiveScene(vol, tf, slab_camera(size=32), RenderSettings(), layering=LayerSettings(tolerance_px=0.05))
+    state = scene.initial_state()
+    K = 3
+    cast = scene.reference(replace(state, settings=replace(state.settings, layers=K)))
+    lay = cast.render.layers
+    assert int(lay.count.max()) == 2 and int(lay.count.min()) < K  # two slabs: the third slot is never used
+    cam, d = cast.camera, cast.disparity[0][:, None]
+    assert torch.equal(cast.rgba[0, :, :3], lay.colour[0]) and torch.equal(cast.rgba[0, :, 3:], lay.alpha[0])
+    want = warp_layers(lay, d, cam.grid, cam.reference_index, 1, (0.0, 0.0, 0.0), method="backward")
+    every = replace(lay, count=torch.full_like(lay.count, K))
+    got = warp_layers(every, d, cam.grid, cam.reference_index, 1, (0.0, 0.0, 0.0), method="backward")
+    assert float((got - want).abs().max()) < 1e-6
+    assert float((want - warp_layers(lay, d, cam.grid, cam.reference_index, 1, method="splat")).abs().max()) > 0
+
+
+# ------------------------------------------------------------------------------------ the page in Chromium
+def _server(tmp_path, *extra):
+    from .test_serve import _start_server
+
+    return _start_server("volume.shape=[32,32,32]", "camera.width=48", "camera.height=40", "camera.rows=3",
+                         "camera.cols=4", "refine_after_ms=100", f"hydra.run.dir={tmp_path}", *extra,
+                         timeout=300)  # fmt: skip
+
+
+def _held(drv, cond: str, seconds=120.0):
+    from .browser import wait_for
+
+    return wait_for(drv, f"const r = lfServe.reference, h = lfServe.header; return !!(r && h && ({cond}))", seconds)
+
+
+@pytest.mark.slow
+def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_references(tmp_path):
+    """The page's views (readPixels) against ``warp_light_field`` / the layered warp on the very texels and half
+    floats the shader reads, ≥ 45 dB; the page's orbit camera is the server's."""
+    from .browser import chromium, wait_for
+    from .page_warp import agreement_db, page_inputs, page_views, python_views
+
+    proc, url = _server(tmp_path, "refine_steps=2")
+    try:
+        with chromium(screenshot_on_failure=tmp_path / "page-warp.png") as drv:
+            drv.get(url)
+            wait_for(drv, "return document.body.dataset.warp === 'client' && lfServe.reference", 120)
+            assert drv.execute_script("return lfServe.renderer")  # WebGL's RENDERER string (SwiftShader here)
+            cases = [("one reference", {}, 1, 1), ("two layers", {"layers": 2}, 2, 1),
+                     ("two references", {"layers": 1, "references": 2}, 1, 2)]  # fmt: skip
+            for i, (name, settings, K, N) in enumerate(cases):
+                seq = 100 + i
+                drv.execute_script(f"lfServe.send({json.dumps({'type': 'settings', 'seq': seq, **settings})})")
+                # the exact frame ends the stages of this state: the reference held is the full-quality one
+                _held(drv, f"h.seq === {seq} && h.stage === 'exact' && r.layers === {K} && r.refs.length === {N}")
+                ref, inputs = page_inputs(drv)
+                assert ref["refineSteps"] == 2
+                views = page_views(drv, ref)
+                refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
+                db, worst = agreement_db(views, python_views(ref, inputs), skip=refs)
+                assert db >= 45.0, f"{name}: {db:.1f} dB (largest difference {worst:.0f}/255)"
+                assert worst <= 3, f"{name}: a pixel {worst:.0f}/255 off"
+            # the page's orbit camera (LFWarp.orbitCamera) is lfnet.serve.scene.orbit_camera
+            drv.execute_script("lfServe.setPose({azimuth: 35, elevation: -20, distance: 2.3})")
+            _held(drv, "h.stage === 'reference' && h.camera.azimuth === 35")
+            mine = drv.execute_script(
+                "const h = lfServe.header; return [h.warp.view, h.warp.depth, "
+                "LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone)]"
+            )
+            server, depth, page = mine
+            for key in ("eye", "right", "up", "forward"):
+                np.testing.assert_allclose(page[key], server[key], atol=1e-9)
+            for key in ("near", "far"):
+                assert page[key] == pytest.approx(server[key])
+            assert page["depth"]["alpha"] == pytest.approx(depth["alpha"])
+            assert page["depth"]["beta"] == pytest.approx(depth["beta"])
+            assert drv.execute_script("return lfServe.errors.length") == 0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_a_drag_paints_a_preview_before_the_server_answers(tmp_path):
+    from selenium.webdriver.common.action_chains import ActionChains
+
+    from .browser import chromium, wait_for
+
+    proc, url = _server(tmp_path)
+    try:
+        with chromium(screenshot_on_failure=tmp_path / "preview.png") as drv:
+            drv.get(url)
+            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+            before = drv.execute_script("return document.getElementById('lf').toDataURL()")
+            drv.execute_script("lfServe.hold = true")  # the server's answers wait: only the page can paint
+            canvas = drv.find_element("id", "lf")
+            ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(40, 0).release().perform()
+            last = drv.execute_script("return Math.max(...lfServe.frames.map(f => f.seq || 0), 0)")
+            preview = wait_for(drv, "const f = lfServe.frames.filter(f => f.stage === 'preview'); "
+                                    "return f.length && f[f.length - 1]", 30)  # fmt: skip
+            assert preview["latency"] is not None and preview["camera"]["azimuth"] < -5
+            assert drv.execute_script("return lfServe.held.length") > 0  # the server did answer: held back
+            assert not drv.execute_script(f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq > {last})")
+            assert drv.execute_script("return document.getElementById('lf').toDataURL()") != before
+            assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "preview"
+            drv.execute_script("lfServe.release()")
+            seq = preview["seq"]
+            # the held answers decode and the newest wins (a reference, or the exact quilt that followed it)
+            wait_for(drv, f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq >= {seq})", 60)
+            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+            assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "exact"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_a_page_without_webgl2_falls_back_to_the_server_warp(tmp_path):
+    from .browser import chromium, wait_for
+
+    proc, url = _server(tmp_path)
+    try:
+        with chromium(screenshot_on_failure=tmp_path / "fallback.png") as drv:
+            drv.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": (
+                "const g = HTMLCanvasElement.prototype.getContext; HTMLCanvasElement.prototype.getContext = "
+                "function (t, o) { return t === 'webgl2' ? null : g.call(this, t, o); };")})  # fmt: skip
+            drv.get(url)
+            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+            assert drv.execute_script("return [document.body.dataset.warp, lfServe.mode]") == ["server", "server"]
+            stages = drv.execute_script("return lfServe.frames.map(f => f.stage)")
+            assert stages[0] == "warp" and "reference" not in stages
+            drv.execute_script("lfServe.setPose({azimuth: 25})")
+            wait_for(drv, "return lfServe.frames.some(f => f.stage === 'warp' && f.camera.azimuth === 25)", 60)
+            assert not drv.execute_script("return lfServe.frames.some(f => f.stage === 'preview')")
+            assert drv.execute_script("return lfServe.errors.length") == 0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)

@@ -377,20 +377,28 @@ def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
             n = drv.execute_script("return window.lfServe.frames.length")
             canvas = drv.find_element("id", "lf")
             ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(30, 10).release().perform()
-            # the drag's last pose (−0.4°/px across, +0.4°/px down) is answered by a warp frame first
+            # the drag's last pose (−0.4°/px across, +0.4°/px down) is answered by a reference frame first (the
+            # page warps it: WebGL2 in software here; tests/test_client_warp.py has the rest)
             wait(
-                f"return window.lfServe.frames.slice({n}).some(f => f.stage === 'warp' && "
+                f"return window.lfServe.frames.slice({n}).some(f => f.stage === 'reference' && "
                 "Math.abs(f.camera.azimuth + 12) < 1e-9 && Math.abs(f.camera.elevation - 4) < 1e-9)"
             )
             assert status.text != before
             wait("return document.body.dataset.stage === 'exact'")
             # the pointer's position picks the view: the top-left cell is view 0
-            ActionChains(drv).move_to_element_with_offset(canvas, -30, -30).perform()
+            w, h = drv.execute_script("const r = document.getElementById('lf').getBoundingClientRect(); "
+                                      "return [r.width, r.height]")  # the picture fills the window now
+            assert w > 64 and h > 64
+            ActionChains(drv).move_to_element_with_offset(canvas, -w / 2 + 3, -h / 2 + 3).perform()
             assert drv.execute_script("return window.lfServe.view") == 0 and "view 0 (row 0, col 0)" in status.text
-            # quilt mode paints the whole quilt, full-window
+            # quilt mode paints the whole quilt (4 × 4 tiles of 64²), fitted to the window with its aspect
             drv.find_element("id", "quilt").click()
-            size = drv.execute_script("const c = document.getElementById('lf'); return [c.width, c.height]")
-            assert size == drv.execute_script("return [window.innerWidth, window.innerHeight]")
+            size = wait("const c = document.getElementById('lf'), r = c.getBoundingClientRect(); "
+                        "return c.width === 256 && [c.width, c.height, r.left, r.top, r.right, r.bottom]")
+            win = drv.execute_script("return [window.innerWidth, window.innerHeight]")
+            assert size[:2] == [256, 256] and size[2] >= 0 and size[3] >= 0
+            assert size[4] <= win[0] + 0.5 and size[5] <= win[1] + 0.5
+            assert max(size[4] - size[2], size[5] - size[3]) >= min(win) - 1
             assert drv.execute_script("return window.lfServe.errors.length") == 0
     finally:
         proc.terminate()

@@ -2,8 +2,9 @@
 
 Routes (DESIGN §6):
 
-- ``GET /`` the page; ``GET /serve.js`` and ``GET /lfpick.js`` its scripts (the view picking shared with
-  ``viewer.html``); all read into memory when the app is made, so no request makes the server open a file;
+- ``GET /`` the page; ``GET /serve.js``, ``/warp.js`` (the WebGL2 warp), ``/tf_editor.js`` and ``/lfpick.js``
+  (the view picking shared with ``viewer.html``) its scripts; all read into memory when the app is made, so no
+  request makes the server open a file;
 - ``GET /healthz`` → ``{"status": "ok"}``;
 - ``GET /stats`` → ``frames`` (counts by stage), ``fps`` (warp frames per second over the last 10 s), ``last``
   (the last frame's stage times in ms with ``encode`` and ``send``), ``median`` (per stage, last 100 frames);
@@ -22,6 +23,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict
 from pathlib import Path
 
+import numpy as np
 from starlette.applications import Starlette
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Route, WebSocketRoute
@@ -69,7 +71,18 @@ def page_config(scene: LiveScene, limits: Limits, refine_after_ms: float) -> dic
         "depth": depth_model(cam),
         "keep_cone": bool(scene.keep_cone),
         "background": [float(c) for c in scene.render_settings.background],
+        "histogram": intensity_histogram(scene.volume),
     }
+
+
+def intensity_histogram(volume, bins: int = 128, max_samples: int = 1 << 22) -> list[int]:
+    """Counts of the volume's normalised intensities in ``bins`` equal bins of [0, 1] (the TF editor's backdrop),
+    from a strided subsample of at most ~``max_samples`` voxels."""
+    data = volume.data
+    stride = max(1, round((data.numel() / max_samples) ** (1 / 3)))
+    values = data[::stride, ::stride, ::stride].detach().cpu().numpy().reshape(-1)
+    counts, _ = np.histogram(np.clip(values, 0.0, 1.0), bins=bins, range=(0.0, 1.0))
+    return [int(c) for c in counts]
 
 
 def query_settings(params) -> dict:
@@ -97,6 +110,8 @@ def create_app(
     files = {
         "/": ((STATIC / "index.html").read_bytes(), "text/html; charset=utf-8"),
         "/serve.js": ((STATIC / "serve.js").read_bytes(), "text/javascript; charset=utf-8"),
+        "/warp.js": ((STATIC / "warp.js").read_bytes(), "text/javascript; charset=utf-8"),
+        "/tf_editor.js": ((STATIC / "tf_editor.js").read_bytes(), "text/javascript; charset=utf-8"),
         "/lfpick.js": (view_picking_script().encode("utf-8"), "text/javascript; charset=utf-8"),
     }
     config = page_config(scene, limits, refine_after_ms)

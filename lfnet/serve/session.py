@@ -217,12 +217,18 @@ class Session:
         cam = self.scene.camera(state.pose)
         lf = torch.empty(cam.n_views, 3, cam.height, cam.width)
         render_ms = 0.0
-        for chunk in self.scene.exact_chunks(state):
+        chunks = self.scene.exact_chunks(state)
+        done = 0
+        for chunk in chunks:
             rgb, ms = await self._job(lambda chunk=chunk: self.scene.exact(state, chunk))
             if self._stale(version):  # new input: abandon within one chunk
                 return
             lf[chunk] = rgb.cpu()
             render_ms += ms
+            done += len(chunk)
+            if state.settings.warp == "client":  # the page shows the exact stage's progress
+                await self._send_json({"type": "progress", "stage": "exact", "done": done, "total": cam.n_views,
+                                       "seq": seq})  # fmt: skip
         frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
                                                                              "total": render_ms}))  # fmt: skip
         if not self._stale(version):

@@ -1,20 +1,45 @@
-// The lfnet-serve page: orbit with a drag, zoom with the wheel, pick the view with the pointer, and paint the
-// quilt frames the server streams (warp, then refined, then exact). Protocol: docs/serve.md.
-// Hooks for tests and benchmarks: window.lfServe (ready, frames, view, setPose, setView, send, errors).
+// The lfnet-serve page: orbit with a drag, zoom with the wheel, pick the view with the pointer. With WebGL2 the
+// page warps (warp.js): the server sends reference frames (the reference view(s) and their disparity), the page
+// warps the view under the pointer (or every view into the quilt) and, while a drag waits for the server,
+// re-projects the last reference to the new pose at once. Refined and exact frames are quilts. Without WebGL2 (or
+// with ?warp=server) the server warps and every frame is a quilt, painted on a 2-D canvas. Protocol: docs/serve.md.
+// Hooks for tests and benchmarks: window.lfServe (ready, frames, view, setPose, setView, send, errors, mode,
+// warper, hold, readView, reference).
 (function () {
   "use strict";
   const canvas = document.getElementById("lf");
-  const ctx = canvas.getContext("2d");
   const statusLine = document.getElementById("status");
+  const stageLine = document.getElementById("stage");
+  const progress = document.getElementById("progress");
   const errorLine = document.getElementById("error");
-  const st = { cfg: null, ws: null, view: 0, pose: null, bitmap: null, header: null, pending: null,
-               seq: 0, inputs: new Map(), paintedId: 0, quilt: false, drag: null, preset: null };
+  const params = new URLSearchParams(location.search);
+  const st = { cfg: null, ws: null, view: 0, pose: null, header: null, pending: null, seq: 0, inputs: new Map(),
+               paintedId: 0, quilt: false, drag: null, preset: null, warper: null, ctx: null, bitmap: null,
+               shown: null, quiltImage: null, dirty: false, previewSeq: 0, lastPreviewSeq: 0, tfPoints: null };
   const api = window.lfServe = {
-    ready: false, frames: [], errors: [],
+    ready: false, frames: [], errors: [], hold: false, held: [],
     get view() { return st.view; }, get header() { return st.header; }, get pose() { return st.pose; },
+    get mode() { return st.warper ? "client" : "server"; }, get warper() { return st.warper; },
+    get cfg() { return st.cfg; },
+    get reference() { return st.warper ? st.warper.reference : null; },
     setPose: setPose, setView: setView, send: send,
+    readView: function (v) { return b64(st.warper.readView(v)); },
+    readInputs: function () {
+      return st.warper.readInputs().map(function (r) {
+        return { pos: r.pos, colors: r.colors.map(b64), disparities: r.disparities.map(function (h) {
+          return b64(new Uint8Array(h.buffer, h.byteOffset, h.byteLength)); }) };
+      });
+    },
+    release: function () { api.hold = false; const h = api.held; api.held = []; h.forEach(function (m) { onMessage(m); }); },
   };
 
+  function b64(bytes) {  // tests read pixels back through base64 text
+    let s = "";
+    for (let i = 0; i < bytes.length; i += 0x8000) s += String.fromCharCode.apply(null, bytes.subarray(i, i + 0x8000));
+    return btoa(s);
+  }
+
+  // ------------------------------------------------------------------ input
   function send(msg) {
     if (st.ws && st.ws.readyState === WebSocket.OPEN) st.ws.send(JSON.stringify(msg));
   }
@@ -29,96 +54,195 @@
     st.pose = Object.assign({}, st.pose, p);
     st.pose.elevation = LFPick.clamp(st.pose.elevation, lim.elevation[0], lim.elevation[1]);
     st.pose.distance = LFPick.clamp(st.pose.distance, lim.distance[0], lim.distance[1]);
-    send(Object.assign({ type: "camera", seq: nextSeq() }, st.pose));
+    const seq = nextSeq();
+    send(Object.assign({ type: "camera", seq: seq }, st.pose));
+    st.previewSeq = seq;  // the page paints this pose itself, at the next animation frame
+    schedule();
   }
   function setView(i) {
     const grid = st.cfg;
     st.view = LFPick.viewIndex(grid, Math.floor(i / grid.cols), i % grid.cols);
-    draw();
-  }
-  function sendTf() {
-    const lo = Number(document.getElementById("win-lo").value), hi = Number(document.getElementById("win-hi").value);
-    const a = Math.min(lo, hi), b = Math.max(lo, hi);
-    document.getElementById("win-value").textContent = a.toFixed(2) + "–" + b.toFixed(2);
-    if (a === 0 && b === 1) { send({ type: "tf", preset: st.preset, seq: nextSeq() }); return; }
-    // the preset squeezed into the window [a, b] of intensities: opaque only where the window says
-    const pts = st.cfg.presets[st.preset].map(function (p) { return [a + p[0] * (b - a), p[1], p[2], p[3], p[4]]; });
-    send({ type: "tf", points: pts, seq: nextSeq() });
+    schedule();
   }
 
-  function fps() {
-    const now = performance.now();
-    let n = 0;
-    for (let i = api.frames.length - 1; i >= 0 && now - api.frames[i].painted < 2000; i--) n += 1;
-    return n / 2;
+  // ------------------------------------------------------------------ painting
+  function samePose(a, b) {
+    if (!a || !b) return false;
+    const az = ((a.azimuth - b.azimuth) % 360 + 540) % 360 - 180;
+    return Math.abs(az) < 1e-6 && Math.abs(a.elevation - b.elevation) < 1e-6 && Math.abs(a.distance - b.distance) < 1e-9;
   }
-  function showStatus() {
-    const h = st.header;
-    if (!h) return;
-    const r = Math.floor(st.view / st.cfg.cols), c = st.view % st.cfg.cols;
-    const ms = h.ms && h.ms.total !== undefined ? h.ms.total.toFixed(0) + " ms" : "–";
-    let text = h.stage + " · synthesis " + ms + " · " + fps().toFixed(1) + " fps · view " + st.view +
-      " (row " + r + ", col " + c + ")";
-    if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
-    statusLine.textContent = text;
-    document.body.dataset.stage = h.stage;
-    document.body.dataset.frames = String(api.frames.length);
+  function schedule() {
+    if (st.dirty) return;
+    st.dirty = true;
+    requestAnimationFrame(paint);
   }
-  function draw() {
-    const h = st.header, bmp = st.bitmap;
-    if (!h || !bmp) return;
-    if (st.quilt) {  // the whole quilt, fitted to the window (a Looking Glass used as a monitor)
-      canvas.width = window.innerWidth; canvas.height = window.innerHeight;
-      const s = Math.min(canvas.width / bmp.width, canvas.height / bmp.height);
-      const w = bmp.width * s, hh = bmp.height * s;
-      ctx.fillStyle = "#000"; ctx.fillRect(0, 0, canvas.width, canvas.height);
-      ctx.drawImage(bmp, (canvas.width - w) / 2, (canvas.height - hh) / 2, w, hh);
+  function record(kind, header, seq) {
+    const painted = performance.now();
+    const input = seq !== null && seq !== undefined ? st.inputs.get(seq) : undefined;
+    api.frames.push({ id: header ? header.id : null, stage: kind, seq: seq, painted: painted,
+                      latency: input === undefined ? null : painted - input, ms: header ? header.ms : null,
+                      camera: header ? header.camera : Object.assign({}, st.pose),
+                      lod: header && header.lod ? header.lod.level : null, bytes: header ? header.bytes : null });
+    if (api.frames.length > 5000) api.frames.shift();
+  }
+  // one paint: the held content at the current pose, or (the pose moved past it) the preview
+  function paint() {
+    st.dirty = false;
+    const shown = st.shown;
+    if (!shown) return;
+    let kind = shown.header.stage;
+    if (st.warper) {
+      const W = st.warper, q = st.quilt ? [shown.header.quilt.cols, shown.header.quilt.rows] : null;
+      const moved = !samePose(st.pose, shown.header.camera);
+      if (moved && W.reference) {
+        W.drawPreview(LFWarp.orbitCamera(st.cfg.camera, st.pose, st.cfg.keep_cone), st.view, q);
+        kind = "preview";
+      } else if (shown.kind === "quilt") {
+        const h = shown.header;
+        const t = LFPick.quiltTile(st.view, h.quilt.cols, h.width, h.height, shown.image.height);
+        W.drawQuiltImage(q ? null : { x: t.x, y: t.y, w: h.width, h: h.height });
+      } else if (q) {
+        W.drawQuilt(q[0], q[1]);
+      } else {
+        W.drawView(st.view);
+      }
+      W.finish();
+    } else {
+      draw2d(shown);
+    }
+    layout();
+    if (kind === "preview" && st.previewSeq !== st.lastPreviewSeq) {
+      st.lastPreviewSeq = st.previewSeq;
+      record("preview", null, st.previewSeq);
+    } else if (shown.fresh) {
+      shown.fresh = false;
+      record(shown.header.stage, shown.header, shown.header.seq);
+    }
+    showStatus(kind);
+  }
+  function draw2d(shown) {
+    const h = shown.header, bmp = shown.image;
+    const ctx = st.ctx;
+    if (st.quilt) {
+      if (canvas.width !== bmp.width || canvas.height !== bmp.height) { canvas.width = bmp.width; canvas.height = bmp.height; }
+      ctx.drawImage(bmp, 0, 0);
     } else {
       if (canvas.width !== h.width || canvas.height !== h.height) { canvas.width = h.width; canvas.height = h.height; }
       const t = LFPick.quiltTile(st.view, h.quilt.cols, h.width, h.height, bmp.height);
       ctx.drawImage(bmp, t.x, t.y, h.width, h.height, 0, 0, h.width, h.height);
     }
-    showStatus();
   }
-  function onFrame(header, blob) {
+  // the picture fills its area and keeps its aspect (the whole quilt in quilt mode)
+  function layout() {
+    const area = document.getElementById("view");
+    const aw = area.clientWidth, ah = area.clientHeight;
+    if (!canvas.width || !aw || !ah) return;
+    const s = Math.min(aw / canvas.width, ah / canvas.height);
+    canvas.style.width = Math.floor(canvas.width * s) + "px";
+    canvas.style.height = Math.floor(canvas.height * s) + "px";
+  }
+
+  function fps() {
+    const now = performance.now();
+    let n = 0;
+    for (let i = api.frames.length - 1; i >= 0 && now - api.frames[i].painted < 2000; i--) {
+      if (api.frames[i].stage !== "preview") n += 1;
+    }
+    return n / 2;
+  }
+  function showStatus(kind) {
+    const h = st.header;
+    if (!h) return;
+    const r = Math.floor(st.view / st.cfg.cols), c = st.view % st.cfg.cols;
+    const ms = h.ms && h.ms.total !== undefined ? h.ms.total.toFixed(0) + " ms" : "–";
+    const stage = kind === "preview" ? "preview" : h.stage + (h.lod && h.lod.level === "drag" ? " (drag)" : "");
+    let text = stage + " · synthesis " + ms + " · " + fps().toFixed(1) + " fps · view " + st.view +
+      " (row " + r + ", col " + c + ")";
+    if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
+    if (h.bytes) text += " · " + (h.bytes / 1024).toFixed(0) + " KiB";
+    text += " · " + (st.warper ? "page warp" : "server warp");
+    statusLine.textContent = text;
+    stageLine.dataset.stage = kind === "preview" ? "preview" : h.stage;
+    stageLine.textContent = stage;
+    document.body.dataset.stage = h.stage;
+    document.body.dataset.frames = String(api.frames.length);
+  }
+
+  // ------------------------------------------------------------------ frames
+  function accept(header, content) {
+    if (header.id <= st.paintedId) return false;  // a newer frame is already held
+    st.paintedId = header.id;
+    st.header = header;
+    if (st.shown && st.shown.image && st.shown.image !== content.image && st.shown.image.close) st.shown.image.close();
+    st.shown = Object.assign({ header: header, fresh: true }, content);
+    if (header.stage !== "exact") progress.value = 0;
+    else progress.value = 1;
+    schedule();
+    return true;
+  }
+  function onQuilt(header, blob) {
     createImageBitmap(blob).then(function (bmp) {
-      if (header.id <= st.paintedId) { bmp.close(); return; }  // a newer frame is already on screen
-      st.paintedId = header.id;
-      if (st.bitmap) st.bitmap.close();
-      st.bitmap = bmp; st.header = header;
-      draw();
-      const painted = performance.now();
-      const input = header.seq !== null && header.seq !== undefined ? st.inputs.get(header.seq) : undefined;
-      api.frames.push({ id: header.id, stage: header.stage, seq: header.seq, painted: painted,
-                        latency: input === undefined ? null : painted - input, ms: header.ms,
-                        camera: header.camera });
-      if (api.frames.length > 5000) api.frames.shift();
-      showStatus();
+      if (header.id <= st.paintedId) { bmp.close(); return; }
+      if (st.warper) st.warper.setQuiltImage(bmp);
+      accept(header, { kind: "quilt", image: bmp });
     });
   }
+  function onReference(header, blobs) {
+    LFWarp.decodeReference(header, blobs).then(function (ref) {
+      if (header.id <= st.paintedId) return;
+      st.warper.setReference(ref);
+      ref.refs.forEach(function (r) { r.colors.forEach(function (b) { if (b.close) b.close(); }); });
+      accept(header, { kind: "reference" });
+    }).catch(function (e) { api.errors.push(String(e)); errorLine.textContent = String(e); });
+  }
+  function onMessage(ev) {
+    if (api.hold) { api.held.push(ev); return; }  // tests: the server's answers wait, the page keeps painting
+    if (typeof ev.data !== "string") {
+      const p = st.pending;
+      if (!p) return;
+      p.blobs.push(ev.data);
+      if (p.blobs.length === p.need) {
+        st.pending = null;
+        if (p.header.stage === "reference") onReference(p.header, p.blobs);
+        else onQuilt(p.header, p.blobs[0]);
+      }
+      return;
+    }
+    const m = JSON.parse(ev.data);
+    if (m.type === "frame") {
+      st.pending = { header: m, blobs: [], need: m.stage === "reference" ? m.payloads.length : 1 };
+    } else if (m.type === "progress") {
+      progress.value = m.done / m.total;
+      stageLine.textContent = m.stage + " " + m.done + "/" + m.total;
+    } else if (m.type === "error") {
+      api.errors.push(m.message); errorLine.textContent = m.message;
+    }
+  }
   function connect() {
-    const ws = st.ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws");
+    const q = st.warper ? "?warp=client" : "";
+    const ws = st.ws = new WebSocket((location.protocol === "https:" ? "wss://" : "ws://") + location.host + "/ws" + q);
     ws.binaryType = "blob";
     ws.onopen = function () { api.ready = true; statusLine.textContent = "connected; waiting for the first frame…"; };
     ws.onclose = function () { api.ready = false; statusLine.textContent = "disconnected (reload to reconnect)"; };
-    ws.onmessage = function (ev) {
-      if (typeof ev.data !== "string") {
-        if (st.pending) onFrame(st.pending, ev.data);
-        st.pending = null;
-        return;
-      }
-      const m = JSON.parse(ev.data);
-      if (m.type === "frame") st.pending = m;
-      else if (m.type === "error") { api.errors.push(m.message); errorLine.textContent = m.message; }
-    };
+    ws.onmessage = onMessage;
   }
 
+  // ------------------------------------------------------------------ controls
   function setQuilt(on) {
     st.quilt = on;
     document.body.classList.toggle("quilt", on);
     document.getElementById("quilt").checked = on;
-    if (!on) { canvas.width = st.cfg.width; canvas.height = st.cfg.height; }
-    draw();
+    schedule();
+  }
+  function sendPoints(pts) { send({ type: "tf", points: pts, seq: nextSeq() }); }
+  function sendTf() {
+    const lo = Number(document.getElementById("win-lo").value), hi = Number(document.getElementById("win-hi").value);
+    const a = Math.min(lo, hi), b = Math.max(lo, hi);
+    document.getElementById("win-value").textContent = a.toFixed(2) + "–" + b.toFixed(2);
+    const base = st.tfPoints || st.cfg.presets[st.preset];
+    if (a === 0 && b === 1 && !st.tfPoints) { send({ type: "tf", preset: st.preset, seq: nextSeq() }); return; }
+    // the TF squeezed into the window [a, b] of intensities: opaque only where the window says
+    sendPoints(base.map(function (p) { return [a + p[0] * (b - a), p[1], p[2], p[3], p[4]]; }));
   }
   function controls(cfg) {
     const sel = document.getElementById("preset");
@@ -130,7 +254,12 @@
     }
     sel.value = cfg.tf in cfg.presets ? cfg.tf : "";
     st.preset = sel.value || Object.keys(cfg.presets)[0];
-    sel.addEventListener("change", function () { if (sel.value) { st.preset = sel.value; sendTf(); } });
+    sel.addEventListener("change", function () {
+      if (!sel.value) return;
+      st.preset = sel.value; st.tfPoints = null;
+      if (window.LFTfEditor) editor.set(cfg.presets[st.preset]);
+      sendTf();
+    });
     ["win-lo", "win-hi"].forEach(function (id) { document.getElementById(id).addEventListener("change", sendTf); });
     const recast = document.getElementById("recast"), layers = document.getElementById("layers");
     recast.value = String(cfg.settings.recast); layers.value = String(cfg.settings.layers);
@@ -149,6 +278,18 @@
     exact.checked = cfg.settings.exact;
     exact.addEventListener("change", function () { send({ type: "settings", exact: exact.checked, seq: nextSeq() }); });
     document.getElementById("quilt").addEventListener("change", function (e) { setQuilt(e.target.checked); });
+  }
+  let editor = null;
+  function tfEditor(cfg) {
+    if (!window.LFTfEditor) return;
+    editor = LFTfEditor.create(document.getElementById("tf-editor"), cfg.histogram || [], function (pts) {
+      st.tfPoints = pts;
+      document.getElementById("win-lo").value = 0; document.getElementById("win-hi").value = 1;
+      document.getElementById("win-value").textContent = "0.00–1.00";
+      sendPoints(pts);
+    });
+    editor.set(cfg.presets[st.preset] || cfg.presets[Object.keys(cfg.presets)[0]]);
+    api.tfEditor = editor;
   }
   function pointer() {
     canvas.addEventListener("pointerdown", function (e) {
@@ -177,11 +318,12 @@
       e.preventDefault();
     }, { passive: false });
     window.addEventListener("keydown", function (e) {
+      if (e.target && e.target.tagName === "INPUT" && e.target.type !== "checkbox") return;
       if (e.key === "q" || e.key === "Q" || (e.key === "Escape" && st.quilt)) { setQuilt(!st.quilt); return; }
       const i = LFPick.keyView(st.cfg, st.view, e.key, st.cfg.ref);
       if (i !== null) { setView(i); e.preventDefault(); }
     });
-    window.addEventListener("resize", function () { if (st.quilt) draw(); });
+    window.addEventListener("resize", layout);
   }
 
   fetch("/config").then(function (r) { return r.json(); }).then(function (cfg) {
@@ -189,8 +331,16 @@
     st.pose = Object.assign({}, cfg.pose);
     st.view = cfg.ref[0] * cfg.cols + cfg.ref[1];
     canvas.width = cfg.width; canvas.height = cfg.height;
+    if (params.get("warp") !== "server" && window.LFWarp) {
+      try { st.warper = LFWarp.create(canvas); } catch (e) { api.errors.push("WebGL2: " + e.message); st.warper = null; }
+    }
+    if (!st.warper) st.ctx = canvas.getContext("2d");
+    document.body.dataset.warp = st.warper ? "client" : "server";
+    api.renderer = st.warper ? st.warper.renderer : null;
     controls(cfg);
+    tfEditor(cfg);
     pointer();
+    layout();
     connect();
   });
 })();

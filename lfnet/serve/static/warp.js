@@ -1,0 +1,535 @@
+// The page's warp (issue #29): lfnet.synthesis.warp's backward warp as a WebGL2 fragment shader, the layered
+// warp's backward method for layers, the nearest reference for several references, and the preview that
+// re-projects the last reference to a new pose while the server casts the next one. Plain WebGL2, no library.
+//
+// Conventions (docs/conventions.md): pixel (x, y) is an index, y from the top; view (row, col) reads the
+// reference at (x + d·(col − c_ref), y + d·(row − r_ref)), d the reference disparity read at the novel pixel
+// and then refineSteps times at the estimate (the fixed point x_ref = x + d(x_ref)·Δ), every read bilinear from
+// four texelFetch taps (the same arithmetic as the CPU kernel, not the GPU's 8-bit filtering weights), and
+// every coordinate clamped to [0, W − 1] × [0, H − 1] (the border is stretched).
+(function (root) {
+  "use strict";
+
+  const FULLSCREEN_VS = `#version 300 es
+void main() {
+  vec2 p = vec2(float((gl_VertexID << 1) & 2), float(gl_VertexID & 2));
+  gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}`;
+
+  // one view of the light field from one reference's K layers (K = 1: the single-depth warp)
+  const WARP_FS = `#version 300 es
+precision highp float;
+precision highp int;
+precision highp sampler2DArray;
+uniform sampler2DArray uColor;  // RGBA8: colour (K = 1) or premultiplied colour and opacity (layers)
+uniform sampler2DArray uDisp;   // R16F: the disparity each layer is warped by
+uniform vec2 uShift;            // (col − c_ref, row − r_ref) of the view from its reference
+uniform ivec2 uSize;            // W, H
+uniform ivec2 uOrigin;          // the view's viewport origin in the framebuffer
+uniform int uLayers;
+uniform int uSteps;
+uniform bool uLayered;
+uniform vec3 uBackground;
+out vec4 outColor;
+
+vec4 tap(int which, int k, ivec2 p) {
+  return which == 0 ? texelFetch(uColor, ivec3(p, k), 0) : texelFetch(uDisp, ivec3(p, k), 0);
+}
+// bilinear at s, already inside [0, W − 1] × [0, H − 1]; x0 = floor(s) (on the last column the weight is 0)
+vec4 bilinear(int which, int k, vec2 s) {
+  ivec2 p0 = ivec2(s);
+  vec2 f = s - vec2(p0);
+  ivec2 p1 = min(p0 + 1, uSize - 1);
+  vec4 a = tap(which, k, p0), b = tap(which, k, ivec2(p1.x, p0.y));
+  vec4 c = tap(which, k, ivec2(p0.x, p1.y)), d = tap(which, k, p1);
+  vec4 top = a + (b - a) * f.x;
+  vec4 bot = c + (d - c) * f.x;
+  return top + (bot - top) * f.y;
+}
+// where pixel p reads layer k: (s, the disparity that placed the read)
+vec3 readAt(int k, ivec2 p) {
+  vec2 hi = vec2(uSize - 1);
+  vec2 x = vec2(p);
+  float d = texelFetch(uDisp, ivec3(p, k), 0).r;
+  vec2 s = clamp(x + d * uShift, vec2(0.0), hi);
+  for (int i = 0; i < 64; i++) {
+    if (i >= uSteps) break;
+    d = bilinear(1, k, s).r;
+    s = clamp(x + d * uShift, vec2(0.0), hi);
+  }
+  return vec3(s, d);
+}
+void main() {
+  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
+  ivec2 p = ivec2(f.x, uSize.y - 1 - f.y);
+  if (!uLayered) {
+    vec3 r = readAt(0, p);
+    outColor = vec4(bilinear(0, 0, r.xy).rgb, 1.0);
+    return;
+  }
+  // the backward layered warp: every layer read at its own place, composited in the order of the disparity
+  // that placed it (front, the largest, first; equal keys keep the layer order)
+  float keys[8];
+  vec4 vals[8];
+  int n = 0;
+  for (int k = 0; k < 8; k++) {
+    if (k >= uLayers) break;
+    vec3 r = readAt(k, p);
+    vec4 v = bilinear(0, k, r.xy);
+    int j = n;
+    while (j > 0 && keys[j - 1] < r.z) { keys[j] = keys[j - 1]; vals[j] = vals[j - 1]; j--; }
+    keys[j] = r.z;
+    vals[j] = v;
+    n++;
+  }
+  vec3 c = vec3(0.0);
+  float t = 1.0;
+  for (int k = 0; k < 8; k++) {
+    if (k >= n) break;
+    c += t * vals[k].rgb;
+    t *= 1.0 - vals[k].a;
+  }
+  outColor = vec4(clamp(c + t * uBackground, 0.0, 1.0), 1.0);
+}`;
+
+  // a quilt image's tile (refined and exact frames) or the whole quilt
+  const BLIT_FS = `#version 300 es
+precision highp float;
+precision highp int;
+uniform sampler2D uImage;
+uniform ivec2 uSrc;     // the top-left texel of what is shown (the image's top row is texel row 0)
+uniform ivec2 uSize;    // its size
+uniform ivec2 uOrigin;
+out vec4 outColor;
+void main() {
+  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
+  outColor = vec4(texelFetch(uImage, uSrc + ivec2(f.x, uSize.y - 1 - f.y), 0).rgb, 1.0);
+}`;
+
+  // the preview: the held reference as a mesh (one vertex per `step` pixels), each vertex at the 3-D point its
+  // disparity places it, seen from the new pose's view; triangles across a depth jump are torn open, so what a
+  // turn uncovers shows the background colour (the frame cleared to it) until the server's reference arrives
+  const PREVIEW_VS = `#version 300 es
+precision highp float;
+precision highp int;
+uniform sampler2D uDisp0;     // R16F disparity of the source reference (layer 0: the front)
+uniform ivec2 uSize;
+uniform ivec2 uGrid;          // vertices per row and column
+uniform int uStep;
+uniform vec2 uSrcShift;       // the source reference's offset from the grid's reference (Δcol, Δrow)
+uniform vec2 uDstShift;       // the target view's offset from the grid's reference
+uniform vec3 uE0, uR0, uU0, uF0;
+uniform vec2 uTan0;
+uniform vec2 uDepth0;         // (alpha, beta): d = alpha / Z_e − beta, the held frame's
+uniform vec3 uE1, uR1, uU1, uF1;
+uniform vec2 uTan1;
+uniform vec2 uDepth1;         // the new pose's
+uniform vec2 uRange;          // eye depths mapped to the depth buffer
+uniform float uTear;          // relative depth jump that tears a triangle
+out vec2 vUV;
+out float vTear;
+float eyeDepth(ivec2 p) {
+  float d = texelFetch(uDisp0, clamp(p, ivec2(0), uSize - 1), 0).r;
+  return uDepth0.x / max(d + uDepth0.y, 1e-6);
+}
+void main() {
+  ivec2 ij = ivec2(gl_VertexID % uGrid.x, gl_VertexID / uGrid.x);
+  ivec2 p = min(ij * uStep, uSize - 1);
+  vec2 W = vec2(uSize);
+  float d = texelFetch(uDisp0, p, 0).r;
+  float z = uDepth0.x / max(d + uDepth0.y, 1e-6);
+  float zr = eyeDepth(p + ivec2(uStep, 0)), zd = eyeDepth(p + ivec2(0, uStep));
+  float zl = eyeDepth(p - ivec2(uStep, 0)), zu = eyeDepth(p - ivec2(0, uStep));
+  float jump = max(max(abs(zr - z), abs(zl - z)), max(abs(zd - z), abs(zu - z))) / z;
+  vTear = jump;
+  vec2 c = vec2(p) + d * uSrcShift;                                   // the grid reference's pixel
+  vec2 q0 = vec2(2.0 * (c.x + 0.5) / W.x - 1.0, 1.0 - 2.0 * (c.y + 0.5) / W.y) * uTan0;
+  vec3 P = uE0 + z * (q0.x * uR0 + q0.y * uU0 + uF0);
+  vec3 rel = P - uE1;
+  float z1 = dot(rel, uF1);
+  vUV = (vec2(p) + 0.5) / W;
+  if (z1 <= 1e-4) { gl_Position = vec4(0.0, 0.0, 2.0, 1.0); return; }  // behind the new eye: clipped
+  vec2 q1 = vec2(dot(rel, uR1), dot(rel, uU1)) / (z1 * uTan1);
+  vec2 x1 = vec2((q1.x + 1.0) * 0.5 * W.x - 0.5, (1.0 - q1.y) * 0.5 * W.y - 0.5);
+  float d1 = uDepth1.x / z1 - uDepth1.y;
+  vec2 xn = x1 - d1 * uDstShift;
+  float depth = clamp((z1 - uRange.x) / (uRange.y - uRange.x), 0.0, 1.0) * 2.0 - 1.0;
+  gl_Position = vec4(2.0 * (xn.x + 0.5) / W.x - 1.0, 1.0 - 2.0 * (xn.y + 0.5) / W.y, depth, 1.0);
+}`;
+
+  const PREVIEW_FS = `#version 300 es
+precision highp float;
+uniform sampler2D uSrc;
+uniform float uTear;
+in vec2 vUV;
+in float vTear;
+out vec4 outColor;
+void main() {
+  if (vTear > uTear) discard;
+  outColor = vec4(texture(uSrc, vUV).rgb, 1.0);
+}`;
+
+  function compile(gl, vs, fs) {
+    function shader(type, src) {
+      const s = gl.createShader(type);
+      gl.shaderSource(s, src);
+      gl.compileShader(s);
+      if (!gl.getShaderParameter(s, gl.COMPILE_STATUS)) throw new Error("shader: " + gl.getShaderInfoLog(s));
+      return s;
+    }
+    const p = gl.createProgram();
+    gl.attachShader(p, shader(gl.VERTEX_SHADER, vs));
+    gl.attachShader(p, shader(gl.FRAGMENT_SHADER, fs));
+    gl.linkProgram(p);
+    if (!gl.getProgramParameter(p, gl.LINK_STATUS)) throw new Error("program: " + gl.getProgramInfoLog(p));
+    const n = gl.getProgramParameter(p, gl.ACTIVE_UNIFORMS), loc = {};
+    for (let i = 0; i < n; i++) {
+      const name = gl.getActiveUniform(p, i).name;
+      loc[name] = gl.getUniformLocation(p, name);
+    }
+    return { program: p, loc: loc };
+  }
+
+  // ------------------------------------------------------------------ camera geometry (lfnet.serve.scene)
+  function sub(a, b) { return [a[0] - b[0], a[1] - b[1], a[2] - b[2]]; }
+  function add(a, b) { return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]; }
+  function scale(a, s) { return [a[0] * s, a[1] * s, a[2] * s]; }
+  function dot(a, b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; }
+  function cross(a, b) { return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]; }
+  function norm(a) { return scale(a, 1 / Math.hypot(a[0], a[1], a[2])); }
+  // Rodrigues' rotation of v about the unit axis by deg degrees (right-handed)
+  function rotate(v, axis, deg) {
+    const a = deg * Math.PI / 180, c = Math.cos(a), s = Math.sin(a);
+    return add(add(scale(v, c), scale(cross(axis, v), s)), scale(axis, dot(axis, v) * (1 - c)));
+  }
+  // lfnet.serve.scene.orbit_camera of the configured camera (cfg.camera, its pose (0, 0, |eye − target|)):
+  // the camera of `pose` with its basis, field of view and depth model (d = alpha / Z_e − beta)
+  function orbitCamera(base, pose, keepCone) {
+    const target = base.target;
+    let d0 = sub(base.eye, target);
+    const dist0 = Math.hypot(d0[0], d0[1], d0[2]);
+    d0 = scale(d0, 1 / dist0);
+    let d = rotate(d0, base.right, -pose.elevation), up = rotate(base.up, base.right, -pose.elevation);
+    d = rotate(d, base.up, pose.azimuth);
+    up = rotate(up, base.up, pose.azimuth);
+    const shift = pose.distance - dist0;
+    const far = base.far + shift;
+    let near = Math.max(base.near + shift, 1e-3);
+    near = near < far ? near : 0.5 * far;
+    const eye = add(target, scale(d, pose.distance));
+    const fwd = norm(sub(target, eye));
+    const right = norm(cross(fwd, up));
+    const trueUp = cross(right, fwd);
+    const baseline = keepCone ? base.baseline * pose.distance / dist0 : base.baseline;
+    const conv = base.convergence === null ? null : Math.max(base.convergence + shift, 1e-3);
+    const alpha = baseline * base.focal_px;
+    return { eye: eye, target: target, right: right, up: trueUp, forward: fwd, near: near, far: far,
+             tan_half_fov_x: base.tan_half_fov_x, tan_half_fov_y: base.tan_half_fov_y, baseline: baseline,
+             convergence: conv, focal_px: base.focal_px, width: base.width, height: base.height,
+             depth: { alpha: alpha, beta: conv === null ? 0 : alpha / conv } };
+  }
+
+  // ------------------------------------------------------------------ the warper
+  function create(canvas, options) {
+    const gl = canvas.getContext("webgl2", Object.assign({ antialias: false, depth: true, alpha: false,
+                                                           preserveDrawingBuffer: true }, options || {}));
+    if (!gl) return null;
+    const warp = compile(gl, FULLSCREEN_VS, WARP_FS);
+    const blit = compile(gl, FULLSCREEN_VS, BLIT_FS);
+    const preview = compile(gl, PREVIEW_VS, PREVIEW_FS);
+    const vao = gl.createVertexArray();
+    const st = { ref: null, quiltTex: null, quiltSize: null, mesh: {}, src: null, fbo: null };
+    gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
+    gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
+    gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
+    gl.pixelStorei(gl.UNPACK_ALIGNMENT, 1);
+
+    function texArray(internal, format, type, w, h, layers, filter) {
+      const t = gl.createTexture();
+      gl.bindTexture(gl.TEXTURE_2D_ARRAY, t);
+      gl.texStorage3D(gl.TEXTURE_2D_ARRAY, 1, internal, w, h, layers);
+      for (const p of [gl.TEXTURE_MIN_FILTER, gl.TEXTURE_MAG_FILTER]) gl.texParameteri(gl.TEXTURE_2D_ARRAY, p, filter);
+      gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+      gl.texParameteri(gl.TEXTURE_2D_ARRAY, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+      return t;
+    }
+    function tex2d(internal, w, h, filter) {
+      const t = gl.createTexture();
+      gl.bindTexture(gl.TEXTURE_2D, t);
+      gl.texStorage2D(gl.TEXTURE_2D, 1, internal, w, h);
+      gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, filter);
+      gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, filter);
+      gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE);
+      gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
+      return t;
+    }
+    function dropReference(ref) {
+      if (!ref) return;
+      ref.refs.forEach(function (r) { gl.deleteTexture(r.color); gl.deleteTexture(r.disp); gl.deleteTexture(r.disp0); });
+    }
+
+    // ref: {width, height, grid: [rows, cols], refIndex: [r, c], layers, refineSteps, background, nearest,
+    //       refs: [{pos: [row, col], colors: [ImageBitmap | ImageData, ...], disparities: [Uint16Array, ...]}],
+    //       camera: the frame's reference camera with its depth model}
+    function setReference(ref) {
+      const W = ref.width, H = ref.height, K = ref.layers;
+      const refs = ref.refs.map(function (r) {
+        const color = texArray(gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, W, H, K, gl.NEAREST);
+        for (let k = 0; k < K; k++) {
+          gl.texSubImage3D(gl.TEXTURE_2D_ARRAY, 0, 0, 0, k, W, H, 1, gl.RGBA, gl.UNSIGNED_BYTE, r.colors[k]);
+        }
+        const disp = texArray(gl.R16F, gl.RED, gl.HALF_FLOAT, W, H, K, gl.NEAREST);
+        for (let k = 0; k < K; k++) {
+          gl.texSubImage3D(gl.TEXTURE_2D_ARRAY, 0, 0, 0, k, W, H, 1, gl.RED, gl.HALF_FLOAT, r.disparities[k]);
+        }
+        const disp0 = tex2d(gl.R16F, W, H, gl.NEAREST);
+        gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, W, H, gl.RED, gl.HALF_FLOAT, r.disparities[0]);
+        return { pos: r.pos, color: color, disp: disp, disp0: disp0, halves: r.disparities };
+      });
+      dropReference(st.ref);
+      st.ref = Object.assign({}, ref, { refs: refs });
+      makePreviewSource();
+    }
+
+    function viewOffset(v, pos) {
+      const cols = st.ref.grid[1];
+      return [(v % cols) - pos[1], Math.floor(v / cols) - pos[0]];
+    }
+    function drawWarp(v, x0, y0) {
+      const ref = st.ref, r = ref.refs[ref.nearest[v]];
+      const L = warp.loc;
+      gl.useProgram(warp.program);
+      gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D_ARRAY, r.color);
+      gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, r.disp);
+      gl.uniform1i(L.uColor, 0); gl.uniform1i(L.uDisp, 1);
+      gl.uniform2fv(L.uShift, viewOffset(v, r.pos));
+      gl.uniform2i(L.uSize, ref.width, ref.height);
+      gl.uniform2i(L.uOrigin, x0, y0);
+      gl.uniform1i(L.uLayers, ref.layers);
+      gl.uniform1i(L.uSteps, ref.refineSteps);
+      gl.uniform1i(L.uLayered, ref.layers > 1 ? 1 : 0);
+      gl.uniform3fv(L.uBackground, ref.background);
+      gl.viewport(x0, y0, ref.width, ref.height);
+      gl.disable(gl.DEPTH_TEST);
+      gl.bindVertexArray(vao);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
+    }
+    function size(w, h) { if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; } }
+
+    // the view v of the held reference into the whole canvas
+    function drawView(v) {
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      size(st.ref.width, st.ref.height);
+      drawWarp(v, 0, 0);
+    }
+    // every view into its quilt tile (view 0 bottom-left, to the right, then upwards)
+    function drawQuilt(qcols, qrows) {
+      const W = st.ref.width, H = st.ref.height;
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      size(qcols * W, qrows * H);
+      const n = st.ref.grid[0] * st.ref.grid[1];
+      for (let v = 0; v < n; v++) drawWarp(v, (v % qcols) * W, Math.floor(v / qcols) * H);
+    }
+    // the view v's pixels as RGBA, top row first (readPixels of an offscreen target)
+    function readView(v) {
+      const W = st.ref.width, H = st.ref.height;
+      const fbo = target(W, H);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, fbo.fb);
+      drawWarp(v, 0, 0);
+      const px = new Uint8Array(W * H * 4);
+      gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      const out = new Uint8Array(W * H * 4);
+      for (let y = 0; y < H; y++) out.set(px.subarray((H - 1 - y) * W * 4, (H - y) * W * 4), y * W * 4);
+      return out;
+    }
+    // what the shader reads, for tests: per reference its grid position, each layer's RGBA texels as uploaded
+    // (read back from the texture, top row first) and its half-float disparity as received
+    function readInputs() {
+      const ref = st.ref, W = ref.width, H = ref.height, fb = gl.createFramebuffer();
+      gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
+      const out = ref.refs.map(function (r) {
+        const colors = [];
+        for (let k = 0; k < ref.layers; k++) {
+          gl.framebufferTextureLayer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, r.color, 0, k);
+          const px = new Uint8Array(W * H * 4);
+          gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);  // texel row 0 is the image's top row
+          colors.push(px);
+        }
+        return { pos: r.pos, colors: colors, disparities: r.halves };
+      });
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      gl.deleteFramebuffer(fb);
+      return out;
+    }
+    function target(W, H) {
+      if (st.fbo && st.fbo.w === W && st.fbo.h === H) return st.fbo;
+      if (st.fbo) { gl.deleteFramebuffer(st.fbo.fb); gl.deleteTexture(st.fbo.tex); }
+      const tex = tex2d(gl.RGBA8, W, H, gl.NEAREST);
+      const fb = gl.createFramebuffer();
+      gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
+      gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, tex, 0);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      st.fbo = { fb: fb, tex: tex, w: W, h: H };
+      return st.fbo;
+    }
+
+    // the preview's source: the reference nearest the grid's reference, as the warp shows it at its own place
+    // (its layers composited), in a texture of its own
+    function makePreviewSource() {
+      const ref = st.ref, W = ref.width, H = ref.height;
+      let best = 0, bestD = Infinity;
+      ref.refs.forEach(function (r, i) {
+        const d = Math.hypot(r.pos[0] - ref.refIndex[0], r.pos[1] - ref.refIndex[1]);
+        if (d < bestD) { best = i; bestD = d; }
+      });
+      const r = ref.refs[best];
+      if (st.src && (st.src.w !== W || st.src.h !== H)) { gl.deleteFramebuffer(st.src.fb); gl.deleteTexture(st.src.tex); st.src = null; }
+      if (!st.src) {
+        const tex = tex2d(gl.RGBA8, W, H, gl.LINEAR);
+        const fb = gl.createFramebuffer();
+        gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
+        gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, tex, 0);
+        st.src = { fb: fb, tex: tex, w: W, h: H };
+      }
+      gl.bindFramebuffer(gl.FRAMEBUFFER, st.src.fb);
+      const view = r.pos[0] * ref.grid[1] + r.pos[1];
+      const saved = ref.nearest;
+      ref.nearest = saved.slice(); ref.nearest[view] = best;
+      drawWarp(view, 0, 0);  // a zero shift: its own pixels (layers composited over the background)
+      ref.nearest = saved;
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      st.src.ref = best;
+    }
+    function meshFor(W, H, step) {
+      const key = W + "x" + H + "/" + step;
+      if (st.mesh[key]) return st.mesh[key];
+      const gw = Math.ceil((W - 1) / step) + 1, gh = Math.ceil((H - 1) / step) + 1;
+      const idx = new Uint32Array((gw - 1) * (gh - 1) * 6);
+      let n = 0;
+      for (let j = 0; j + 1 < gh; j++) {
+        for (let i = 0; i + 1 < gw; i++) {
+          const a = j * gw + i, b = a + 1, c = a + gw, d = c + 1;
+          idx[n++] = a; idx[n++] = c; idx[n++] = b; idx[n++] = b; idx[n++] = c; idx[n++] = d;
+        }
+      }
+      const vaoMesh = gl.createVertexArray();
+      gl.bindVertexArray(vaoMesh);
+      const buf = gl.createBuffer();
+      gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, buf);
+      gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, idx, gl.STATIC_DRAW);
+      gl.bindVertexArray(null);
+      st.mesh[key] = { vao: vaoMesh, count: n, gw: gw, gh: gh };
+      return st.mesh[key];
+    }
+    function drawPreviewView(cam, v, x0, y0, step, tear) {
+      const ref = st.ref, W = ref.width, H = ref.height, r = ref.refs[st.src.ref];
+      const c0 = ref.camera, m = meshFor(W, H, step), L = preview.loc;
+      gl.useProgram(preview.program);
+      gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, r.disp0);
+      gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D, st.src.tex);
+      gl.uniform1i(L.uDisp0, 0); gl.uniform1i(L.uSrc, 1);
+      gl.uniform2i(L.uSize, W, H);
+      gl.uniform2i(L.uGrid, m.gw, m.gh);
+      gl.uniform1i(L.uStep, step);
+      gl.uniform2fv(L.uSrcShift, [r.pos[1] - ref.refIndex[1], r.pos[0] - ref.refIndex[0]]);
+      const cols = ref.grid[1];
+      gl.uniform2fv(L.uDstShift, [(v % cols) - ref.refIndex[1], Math.floor(v / cols) - ref.refIndex[0]]);
+      gl.uniform3fv(L.uE0, c0.eye); gl.uniform3fv(L.uR0, c0.right); gl.uniform3fv(L.uU0, c0.up);
+      gl.uniform3fv(L.uF0, c0.forward);
+      gl.uniform2fv(L.uTan0, [c0.tan_half_fov_x, c0.tan_half_fov_y]);
+      gl.uniform2fv(L.uDepth0, [c0.depth.alpha, c0.depth.beta]);
+      gl.uniform3fv(L.uE1, cam.eye); gl.uniform3fv(L.uR1, cam.right); gl.uniform3fv(L.uU1, cam.up);
+      gl.uniform3fv(L.uF1, cam.forward);
+      gl.uniform2fv(L.uTan1, [cam.tan_half_fov_x, cam.tan_half_fov_y]);
+      gl.uniform2fv(L.uDepth1, [cam.depth.alpha, cam.depth.beta]);
+      gl.uniform2fv(L.uRange, [0.5 * cam.near, 2.0 * cam.far]);
+      gl.uniform1f(L.uTear, tear);
+      gl.viewport(x0, y0, W, H);
+      gl.enable(gl.SCISSOR_TEST);
+      gl.scissor(x0, y0, W, H);
+      const bg = ref.background;
+      gl.clearColor(bg[0], bg[1], bg[2], 1.0);
+      gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
+      gl.disable(gl.SCISSOR_TEST);
+      gl.enable(gl.DEPTH_TEST);
+      gl.depthFunc(gl.LESS);
+      gl.bindVertexArray(m.vao);
+      gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
+      gl.disable(gl.DEPTH_TEST);
+      gl.bindVertexArray(vao);
+    }
+    // the held reference re-projected to camera `cam` (orbitCamera), view v (or every view into the quilt)
+    function drawPreview(cam, v, quilt, tear) {
+      const W = st.ref.width, H = st.ref.height;
+      const t = tear === undefined ? 0.05 : tear;
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      if (!quilt) { size(W, H); drawPreviewView(cam, v, 0, 0, 1, t); return; }
+      size(quilt[0] * W, quilt[1] * H);
+      const n = st.ref.grid[0] * st.ref.grid[1], step = Math.max(1, Math.round(Math.sqrt(n) / 2));
+      for (let k = 0; k < n; k++) drawPreviewView(cam, k, (k % quilt[0]) * W, Math.floor(k / quilt[0]) * H, step, t);
+    }
+
+    // a quilt image (refined and exact frames): view v's tile, or the whole quilt
+    function setQuiltImage(img) {
+      if (st.quiltTex && (st.quiltSize[0] !== img.width || st.quiltSize[1] !== img.height)) {
+        gl.deleteTexture(st.quiltTex); st.quiltTex = null;
+      }
+      if (!st.quiltTex) { st.quiltTex = tex2d(gl.RGBA8, img.width, img.height, gl.NEAREST); st.quiltSize = [img.width, img.height]; }
+      gl.bindTexture(gl.TEXTURE_2D, st.quiltTex);
+      gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, gl.RGBA, gl.UNSIGNED_BYTE, img);
+    }
+    function drawQuiltImage(tile) {  // tile: {x, y, w, h} in image pixels (top-left origin); null: all of it
+      const t = tile || { x: 0, y: 0, w: st.quiltSize[0], h: st.quiltSize[1] };
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      size(t.w, t.h);
+      gl.useProgram(blit.program);
+      gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, st.quiltTex);
+      gl.uniform1i(blit.loc.uImage, 0);
+      gl.uniform2i(blit.loc.uSrc, t.x, t.y);
+      gl.uniform2i(blit.loc.uSize, t.w, t.h);
+      gl.uniform2i(blit.loc.uOrigin, 0, 0);
+      gl.viewport(0, 0, t.w, t.h);
+      gl.disable(gl.DEPTH_TEST);
+      gl.bindVertexArray(vao);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
+    }
+
+    return {
+      gl: gl,
+      renderer: (function () {
+        const ext = gl.getExtension("WEBGL_debug_renderer_info");
+        return ext ? gl.getParameter(ext.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+      })(),
+      get reference() { return st.ref; },
+      setReference: setReference, drawView: drawView, drawQuilt: drawQuilt, readView: readView, readInputs: readInputs,
+      drawPreview: drawPreview, setQuiltImage: setQuiltImage, drawQuiltImage: drawQuiltImage,
+      finish: function () { gl.finish(); },
+    };
+  }
+
+  // the payloads of a reference frame (its header and binary messages as Blobs) → what setReference takes
+  async function decodeReference(header, blobs) {
+    const K = header.layers, n = header.reference_views.length, W = header.width, H = header.height;
+    const refs = [];
+    for (let i = 0; i < n; i++) refs.push({ pos: header.warp.positions[i], colors: new Array(K), disparities: new Array(K) });
+    await Promise.all(header.payloads.map(async function (p, j) {
+      const r = refs[p.reference];
+      if (p.kind === "color") {
+        r.colors[p.layer] = await createImageBitmap(blobs[j], { premultiplyAlpha: "none", colorSpaceConversion: "none" });
+      } else {
+        let stream = blobs[j].stream();
+        if (p.encoding === "deflate") stream = stream.pipeThrough(new DecompressionStream("deflate"));
+        const buf = await new Response(stream).arrayBuffer();
+        if (buf.byteLength !== 2 * W * H) throw new Error("disparity payload of " + buf.byteLength + " bytes");
+        r.disparities[p.layer] = new Uint16Array(buf);
+      }
+    }));
+    const w = header.warp;
+    return { width: W, height: H, grid: w.grid, refIndex: w.ref_index, layers: K, refineSteps: w.refine_steps,
+             background: w.background, nearest: w.nearest, refs: refs,
+             camera: Object.assign({}, w.view, { depth: w.depth }) };
+  }
+
+  root.LFWarp = { create: create, decodeReference: decodeReference, orbitCamera: orbitCamera };
+})(typeof window !== "undefined" ? window : this);
