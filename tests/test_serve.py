@@ -386,15 +386,18 @@ def test_page_in_headless_chromium_drag_brings_a_new_frame(tmp_path):
             assert status.text != before
             wait("return document.body.dataset.stage === 'exact'")
             # the pointer's position picks the view: the top-left cell is view 0
-            w, h = drv.execute_script("const r = document.getElementById('lf').getBoundingClientRect(); "
-                                      "return [r.width, r.height]")  # the picture fills the window now
+            w, h = drv.execute_script(
+                "const r = document.getElementById('lf').getBoundingClientRect(); return [r.width, r.height]"
+            )  # the picture fills the window now
             assert w > 64 and h > 64
             ActionChains(drv).move_to_element_with_offset(canvas, -w / 2 + 3, -h / 2 + 3).perform()
             assert drv.execute_script("return window.lfServe.view") == 0 and "view 0 (row 0, col 0)" in status.text
             # quilt mode paints the whole quilt (4 × 4 tiles of 64²), fitted to the window with its aspect
             drv.find_element("id", "quilt").click()
-            size = wait("const c = document.getElementById('lf'), r = c.getBoundingClientRect(); "
-                        "return c.width === 256 && [c.width, c.height, r.left, r.top, r.right, r.bottom]")
+            size = wait(
+                "const c = document.getElementById('lf'), r = c.getBoundingClientRect(); "
+                "return c.width === 256 && [c.width, c.height, r.left, r.top, r.right, r.bottom]"
+            )
             win = drv.execute_script("return [window.innerWidth, window.innerHeight]")
             assert size[:2] == [256, 256] and size[2] >= 0 and size[3] >= 0
             assert size[4] <= win[0] + 0.5 and size[5] <= win[1] + 0.5
