@@ -24,6 +24,7 @@ from lfnet.camera import LightFieldCamera
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
+from .budget import check_marching
 from .layers import Layers, LayerSettings, inverse_depth_tolerance
 from .prepare import MarchInputs, default_step, prepare
 from .settings import HEURISTICS, RenderSettings, Shading
@@ -112,8 +113,6 @@ def _resolve(volume, tf, camera, settings, backend, device, overrides):
     device = torch.device(device) if device is not None else volume.data.device
     if backend == "auto":
         backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
-    from lfnet.stability.cost import check_marching
-
     check_marching(volume, camera, settings)  # a step too small for the sample budget: one line, before the work
     return settings, backend, device
 

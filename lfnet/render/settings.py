@@ -76,7 +76,7 @@ class RenderSettings:
         jitter_seed: seed of those offsets (the same seed gives the same offsets on every backend).
         max_samples_per_ray: the marching budget: a render whose longest ray would take more samples (the ray's
             length in the volume's box / ``step``) is refused before marching (``None``: no limit); see
-            :mod:`lfnet.stability.cost`.
+            :mod:`lfnet.render.budget`.
     """
 
     step: float | None = None

@@ -20,6 +20,12 @@ import os
 import re
 from dataclasses import dataclass, field
 
+# the marching budget is the renderer's own check (every render makes it); the estimate counts and refuses samples
+# the same way, and its refusals are the same error
+from lfnet.render.budget import ResourceLimitError, samples_per_ray
+from lfnet.render.budget import check_samples as _refuse_samples
+from lfnet.render.prepare import default_step
+
 __all__ = [
     "DEFAULT_MEMORY_FRACTION",
     "Buffer",
@@ -27,14 +33,11 @@ __all__ = [
     "ResourceLimitError",
     "available_memory",
     "check_cost",
-    "check_marching",
     "check_samples",
     "estimate_synthesis",
     "format_bytes",
     "is_out_of_memory",
     "out_of_memory_message",
-    "ray_length",
-    "samples_per_ray",
 ]
 
 DEFAULT_MEMORY_FRACTION = 0.8
@@ -51,10 +54,6 @@ LIGHTFIELD_COPIES = 4
 #: images, their products, five blurred moments and the intermediate of each separable blur, per channel). With
 #: these constants the estimate matched the measured growth of the peak RSS within 3 % (docs/stability.md)
 TRUTH_BYTES_PER_RAY = CAST_BYTES_PER_RAY + 3 * 8 * 14
-
-
-class ResourceLimitError(ValueError):
-    """A run refused before the work because its estimate exceeds a limit; the message is one line."""
 
 
 @dataclass(frozen=True)
@@ -132,29 +131,6 @@ def available_memory() -> int | None:
         return None
 
 
-def ray_length(volume, camera) -> float:
-    """The longest distance a ray of ``camera`` can march inside the volume's box and between its planes."""
-    diag = math.sqrt(sum(e * e for e in volume.extent))
-    corner = math.sqrt(1.0 + camera.tan_half_fov_x**2 + camera.tan_half_fov_y**2)  # ray length per unit eye depth
-    if camera.convergence is not None:  # sheared windows reach further off-axis
-        shift = camera.baseline * grid_steps(camera) / camera.convergence
-        corner = math.sqrt(1.0 + (camera.tan_half_fov_x + shift) ** 2 + (camera.tan_half_fov_y + shift) ** 2)
-    start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
-    return max(0.0, min(diag, (camera.far - start) * corner))
-
-
-def grid_steps(camera) -> int:
-    """The largest view offset from the reference along a grid axis, in grid steps."""
-    r0, c0 = camera.reference_index
-    return max(r0, camera.rows - 1 - r0, c0, camera.cols - 1 - c0)
-
-
-def samples_per_ray(volume, camera, step: float) -> int:
-    """The most samples a ray can take: :func:`ray_length` / ``step`` (+1), capped at 2⁶² (no overflow)."""
-    n = ray_length(volume, camera) / step
-    return int(min(n, 2.0**62)) + 1
-
-
 def estimate_synthesis(
     volume,
     camera,
@@ -176,8 +152,6 @@ def estimate_synthesis(
         recast: the fraction of pixels re-cast (``"auto"`` counts as 1).
         references: reference views cast.
     """
-    from lfnet.render.prepare import default_step
-
     step = float(settings.step) if settings.step is not None else default_step(volume)
     D, H, W = volume.shape
     V, h, w = camera.n_views, camera.height, camera.width
@@ -243,15 +217,9 @@ def check_cost(
 
 
 def check_samples(est: CostEstimate, max_samples_per_ray: int | None) -> None:
-    """Refuse ``est`` in one line when a ray would take more than ``max_samples_per_ray`` samples."""
-    if max_samples_per_ray is not None and est.samples_per_ray > max_samples_per_ray:
-        least = est.step * est.samples_per_ray / max_samples_per_ray
-        raise ResourceLimitError(
-            f"render.step={est.step:.3g} world units ({est.step / est.voxel:.3g} voxels) needs up to "
-            f"{est.samples_per_ray:.3g} samples per ray ({est.samples:.3g} in all), over the budget "
-            f"render.max_samples_per_ray={max_samples_per_ray}: raise render.step (to at least {least:.3g}) or "
-            f"render.max_samples_per_ray"
-        )
+    """Refuse ``est`` in one line when a ray would take more than ``max_samples_per_ray`` samples
+    (:func:`lfnet.render.budget.check_samples`, the message every render's own check gives)."""
+    _refuse_samples(est.samples_per_ray, est.rays, est.step, est.voxel, max_samples_per_ray)
 
 
 _OOM_TEXT = ("not enough memory", "defaultcpuallocator", "out of memory", "cannot allocate memory",
@@ -285,21 +253,3 @@ def out_of_memory_message(exc: BaseException) -> str:
         f"out of memory{asked}: lower camera.width × camera.height, camera.rows × camera.cols or the volume size, "
         f"or set exact=false ({type(exc).__name__})"
     )
-
-
-def check_marching(volume, camera, settings) -> None:
-    """Refuse a render whose longest ray would take more than ``settings.max_samples_per_ray`` samples (one line).
-
-    Raises:
-        ResourceLimitError: naming the samples per ray, the step and the knobs.
-    """
-    budget = settings.max_samples_per_ray
-    if budget is None:
-        return
-    from lfnet.render.prepare import default_step
-
-    step = float(settings.step) if settings.step is not None else default_step(volume)
-    n = samples_per_ray(volume, camera, step)
-    if n > budget:
-        est = CostEstimate([], n, camera.n_views * camera.height * camera.width, step, volume.unit_distance)
-        check_samples(est, budget)
