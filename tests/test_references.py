@@ -191,6 +191,27 @@ def test_recasting_ranks_the_blend_and_never_recasts_a_reference_view():
     assert torch.allclose(full.lightfield, truth, atol=1e-6)
 
 
+def test_a_cnn_on_several_references_leaves_the_references_and_the_recast_pixels_exact():
+    """The residual stage (lfnet.synthesis.residual.add_residual) is shared with the single-reference path."""
+    from lfnet.learn.models import AngularEDSR
+
+    vol, tf = plates()
+    cam = line_camera(size=32)
+    torch.manual_seed(0)
+    net = AngularEDSR(grid=cam.grid)
+    for p in net.parameters():  # an untrained network that changes every pixel
+        torch.nn.init.normal_(p, std=0.3)
+    res = synthesise(vol, tf, cam, settings=ST, references=2, recast=0.1, model=net)
+    truth = render(vol, tf, cam, views="all", settings=ST).rgb
+    assert res.timings["cnn"] > 0 and not torch.allclose(res.lightfield, res.warped)
+    for v in res.reference_views:
+        assert torch.equal(res.lightfield[v], truth[v])
+    pixels = res.lightfield.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[res.recast_pixels]
+    want = truth.reshape(cam.n_views, 3, -1).permute(0, 2, 1).reshape(-1, 3)[res.recast_pixels]
+    assert res.recast_pixels.numel() > 0
+    torch.testing.assert_close(pixels, want, atol=1e-6, rtol=0)
+
+
 def test_timings_record_the_references(tmp_path):
     from lfnet.synthesis.outputs import run_synthesis
 

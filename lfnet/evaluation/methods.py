@@ -44,6 +44,7 @@ from lfnet.synthesis.disparity import zbuffer_to_disparity
 from lfnet.synthesis.pipeline import FRONT_HEURISTIC, synthesise, warp_reference
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import reliability_score, score_settings
+from lfnet.synthesis.residual import apply_residual
 from lfnet.synthesis.settings import SynthesisSettings, parse_references
 
 __all__ = ["Method", "build_model", "mask_model", "parse_method", "parse_methods", "predict"]
@@ -272,8 +273,6 @@ def predict(
         if model is None:
             pred = warped
         else:
-            from lfnet.learn.models import apply_residual
-
             pred = apply_residual(warped, model(warped, disp))
         if m.recast:
             front = item["depth"].get(FRONT_HEURISTIC)

@@ -25,9 +25,10 @@ from lfnet.render.layers import Layers, grid_reach
 from lfnet.synthesis.blend import CandidateTable, blend_candidates
 from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
-from lfnet.synthesis.recast import cast_pixels, select_pixels, write_pixels
+from lfnet.synthesis.recast import cast_pixels, select_pixels
 from lfnet.synthesis.references import ReferencePlan, nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
+from lfnet.synthesis.residual import add_residual
 from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
 from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.warp import warp_light_field
@@ -137,14 +138,8 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
     centre = min(range(len(views)), key=lambda k: _distance(views[k], camera.reference_view, cols))
     out = warped
     if model is not None:
-        from lfnet.learn.models import apply_residual
-
-        with timer("cnn"), torch.no_grad():
-            model_device = next((p.device for p in model.parameters()), device)
-            w = warped[None].to(model_device)
-            out = apply_residual(w, model(w, disp[centre][None].to(model_device)))[0].to(device)
-            if exact is not None:
-                write_pixels(out, flat, exact)
+        with timer("cnn"):
+            out = add_residual(model, warped, disp[centre], device, flat, exact)
             for k, view in enumerate(views):
                 out[view] = ref.rgb[k]
     n_free = (V - len(views)) * H * W

@@ -18,9 +18,10 @@ from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.multi_reference import synthesise_references
-from lfnet.synthesis.recast import cast_pixels, select_pixels, write_pixels
+from lfnet.synthesis.recast import cast_pixels, select_pixels
 from lfnet.synthesis.references import ReferencePlan, auto_references, place_references
 from lfnet.synthesis.reliability import reliability_score, score_settings
+from lfnet.synthesis.residual import add_residual
 from lfnet.synthesis.result import FRONT_HEURISTIC, SynthesisResult
 from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.timing import TIMING_KEYS, StageTimer, median_stages
@@ -93,7 +94,7 @@ def synthesise(
         volume, tf, camera: the scene (see :func:`lfnet.render.render`).
         heuristic: the depth heuristic (one of :data:`lfnet.render.HEURISTICS`).
         model: an optional residual network (``lfnet.learn.models``): ``out = clamp(warped + model(warped, d), 0, 1)``,
-            run after re-casting; re-cast pixels keep their exact colour.
+            run after re-casting; re-cast pixels keep their exact colour (:mod:`lfnet.synthesis.residual`).
         settings: the synthesis options, or the render settings of the reference view (and the re-cast rays).
 
     Options (keywords or fields of ``settings``):
@@ -199,15 +200,8 @@ def synthesise(
                                 device=device)  # fmt: skip
     out = warped
     if model is not None:
-        from lfnet.learn.models import apply_residual
-
-        with timer("cnn"), torch.no_grad():
-            model_device = next((p.device for p in model.parameters()), device)
-            w = warped[None].to(model_device)
-            residual = model(w, disparity[None].to(model_device))
-            out = apply_residual(w, residual)[0].to(device)
-            if exact is not None:  # re-cast pixels are exact: the network leaves them alone
-                write_pixels(out, flat, exact)
+        with timer("cnn"):
+            out = add_residual(model, warped, disparity, device, flat, exact)
     V, H, W = camera.n_views, camera.height, camera.width
     return SynthesisResult(
         lightfield=out,

@@ -2,7 +2,8 @@
 
 All share one signature, ``forward(warped [B, V, 3, H, W], disparity [B, 1, H, W] | None = None)`` →
 residual ``[B, V, 3, H, W]`` in [−1, 1], carry their ``grid`` and reject a light field with another view
-count. The corrected light field is :func:`apply_residual` ``(warped, residual)``. Pick one in a config by
+count. The corrected light field is :func:`apply_residual` ``(warped, residual)`` (defined beside the synthesis that
+calls a network, :mod:`lfnet.synthesis.residual`, and re-exported here). Pick one in a config by
 ``_target_`` (e.g. ``lfnet.learn.models.AngularEDSR``); :func:`load_network` rebuilds a trained one from an
 ``lfnet-train`` checkpoint.
 """
@@ -11,7 +12,6 @@ from lfnet.learn.models.blocks import (
     LightFieldNet,
     MeanShift,
     ResBlock,
-    apply_residual,
     conv2d,
     conv3d,
     make_activation,
@@ -22,6 +22,7 @@ from lfnet.learn.models.identity import Identity
 from lfnet.learn.models.io import load_network
 from lfnet.learn.models.ours import GeometryAwareEDSR
 from lfnet.learn.models.prepare import use_channels_last, zero_last_conv
+from lfnet.synthesis.residual import apply_residual
 
 __all__ = [
     "C3D",

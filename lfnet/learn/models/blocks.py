@@ -19,7 +19,6 @@ __all__ = [
     "LightFieldNet",
     "MeanShift",
     "ResBlock",
-    "apply_residual",
     "conv2d",
     "conv3d",
     "make_activation",
@@ -127,24 +126,12 @@ class MeanShift(nn.Module):
         return x * self.std + self.mean
 
 
-def apply_residual(warped: torch.Tensor, residual: torch.Tensor) -> torch.Tensor:
-    """The corrected light field ``clamp(warped + residual, 0, 1)``.
-
-    Args:
-        warped: ``[B, V, 3, H, W]`` warped light field in [0, 1].
-        residual: same shape, in [−1, 1] (a network's output).
-    """
-    if warped.shape != residual.shape:
-        raise ValueError(f"residual shape {tuple(residual.shape)} does not match warped shape {tuple(warped.shape)}")
-    return (warped + residual).clamp(0.0, 1.0)
-
-
 class LightFieldNet(nn.Module):
     """Base class of the residual networks: stores the grid and checks inputs.
 
     Every subclass implements ``forward(warped, disparity=None) -> residual`` with
     ``warped [B, V, 3, H, W]``, ``disparity [B, 1, H, W]`` (pixels per grid step; see DESIGN §3) and a
-    residual ``[B, V, 3, H, W]`` in [−1, 1]; combine with :func:`apply_residual`.
+    residual ``[B, V, 3, H, W]`` in [−1, 1]; combine with :func:`lfnet.synthesis.residual.apply_residual`.
 
     Args:
         grid: ``(rows, cols)``; ``V`` of every input must equal ``rows * cols``.
