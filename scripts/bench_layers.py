@@ -31,7 +31,7 @@ from lfnet.evaluation.provenance import environment
 from lfnet.jsonio import write_json
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render
-from lfnet.synthesis.outputs import layer_count
+from lfnet.synthesis.files import layer_count
 from lfnet.synthesis.pipeline import time_synthesis
 from lfnet.synthesis.timing import median_ms
 

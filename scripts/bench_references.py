@@ -27,10 +27,10 @@ import torch
 
 from lfnet.config.hydra import compose
 from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
+from lfnet.display.looking_glass import display_camera
 from lfnet.evaluation.provenance import environment
 from lfnet.metrics import STLPIPS_MIN_SIZE, StLpipsMetric, lightfield_scores
 from lfnet.render import render
-from lfnet.synthesis.outputs import display_camera
 from lfnet.synthesis.pipeline import time_synthesis
 from lfnet.synthesis.timing import median_ms
 

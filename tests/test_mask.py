@@ -15,7 +15,7 @@ from lfnet.learn.mask import FEATURES, MaskNet, load_mask, mask_features, psnr_a
 from lfnet.learn.mask_module import MaskModule, MaskSamples, mask_item
 from lfnet.learn.train import train
 from lfnet.lightfield import reference_view
-from lfnet.synthesis.outputs import load_mask_model
+from lfnet.synth import load_mask_model
 from lfnet.synthesis.pipeline import synthesise
 from lfnet.synthesis.recast import oracle_pixels, select_pixels
 from lfnet.synthesis.warp import warp_light_field

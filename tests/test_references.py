@@ -213,7 +213,7 @@ def test_a_cnn_on_several_references_leaves_the_references_and_the_recast_pixels
 
 
 def test_timings_record_the_references(tmp_path):
-    from lfnet.synthesis.outputs import run_synthesis
+    from lfnet.synth import run_synthesis
 
     cfg = {"volume": {"phantom": {"_target_": "data_gen.phantoms.head"}, "seed": 0, "shape": [24, 24, 24]},
            "camera": {"rows": 3, "cols": 3, "width": 16, "height": 16}, "render": {}, "tf": {},

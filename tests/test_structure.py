@@ -1,6 +1,6 @@
-"""The package's shape (issues #9, #32): one timing definition, no import cycles, lfnet → data_gen only through the
-CLI or Hydra targets, old checkpoint targets still load, no forwarding modules, and a built wheel that runs
-``lfnet-synth`` on its own."""
+"""The package's shape (issues #9, #32): one timing definition, no import cycles, every import running down the
+floors of the house (none upwards), lfnet → data_gen only through the CLI or Hydra targets, old checkpoint targets
+still load, no forwarding modules, and a built wheel that runs ``lfnet-synth`` on its own."""
 
 from __future__ import annotations
 
@@ -93,6 +93,47 @@ def test_no_import_cycles_between_modules():
         if n not in state:
             visit(n, [n])
     assert cycles == []
+
+
+#: the floors of the house, ground first (docs/architecture.md): a module imports only from its own floor or below.
+#: A top-level module (``lfnet/x.py``) or a package (``lfnet/x/``) is one room; ``lfnet/__init__.py`` loads the
+#: public API by name (importlib), so it imports nothing here.
+FLOORS = [
+    ["lfnet.__init__", "lfnet.images", "lfnet.jsonio", "lfnet.lightfield", "lfnet.metrics", "lfnet.io"],
+    ["lfnet.volume", "lfnet.transfer", "lfnet.camera"],
+    ["lfnet.render", "lfnet.display", "lfnet.dataset"],
+    ["lfnet.stability", "lfnet.peer"],
+    ["lfnet.synthesis"],
+    ["lfnet.config"],
+    ["lfnet.learn", "lfnet.serve", "data_gen"],
+    ["lfnet.synth", "lfnet.evaluation"],
+    ["lfnet.report"],
+    ["lfnet.cli"],
+]
+#: imports that run up a floor, each with its reason; none are left (issue #32 removed the last three:
+#: render → stability, synthesis → learn, config → synthesis)
+UPWARD_ALLOWED: set[tuple[str, str]] = set()
+
+
+def _room(module: str) -> str:
+    parts = module.split(".")
+    return ".".join(parts[:2]) if parts[0] == "lfnet" else parts[0]
+
+
+def test_every_import_runs_down_the_house():
+    floor = {room: k for k, rooms in enumerate(FLOORS) for room in rooms}
+    rooms = {_room(name) for name in _modules()} - {"lfnet"}
+    assert rooms <= set(floor), f"rooms with no floor in FLOORS: {sorted(rooms - set(floor))}"
+    upward = set()
+    for name, path in _modules().items():
+        here = "lfnet.__init__" if name == "lfnet" else _room(name)
+        for m in _imports(path):
+            there = _room(m)
+            if there == "lfnet":  # `from lfnet import x`: the top-level API names, the ground floor
+                there = "lfnet.__init__"
+            if floor[there] > floor[here]:
+                upward.add((here, there))
+    assert upward == UPWARD_ALLOWED, sorted(upward - UPWARD_ALLOWED)
 
 
 def test_old_checkpoint_targets_still_load(tmp_path):

@@ -47,6 +47,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,7 +59,7 @@ from lfnet.images import to_uint8
 from lfnet.jsonio import dumps
 from lfnet.lightfield import check_lightfield, quilt, quilt_filename
 
-__all__ = ["DEVICES", "LookingGlassDevice", "device", "lkg_camera", "quilt_metadata", "write_quilt"]
+__all__ = ["DEVICES", "LookingGlassDevice", "device", "display_camera", "lkg_camera", "quilt_metadata", "write_quilt"]
 
 DEFAULT_VIEW_CONE_DEG = 40.0
 DEFAULT_FOV_DEG = 14.0
@@ -190,6 +191,15 @@ def lkg_camera(
         up=tuple(float(u) for u in up),
         convergence=dist,
     )
+
+
+def display_camera(display: str, cfg: Mapping) -> LightFieldCamera:
+    """The sweep that a command's ``display=lkg_*`` asks for: :func:`lkg_camera` seen from ``camera.direction``,
+    its view cone ``display_view_cone`` degrees (null: the device's); the other keys of ``cfg`` are not read."""
+    cam_cfg = cfg.get("camera") or {}
+    cone = cfg.get("display_view_cone")
+    return lkg_camera(str(display), view_cone_deg=None if cone is None else float(cone),
+                      direction=tuple(cam_cfg.get("direction") or (0.0, 0.0, 1.0)))  # fmt: skip
 
 
 def quilt_metadata(display: str | LookingGlassDevice) -> dict:

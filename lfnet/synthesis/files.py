@@ -1,5 +1,5 @@
 """The files of one synthesis, written by one function (:func:`save_synthesis`) for ``lfnet-synth``
-(:func:`lfnet.synthesis.outputs.run_synthesis`) and for :meth:`lfnet.synthesis.result.SynthesisResult.save` alike.
+(:func:`lfnet.synth.run_synthesis`) and for :meth:`lfnet.synthesis.result.SynthesisResult.save` alike.
 
 Files (DESIGN §4, §5): ``views.png`` (the views as a grid), ``reference.png``, ``disparity.png``,
 ``quilt_qs{C}x{R}a{A}.png`` (with ``display=lkg_*`` at the device's resolution, with its ``.json`` sidecar),
