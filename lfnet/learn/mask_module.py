@@ -230,15 +230,4 @@ class MaskModule(NetworkModule, L.LightningModule):
                 metrics[k].update(torch.tensor(v, dtype=torch.float64))
 
     def on_validation_epoch_end(self) -> None:
-        means = []
-        for split in self.val_splits:
-            for name, metric in self.val_metrics[split].items():
-                if metric.update_count == 0:
-                    continue
-                value = metric.compute()
-                self.log(f"val/{split}/{name}", value, prog_bar=name == "psnr", sync_dist=True)
-                if name == "psnr":
-                    means.append(value)
-                metric.reset()
-        if means:
-            self.log("val/psnr", torch.stack(means).mean(), sync_dist=True)
+        self.log_val_metrics(averaged=("psnr",))

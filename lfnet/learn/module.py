@@ -53,8 +53,9 @@ def per_lightfield_mean(per_view: torch.Tensor, reference_view: torch.Tensor) ->
 class NetworkModule:
     """What the Lightning modules that train ``self.net`` share: the network's Hydra config stored as
     hyper-parameter ``net`` (how checkpoints rebuild it: :func:`lfnet.learn.models.load_network`,
-    :func:`lfnet.learn.mask.load_mask`), the network's grid, and the optimiser (and scheduler) built from
-    ``optimizer_factory`` / ``scheduler_factory`` / ``scheduler_interval``."""
+    :func:`lfnet.learn.mask.load_mask`), the network's grid, the optimiser (and scheduler) built from
+    ``optimizer_factory`` / ``scheduler_factory`` / ``scheduler_interval``, and the validation log of
+    ``val_splits`` × ``val_metrics``."""
 
     def configure_optimizers(self):
         """The configured optimiser over the network's parameters, and the scheduler if one is set."""
@@ -79,6 +80,25 @@ class NetworkModule:
     def grid(self) -> tuple[int, int]:
         """The network's ``(rows, cols)``."""
         return tuple(self.net.grid)
+
+    def log_val_metrics(self, averaged: Sequence[str]) -> None:
+        """Log every split's metrics (``self.val_metrics[split][name]``, torchmetrics) as ``val/{split}/{name}``,
+        PSNR on the progress bar, then the mean over the splits of each name in ``averaged`` as ``val/{name}``;
+        the metrics are reset."""
+        means: dict[str, list[torch.Tensor]] = {name: [] for name in averaged}
+        for split in self.val_splits:
+            for name, metric in self.val_metrics[split].items():
+                if metric.update_count == 0:
+                    continue
+                value = metric.compute()
+                # already reduced over processes by the metric; sync_dist only averages equal values
+                self.log(f"val/{split}/{name}", value, prog_bar=name == "psnr", sync_dist=True)
+                if name in means:
+                    means[name].append(value)
+                metric.reset()
+        for name, values in means.items():
+            if values:
+                self.log(f"val/{name}", torch.stack(values).mean(), sync_dist=True)
 
 
 class LightFieldModule(NetworkModule, L.LightningModule):
@@ -187,17 +207,4 @@ class LightFieldModule(NetworkModule, L.LightningModule):
             self.val_metrics[split][name].update(value)
 
     def on_validation_epoch_end(self) -> None:
-        means: dict[str, list[torch.Tensor]] = {"psnr": [], "ssim": []}
-        for split in self.val_splits:
-            for name, metric in self.val_metrics[split].items():
-                if metric.update_count == 0:
-                    continue
-                value = metric.compute()
-                # already reduced over processes by the metric; sync_dist only averages equal values
-                self.log(f"val/{split}/{name}", value, prog_bar=name == "psnr", sync_dist=True)
-                if name in means:
-                    means[name].append(value)
-                metric.reset()
-        for name, values in means.items():
-            if values:
-                self.log(f"val/{name}", torch.stack(values).mean(), sync_dist=True)
+        self.log_val_metrics(averaged=("psnr", "ssim"))
