@@ -61,31 +61,25 @@ AXES = (
 )
 
 
+#: axis → the short human label of one of its values (other axes: the value itself)
+_LABELS = {
+    "step_voxels": lambda v: f"step {v:g} vox",
+    "early_termination": lambda v: f"ET {'off' if v is None else v}",
+    "empty_space_skipping": lambda v: f"ESS {'on' if v else 'off'}",
+    "refine_steps": lambda v: f"refine {v}",
+    "cnn": lambda v: f"CNN {v}",
+    "size": lambda v: f"{v}²",
+    "backend": lambda v: f"{v} backend",
+    "recast": lambda v: "re-cast auto" if v == "auto" else f"re-cast {100 * float(v):g} %",
+    "layers": lambda v: f"{v} layers",
+    "references": lambda v: f"{v} references",
+    "baseline": lambda v: f"baseline {v:g}×",
+}
+
+
 def _label(axis: str, value) -> str:
     """A short human label of one axis value."""
-    if axis == "step_voxels":
-        return f"step {value:g} vox"
-    if axis == "early_termination":
-        return f"ET {'off' if value is None else value}"
-    if axis == "empty_space_skipping":
-        return f"ESS {'on' if value else 'off'}"
-    if axis == "refine_steps":
-        return f"refine {value}"
-    if axis == "cnn":
-        return f"CNN {value}"
-    if axis == "size":
-        return f"{value}²"
-    if axis == "backend":
-        return f"{value} backend"
-    if axis == "recast":
-        return "re-cast auto" if value == "auto" else f"re-cast {100 * float(value):g} %"
-    if axis == "layers":
-        return f"{value} layers"
-    if axis == "references":
-        return f"{value} references"
-    if axis == "baseline":
-        return f"baseline {value:g}×"
-    return str(value)
+    return _LABELS.get(axis, str)(value)
 
 
 def expand_points(cfg: Mapping) -> list[dict]:

@@ -454,6 +454,8 @@ def _render_views(
     return images, view_ms, ms_total, source
 
 
+# the first arguments are lfnet.render.render's, on purpose (the benchmark calls both alike); no code is shared, since
+# the peer must not depend on the marcher it is compared with
 def render_vtk(
     volume: Volume,
     tf: TransferFunction,

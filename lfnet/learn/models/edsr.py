@@ -168,6 +168,8 @@ class StackedEDSR(LightFieldNet):
         kernel: int = 3,
         disp_scale: float = 1.0,
     ) -> None:
+        # AngularEDSR's arguments and set-up again, not inherited: the input layout differs (views stacked as
+        # channels), and Hydra configs and checkpoints name each class's own arguments and defaults (n_feats)
         super().__init__(grid)
         if in_extra not in (0, 1):
             raise ValueError(f"StackedEDSR supports in_extra=0 or 1 (disparity); got {in_extra}")

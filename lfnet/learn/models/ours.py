@@ -95,6 +95,7 @@ class GeometryAwareEDSR(AngularEDSR):
         shift_scale: float = 8.0,
         zero_reference: bool = True,
     ) -> None:
+        # the parent's arguments spelled out (in_extra fixed by the cues, other defaults): configs name them
         super().__init__(
             grid, n_resblocks, n_feats, act, res_scale, mean_shift, len(GEOMETRY_CHANNELS), kernel, disp_scale
         )
