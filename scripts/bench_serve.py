@@ -1,21 +1,30 @@
-"""Benchmark of ``lfnet-serve`` (issue #18) as a user sees it: the server on the default head, Debian's headless
-Chromium on its page, a 36-pose orbit.
+"""Benchmark of ``lfnet-serve`` as a user sees it (issues #18, #29): the server on the default head, Debian's headless
+Chromium on its page, an orbit of ``--poses`` inputs at ``--rate`` Hz, in both modes side by side in one run:
 
-For each run (the default 256² 8×8 grid, then ``display=lkg_portrait``) it starts ``lfnet-serve port=0``, opens
-the page in Chromium (selenium, the system browser), waits for the first exact frame, then moves the camera
-through ``--poses`` poses of an orbit at ``--rate`` Hz by calling the page's own input function
-(``lfServe.setPose``, what the drag handler calls: it records the input time and sends the message). The page
-records every painted frame. Recorded:
+- ``client``: the page warps (WebGL2; in headless Chromium that is SwiftShader, software on the same 2 cores as
+  the server); interactive frames are reference frames, and every input is painted at once by re-projecting the
+  last reference (the preview);
+- ``server``: today's quilts (the page opened with ``?warp=server``), the server warps every view.
 
-- ``fps_warp``: warp frames painted per second from the first input to the last orbit frame painted;
-- ``latency_ms`` ``p50``/``p95``: input → frame painted, over the orbit's warp frames;
+For each run (the default 256² 8×8 grid, then ``display=lkg_portrait``) and mode it starts ``lfnet-serve port=0``,
+opens the page, waits for the first exact frame, then moves the camera through the orbit by calling the page's own
+input function (``lfServe.setPose``, what the drag handler calls: it records the input time and sends the message).
+The page records every paint. Recorded (DESIGN §7's ``runs``):
+
+- ``fps_paint``: paints per second from the first input to the last orbit paint (client: previews and fresh
+  references; server: warp quilts), ``fps_fresh``: fresh server frames painted per second over the same span;
+- ``latency_ms``: ``preview`` and ``fresh`` ``p50``/``p95``, input → painted (client: the preview paint of that
+  input, and the reference frame answering it; server: ``fresh`` is the warp frame, ``p95`` kept at the top
+  level as before);
+- ``bytes_per_frame``: the mean size of the interactive frames painted during the orbit;
 - ``refined_ms``, ``exact_ms``: from the last input to those frames of the last pose painted;
-- ``stages_ms``: per-stage medians of the server's frames (``GET /stats``), ``encode`` and ``send`` included, and
-  ``encode_send_share``: (encode + send) / (synthesis + encode + send) of a warp frame;
-- ``psnr_warp``, ``psnr_refined``: the warp and refined frames of the last pose against its exact frame, taken
-  losslessly (``format=png``) by a second client (means over the non-reference views).
+- ``agreement_db``: client mode, once the last pose is still: the page's views (``readPixels``) against
+  ``warp_light_field`` (or the layered warp) of the very reference the page holds (``tests/page_warp.py``);
+- ``renderer``: WebGL's ``RENDERER`` string; ``stages_ms`` and ``encode_send_share`` from ``GET /stats``;
+- ``psnr_warp``, ``psnr_refined`` (server mode): the warp and refined frames of a pose against its exact frame,
+  losslessly (``format=png``) through a second client.
 
-    python scripts/bench_serve.py --out runs/bench_serve.json [--poses 36] [--rate 20] [--no-lkg]
+    python scripts/bench_serve.py --out runs/bench_serve.json [--poses 60] [--rate 20] [--no-lkg]
 """
 
 from __future__ import annotations
@@ -24,7 +33,6 @@ import argparse
 import json
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -39,49 +47,99 @@ from lfnet.metrics import lightfield_scores  # noqa: E402
 from lfnet.serve.encode import decode_quilt  # noqa: E402
 from lfnet.serve.run import launch  # noqa: E402
 from tests.browser import chromium, missing_browser, wait_for  # noqa: E402
+from tests.page_warp import agreement_db, page_inputs, page_views, python_views  # noqa: E402
 
-TARGETS = {"fps_warp": 10.0, "latency_p95_ms": 150.0, "refined_ms": 1000.0, "exact_ms": 5000.0,
-           "encode_send_share": 0.25}  # fmt: skip
+#: issue #29's targets (client mode; server mode keeps issue #18's)
+TARGETS = {"preview_p95_ms": 50.0, "fps_fresh_256": 15.0, "fps_fresh_lkg": 8.0, "bytes_share": 0.15,
+           "agreement_db": 45.0, "refined_ms": 1000.0, "exact_ms": 4500.0}  # fmt: skip
+
+
+ORBIT_JS = """
+const [poses, rate, done] = arguments;
+const t0 = performance.now();
+let i = 0;
+const timer = setInterval(function () {
+  i += 1;
+  let az = 360 * i / poses;
+  if (az > 180) az -= 360;
+  lfServe.setPose({azimuth: az, elevation: 15 * Math.sin(2 * Math.PI * i / poses)});
+  if (i >= poses) { clearInterval(timer); done([t0, performance.now()]); }
+}, 1000 / rate);
+"""
 
 
 def start_server(overrides: list[str]):
     return launch(["hydra.run.dir=/tmp/lfnet-bench-serve", *overrides])
 
 
-def orbit(url: str, poses: int, rate: float, window=(1400, 1000)) -> dict:
+def _pct(values, q):
+    return float(np.percentile(values, q)) if values else None
+
+
+def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | None, window=(1400, 1000)) -> dict:
+    page = url if mode == "client" else url + "?warp=server"
     with chromium(window) as drv:
-        drv.get(url)
+        drv.get(page)
         wait_for(drv, "return document.body.dataset.stage === 'exact'", 600)
-        t_first = drv.execute_script("return performance.now()")
-        for i in range(poses):
-            az = 360.0 * (i + 1) / poses
-            el = 15.0 * math.sin(2 * math.pi * (i + 1) / poses)
-            drv.execute_script(f"lfServe.setPose({{azimuth: {az - 360.0 if az > 180 else az}, elevation: {el}}})")
-            time.sleep(1.0 / rate)
-        t_last = drv.execute_script("return performance.now()")
+        got = drv.execute_script("return lfServe.mode")
+        if got != mode:
+            raise RuntimeError(f"the page runs in {got} mode, not {mode} (no WebGL2?)")
+        renderer = drv.execute_script("return lfServe.renderer || null")
+        # the orbit runs in the page (a timer at `rate` Hz calling the drag handler's setPose), as pointer events
+        # would: inputs driven from here, one WebDriver round trip each, slow down when the page is busy
+        drv.set_script_timeout(600)
+        t_first, t_last = drv.execute_async_script(ORBIT_JS, poses, rate)
         wait_for(drv, "const f = lfServe.frames; return f.length && f[f.length - 1].stage === 'exact' && "
                       "f[f.length - 1].seq === Math.max(...f.map(x => x.seq || 0))", 600)  # fmt: skip
         frames = drv.execute_script("return lfServe.frames")
+        agreement = None
+        if mode == "client":
+            ref, inputs = page_inputs(drv)
+            views = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1])
+            want = python_views(ref, inputs)[views["index"]]
+            refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
+            skip = [i for i, v in enumerate(views["index"]) if v in refs]
+            db, worst = agreement_db(views["pixels"], want, skip=skip)
+            agreement = {"db": db, "max_diff_255": worst, "views": len(views["index"])}
     last = max(f["seq"] or 0 for f in frames)
-    orbit_frames = [f for f in frames if f["stage"] == "warp" and f["seq"] and f["painted"] >= t_first]
-    t_end = max(f["painted"] for f in orbit_frames)
+    fresh_stage = "reference" if mode == "client" else "warp"
+    fresh = [f for f in frames if f["stage"] == fresh_stage and f["seq"] and f["painted"] >= t_first]
+    previews = [f for f in frames if f["stage"] == "preview" and f["seq"] and f["painted"] >= t_first]
+    paints = fresh + previews
+    t_end = max(f["painted"] for f in paints)
+    span = max((t_end - t_first) / 1e3, 1e-9)
     t_last_input = next(f["painted"] - f["latency"] for f in frames if f["seq"] == last and f["latency"] is not None)
-    lat = [f["latency"] for f in orbit_frames if f["latency"] is not None]
+    lat_fresh = [f["latency"] for f in fresh if f["latency"] is not None]
+    lat_prev = [f["latency"] for f in previews if f["latency"] is not None]
+    sizes = [f["bytes"] for f in fresh if f.get("bytes")]
 
     def after_last(stage):
         hit = [f for f in frames if f["seq"] == last and f["stage"] == stage]
         return hit[0]["painted"] - t_last_input if hit else None
 
-    return {
+    out = {
+        "mode": mode,
         "poses": poses,
         "input_rate_hz": rate,
         "orbit_s": (t_last - t_first) / 1e3,
-        "frames_painted": len(orbit_frames),
-        "fps_warp": len(orbit_frames) / max((t_end - t_first) / 1e3, 1e-9),
-        "latency_ms": {"p50": float(np.percentile(lat, 50)), "p95": float(np.percentile(lat, 95)), "n": len(lat)},
+        "frames_painted": len(paints),
+        "fps_paint": len(paints) / span,
+        "fps_fresh": len(fresh) / span,
+        "latency_ms": {
+            "preview": {"p50": _pct(lat_prev, 50), "p95": _pct(lat_prev, 95), "n": len(lat_prev)},
+            "fresh": {"p50": _pct(lat_fresh, 50), "p95": _pct(lat_fresh, 95), "n": len(lat_fresh)},
+        },
+        "bytes_per_frame": float(np.mean(sizes)) if sizes else None,
+        "agreement_db": None if agreement is None else agreement["db"],
+        "agreement": agreement,
         "refined_ms": after_last("refined"),
         "exact_ms": after_last("exact"),
+        "renderer": renderer,
     }
+    if mode == "server":  # issue #18's names
+        out["fps_warp"] = out["fps_fresh"]
+        out["latency_ms"] |= {"p50": _pct(lat_fresh, 50), "p95": _pct(lat_fresh, 95), "n": len(lat_fresh)}
+    return out
 
 
 def stages(url: str) -> dict:
@@ -123,46 +181,71 @@ def quality(url: str, pose: dict) -> dict:
     return out
 
 
-def run(name: str, overrides: list[str], args) -> dict:
-    print(f"[{name}] starting lfnet-serve {' '.join(overrides)} ...", flush=True)
+def run(name: str, overrides: list[str], mode: str, args) -> dict:
+    print(f"[{name}, {mode}] starting lfnet-serve {' '.join(overrides)} ...", flush=True)
     proc, url = start_server(overrides)
     try:
-        result = {"name": name, "overrides": overrides, **orbit(url, args.poses, args.rate)}
+        views = None if "display=lkg_portrait" not in overrides else args.lkg_agreement_views
+        result = {"name": name, "overrides": overrides, **orbit(url, mode, args.poses, args.rate, views)}
         result |= stages(url)
-        result |= quality(url, {"azimuth": 40.0, "elevation": 10.0})
+        if mode == "server":
+            result |= quality(url, {"azimuth": 40.0, "elevation": 10.0})
     finally:
         proc.terminate()
         proc.wait(timeout=60)
-    met = {
-        "fps_warp": result["fps_warp"] >= TARGETS["fps_warp"],
-        "latency_p95_ms": result["latency_ms"]["p95"] <= TARGETS["latency_p95_ms"],
-        "refined_ms": result["refined_ms"] is not None and result["refined_ms"] <= TARGETS["refined_ms"],
-        "exact_ms": result["exact_ms"] is not None and result["exact_ms"] <= TARGETS["exact_ms"],
-        "encode_send_share": result["encode_send_share"] is not None
-        and result["encode_send_share"] <= TARGETS["encode_send_share"],
-    }
-    result["targets"] = {"values": TARGETS, "met": met}
-    print(json.dumps({k: result[k] for k in ("fps_warp", "latency_ms", "refined_ms", "exact_ms",
-                                            "encode_send_share", "psnr_warp", "psnr_refined")}, indent=1))  # fmt: skip
+    keys = ("fps_paint", "fps_fresh", "latency_ms", "bytes_per_frame", "agreement_db", "refined_ms", "exact_ms")
+    print(json.dumps({k: result.get(k) for k in keys}, indent=1), flush=True)
     return result
+
+
+def compare(runs: list[dict]) -> dict:
+    """Client against server mode per scene (same run): the targets of issue #29, met or not."""
+    out = {}
+    for name in dict.fromkeys(r["name"] for r in runs):
+        by = {r["mode"]: r for r in runs if r["name"] == name}
+        if set(by) != {"client", "server"}:
+            continue
+        c, s = by["client"], by["server"]
+        share = c["bytes_per_frame"] / s["bytes_per_frame"] if c["bytes_per_frame"] and s["bytes_per_frame"] else None
+        fps_target = TARGETS["fps_fresh_lkg"] if "lkg" in name else TARGETS["fps_fresh_256"]
+        p95 = c["latency_ms"]["preview"]["p95"]
+        out[name] = {
+            "bytes_share": share,
+            "fps_fresh": {"client": c["fps_fresh"], "server": s["fps_fresh"]},
+            "fps_paint": {"client": c["fps_paint"], "server": s["fps_paint"]},
+            "latency_p95_ms": {"client_preview": p95, "client_fresh": c["latency_ms"]["fresh"]["p95"],
+                               "server": s["latency_ms"]["fresh"]["p95"]},
+            "met": {
+                "preview_p95_ms": p95 is not None and p95 <= TARGETS["preview_p95_ms"],
+                "fps_fresh": c["fps_fresh"] >= fps_target,
+                "bytes_share": share is not None and share <= TARGETS["bytes_share"],
+                "agreement_db": c["agreement_db"] is not None and c["agreement_db"] >= TARGETS["agreement_db"],
+                "refined_ms": c["refined_ms"] is not None and c["refined_ms"] <= TARGETS["refined_ms"],
+                "exact_ms": c["exact_ms"] is not None and c["exact_ms"] <= TARGETS["exact_ms"],
+            },
+        }  # fmt: skip
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("bench_serve.json"))
-    ap.add_argument("--poses", type=int, default=36)
+    ap.add_argument("--poses", type=int, default=60)
     ap.add_argument("--rate", type=float, default=20.0, help="orbit inputs per second")
-    ap.add_argument("--no-lkg", action="store_true", help="skip the display=lkg_portrait run")
+    ap.add_argument("--no-lkg", action="store_true", help="skip the display=lkg_portrait runs")
+    ap.add_argument("--modes", nargs="+", default=["client", "server"], choices=["client", "server"])
+    ap.add_argument("--lkg-agreement-views", type=int, default=12, help="views read back for the lkg agreement")
     args = ap.parse_args()
     reason = missing_browser()
     if reason:
         sys.exit(f"error: {reason}")
-    runs = [run("head_256_8x8", [], args)]
-    if not args.no_lkg:
-        runs.append(run("head_lkg_portrait", ["display=lkg_portrait"], args))
-    out = {"environment": environment(torch.device("cpu")), "runs": runs}
+    scenes = [("head_256_8x8", [])] + ([] if args.no_lkg else [("head_lkg_portrait", ["display=lkg_portrait"])])
+    runs = [run(name, overrides, mode, args) for name, overrides in scenes for mode in args.modes]
+    out = {"environment": environment(torch.device("cpu")), "targets": TARGETS, "runs": runs,
+           "comparison": compare(runs)}  # fmt: skip
     args.out.parent.mkdir(parents=True, exist_ok=True)
     write_json(args.out, out, indent=2)
+    print(json.dumps(out["comparison"], indent=1))
     print(f"wrote {args.out}")
 
 

@@ -37,12 +37,15 @@ def page_inputs(drv) -> tuple[dict, list[dict]]:
     return ref, inputs
 
 
-def page_views(drv, ref: dict) -> np.ndarray:
-    """``[V, H, W, 3]`` uint8: every view as the page's shader warps it (``readPixels``)."""
+def page_views(drv, ref: dict, count: int | None = None):
+    """Every view as the page's shader warps it (``readPixels``): ``[V, H, W, 3]`` uint8; with ``count``, that many
+    views spread over the grid, as ``{"index": [...], "pixels": [n, H, W, 3]}``."""
     W, H = ref["width"], ref["height"]
     V = ref["grid"][0] * ref["grid"][1]
-    return np.stack([_bytes(drv.execute_script(f"return lfServe.readView({v})")).reshape(H, W, 4)[..., :3]
-                     for v in range(V)])  # fmt: skip
+    index = list(range(V)) if count is None else sorted({round(i * (V - 1) / max(1, count - 1)) for i in range(count)})
+    pixels = np.stack([_bytes(drv.execute_script(f"return lfServe.readView({v})")).reshape(H, W, 4)[..., :3]
+                       for v in index])  # fmt: skip
+    return pixels if count is None else {"index": index, "pixels": pixels}
 
 
 def python_views(ref: dict, inputs: list[dict]) -> torch.Tensor:

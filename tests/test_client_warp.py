@@ -74,6 +74,8 @@ def decode_payloads(header: dict, blobs: list[bytes]) -> tuple[np.ndarray, np.nd
         ({"drag_step": 9}, "drag_step must be"),
         ({"drag_step": "1"}, "drag_step must be"),
         ({"drag_step": True}, "drag_step must be"),
+        ({"drag_scale": 0.1}, r"drag_scale must be a fraction in \[0.125, 1\]"),
+        ({"drag_scale": 2}, "drag_scale must be"),
     ],
 )
 def test_bad_warp_settings_are_refused(payload, match):
@@ -85,7 +87,7 @@ def test_reference_frame_carries_what_the_python_warp_needs(scene):
     """The first frame of ``/ws?warp=client`` is a reference frame whose payloads, warped by
     ``warp_light_field`` with the header's offsets, give the server's own warp (lossless colour; half-precision
     disparity costs < 1/255 here)."""
-    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0") as ws:
+    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0&drag_scale=1") as ws:
         header, blobs = receive(ws)
         assert header["stage"] == "reference" and header["layers"] == 1 and header["reference_views"] == [4]
         assert [p["kind"] for p in header["payloads"]] == ["color", "disparity"]
@@ -116,6 +118,8 @@ def test_drag_answers_with_a_cheap_reference_then_full_then_refined_and_exact(sc
     with _client(scene) as c, c.websocket_connect("/ws?warp=client") as ws:
         first, _ = receive(ws)
         assert first["lod"]["level"] == "drag" and first["lod"]["step_voxels"] == pytest.approx(1.0)
+        # half the resolution: the disparity is in the small camera's pixels (half the full one's)
+        assert (first["width"], first["height"], first["lod"]["scale"]) == (12, 12, 0.5)
         stages = [(first["stage"], first["lod"]["level"])]
         while stages[-1][0] != "exact":
             h, _ = receive(ws)
@@ -137,7 +141,7 @@ def test_drag_answers_with_a_cheap_reference_then_full_then_refined_and_exact(sc
 
 def test_layers_and_references_travel_as_payloads(scene):
     state = scene.initial_state()
-    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0&layers=2") as ws:
+    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0&drag_scale=1&layers=2") as ws:
         header, blobs = receive(ws)
         assert header["layers"] == 2
         assert [(p["kind"], p["layer"], p["format"]) for p in header["payloads"]] == [
@@ -150,7 +154,7 @@ def test_layers_and_references_travel_as_payloads(scene):
         from lfnet.render.layers import Layers
 
         assert isinstance(cast.render.layers, Layers)
-    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0&references=2") as ws:
+    with _client(scene) as c, c.websocket_connect("/ws?warp=client&drag_step=0&drag_scale=1&references=2") as ws:
         header, blobs = receive(ws)
         views = header["reference_views"]
         assert len(views) == 2 and len(blobs) == 4
@@ -248,7 +252,7 @@ def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_referenc
             _held(drv, "h.stage === 'reference' && h.camera.azimuth === 35")
             mine = drv.execute_script(
                 "const h = lfServe.header; return [h.warp.view, h.warp.depth, "
-                "LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone)]"
+                "LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone, h.warp.view.focal_px)]"
             )
             server, depth, page = mine
             for key in ("eye", "right", "up", "forward"):

@@ -74,6 +74,8 @@ class Settings:
         drag_step: the marcher's step, in voxels, of the reference cast answering input that keeps coming (a
             drag): a cheaper cast at once, the full-quality one (``render.step``) once the user holds still for
             ``refine_after_ms``; ``0`` casts at full quality every time. Client warp only.
+        drag_scale: the resolution of that cheaper cast, a fraction of the view's width and height in
+            [0.125, 1] (the page shows it scaled up to the picture; 1: full resolution).
     """
 
     recast: float | str = "auto"
@@ -85,6 +87,7 @@ class Settings:
     exact: bool = True
     warp: str = "server"
     drag_step: float = 1.0
+    drag_scale: float = 0.5
 
 
 #: the largest ``drag_step`` (voxels) a client may ask for
@@ -93,7 +96,18 @@ MAX_DRAG_STEP = 8.0
 MAX_REFERENCES = 16
 
 #: the keys of a ``settings`` message
-SETTINGS = ("recast", "layers", "references", "heuristic", "quality", "format", "exact", "warp", "drag_step")
+SETTINGS = (
+    "recast",
+    "layers",
+    "references",
+    "heuristic",
+    "quality",
+    "format",
+    "exact",
+    "warp",
+    "drag_step",
+    "drag_scale",
+)
 
 
 @dataclass(frozen=True)
@@ -210,6 +224,11 @@ def parse_settings(msg: dict) -> dict[str, object]:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not 0 <= v <= MAX_DRAG_STEP:
             raise ProtocolError(f"drag_step must be a number of voxels in [0, {MAX_DRAG_STEP:g}]; got {v!r}"[:300])
         out["drag_step"] = float(v)
+    if "drag_scale" in msg:
+        v = msg["drag_scale"]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not 0.125 <= v <= 1:
+            raise ProtocolError(f"drag_scale must be a fraction in [0.125, 1]; got {v!r}"[:300])
+        out["drag_scale"] = float(v)
     return out
 
 

@@ -234,14 +234,19 @@ class LiveScene:
     def reference(self, state: ViewState, lod: str = "full") -> ReferenceCast:
         """The reference view(s) of ``state`` with the disparity the page warps them by (no warp here).
 
-        ``lod="drag"`` casts at the state's ``drag_step`` (:class:`Settings`); ``"full"`` at the configured step.
+        ``lod="drag"`` casts at the state's ``drag_step`` and ``drag_scale`` (:class:`Settings`: a coarser step, and
+        a camera of the same field of view at a fraction of the resolution, whose disparity is in its own pixels);
+        ``"full"`` at the configured step and resolution.
         The same cast as :meth:`warp`'s (the heuristic's depth and the front, the same depth path and layers),
         so that :meth:`refine` can reuse a full one.
         """
         s = state.settings
         cam = self.camera(state.pose)
-        drag = lod == "drag" and s.drag_step > 0
+        drag = lod == "drag" and (s.drag_step > 0 or s.drag_scale < 1)
         settings = self.drag_render_settings(s.drag_step) if drag else self.render_settings
+        if drag and s.drag_scale < 1:
+            size = {k: max(8, round(getattr(cam, k) * s.drag_scale)) for k in ("width", "height")}
+            cam = cam.with_(**size)
         timer = StageTimer(self.volume.data.device)
         layering = replace(self.layering, max_layers=int(s.layers)) if s.layers > 1 else None
         synth = resolve_settings(None, s.heuristic, {"references": s.references, "render": settings})
@@ -274,8 +279,10 @@ class LiveScene:
         nearest = [p[0][0] for p in nearest_references(cam.grid, tuple(views))]
         step = settings.step
         voxels = None if step is None else step / self.volume.unit_distance
+        scale = cam.width / self.base_camera.width
         return ReferenceCast(cam, views, rgba, disp, nearest, ref,
-                             {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels},
+                             {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels,
+                              "scale": scale, "width": cam.width, "height": cam.height},
                              {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")})  # fmt: skip
 
     def exact_chunks(self, state: ViewState) -> list[list[int]]:

@@ -246,7 +246,7 @@ class Session:
         header = {"type": "frame", "id": self.frame_id, "stage": stage, "rows": cam.rows, "cols": cam.cols,
                   "width": cam.width, "height": cam.height, "format": s.format, "ms": ms,
                   "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]},
-                  "seq": seq, "camera": state.pose.to_dict(), **(extra or {})}  # fmt: skip
+                  "seq": seq, "camera": state.pose.to_dict(), "bytes": len(data), **(extra or {})}  # fmt: skip
         return _Frame(stage, header, [data])
 
     def _reference_frame(self, state: ViewState, seq: int | None, lod: str) -> tuple[ReferenceCast, _Frame]:

@@ -17,7 +17,7 @@
                paintedId: 0, quilt: false, drag: null, preset: null, warper: null, ctx: null, bitmap: null,
                shown: null, quiltImage: null, dirty: false, previewSeq: 0, lastPreviewSeq: 0, tfPoints: null };
   const api = window.lfServe = {
-    ready: false, frames: [], errors: [], hold: false, held: [],
+    ready: false, frames: [], errors: [], hold: false, held: [], paintMs: [],
     get view() { return st.view; }, get header() { return st.header; }, get pose() { return st.pose; },
     get mode() { return st.warper ? "client" : "server"; }, get warper() { return st.warper; },
     get cfg() { return st.cfg; },
@@ -87,6 +87,7 @@
   }
   // one paint: the held content at the current pose, or (the pose moved past it) the preview
   function paint() {
+    const t0 = performance.now();
     st.dirty = false;
     const shown = st.shown;
     if (!shown) return;
@@ -95,7 +96,9 @@
       const W = st.warper, q = st.quilt ? [shown.header.quilt.cols, shown.header.quilt.rows] : null;
       const moved = !samePose(st.pose, shown.header.camera);
       if (moved && W.reference) {
-        W.drawPreview(LFWarp.orbitCamera(st.cfg.camera, st.pose, st.cfg.keep_cone), st.view, q);
+        // the new pose's depth model in the held reference's pixels (a drag frame may be smaller than a view)
+        const cam = LFWarp.orbitCamera(st.cfg.camera, st.pose, st.cfg.keep_cone, W.reference.camera.focal_px);
+        W.drawPreview(cam, st.view, q);
         kind = "preview";
       } else if (shown.kind === "quilt") {
         const h = shown.header;
@@ -106,7 +109,7 @@
       } else {
         W.drawView(st.view);
       }
-      W.finish();
+      W.sync();  // the paint's time is taken once its pixels are done (a 1-pixel readPixels waits for the GPU)
     } else {
       draw2d(shown);
     }
@@ -114,11 +117,14 @@
     if (kind === "preview" && st.previewSeq !== st.lastPreviewSeq) {
       st.lastPreviewSeq = st.previewSeq;
       record("preview", null, st.previewSeq);
-    } else if (shown.fresh) {
+    }
+    if (shown.fresh) {  // a new frame on screen (re-projected to the pose when the user has moved on)
       shown.fresh = false;
       record(shown.header.stage, shown.header, shown.header.seq);
     }
     showStatus(kind);
+    api.paintMs.push(performance.now() - t0);
+    if (api.paintMs.length > 1000) api.paintMs.shift();
   }
   function draw2d(shown) {
     const h = shown.header, bmp = shown.image;

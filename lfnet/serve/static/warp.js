@@ -1,6 +1,7 @@
 // The page's warp (issue #29): lfnet.synthesis.warp's backward warp as a WebGL2 fragment shader, the layered
 // warp's backward method for layers, the nearest reference for several references, and the preview that
-// re-projects the last reference to a new pose while the server casts the next one. Plain WebGL2, no library.
+// re-projects the last reference to a new pose (a backward search, stretched at holes) while the server casts the
+// next one. Plain WebGL2, no library.
 //
 // Conventions (docs/conventions.md): pixel (x, y) is an index, y from the top; view (row, col) reads the
 // reference at (x + d·(col − c_ref), y + d·(row − r_ref)), d the reference disparity read at the novel pixel
@@ -106,16 +107,19 @@ void main() {
   outColor = vec4(texelFetch(uImage, uSrc + ivec2(f.x, uSize.y - 1 - f.y), 0).rgb, 1.0);
 }`;
 
-  // the preview: the held reference as a mesh (one vertex per `step` pixels), each vertex at the 3-D point its
-  // disparity places it, seen from the new pose's view; triangles across a depth jump are torn open, so what a
-  // turn uncovers shows the background colour (the frame cleared to it) until the server's reference arrives
-  const PREVIEW_VS = `#version 300 es
+  // the preview: the held reference re-projected to a new pose by a backward search, one pass like a view's warp.
+  // Each pixel of the new view looks for the surface point of the held reference that lands on it: guess a point,
+  // follow the new view's ray to its depth, look where that lies in the held reference, read the depth there,
+  // and repeat (the warp's fixed-point refinement, in 3-D). Where a turn uncovers what the reference never saw,
+  // the search settles on the nearest background it has: the hole is stretched, as the warp stretches the
+  // border, rather than flashing a neutral colour for the ~100 ms until the server's reference arrives.
+  const PREVIEW_FS = `#version 300 es
 precision highp float;
 precision highp int;
 uniform sampler2D uDisp0;     // R16F disparity of the source reference (layer 0: the front)
+uniform sampler2D uSrc;       // its colour as the warp shows it at its own place (layers composited)
 uniform ivec2 uSize;
-uniform ivec2 uGrid;          // vertices per row and column
-uniform int uStep;
+uniform ivec2 uOrigin;
 uniform vec2 uSrcShift;       // the source reference's offset from the grid's reference (Δcol, Δrow)
 uniform vec2 uDstShift;       // the target view's offset from the grid's reference
 uniform vec3 uE0, uR0, uU0, uF0;
@@ -124,49 +128,51 @@ uniform vec2 uDepth0;         // (alpha, beta): d = alpha / Z_e − beta, the he
 uniform vec3 uE1, uR1, uU1, uF1;
 uniform vec2 uTan1;
 uniform vec2 uDepth1;         // the new pose's
-uniform vec2 uRange;          // eye depths mapped to the depth buffer
-uniform float uTear;          // relative depth jump that tears a triangle
-out vec2 vUV;
-out float vTear;
-float eyeDepth(ivec2 p) {
-  float d = texelFetch(uDisp0, clamp(p, ivec2(0), uSize - 1), 0).r;
-  return uDepth0.x / max(d + uDepth0.y, 1e-6);
+uniform int uIter;
+out vec4 outColor;
+
+float dispAt(vec2 s) {
+  s = clamp(s, vec2(0.0), vec2(uSize - 1));
+  ivec2 p0 = ivec2(s);
+  vec2 f = s - vec2(p0);
+  ivec2 p1 = min(p0 + 1, uSize - 1);
+  float a = texelFetch(uDisp0, p0, 0).r, b = texelFetch(uDisp0, ivec2(p1.x, p0.y), 0).r;
+  float c = texelFetch(uDisp0, ivec2(p0.x, p1.y), 0).r, d = texelFetch(uDisp0, p1, 0).r;
+  float top = a + (b - a) * f.x, bot = c + (d - c) * f.x;
+  return top + (bot - top) * f.y;
+}
+vec3 rayDir(vec2 pix, vec3 R, vec3 U, vec3 F, vec2 t) {  // forward component 1
+  vec2 W = vec2(uSize);
+  vec2 q = vec2(2.0 * (pix.x + 0.5) / W.x - 1.0, 1.0 - 2.0 * (pix.y + 0.5) / W.y) * t;
+  return q.x * R + q.y * U + F;
+}
+vec2 project(vec3 P, vec3 E, vec3 R, vec3 U, vec3 F, vec2 t, out float z) {
+  vec3 rel = P - E;
+  z = max(dot(rel, F), 1e-4);
+  vec2 q = vec2(dot(rel, R), dot(rel, U)) / (z * t);
+  vec2 W = vec2(uSize);
+  return vec2((q.x + 1.0) * 0.5 * W.x - 0.5, (1.0 - q.y) * 0.5 * W.y - 0.5);
 }
 void main() {
-  ivec2 ij = ivec2(gl_VertexID % uGrid.x, gl_VertexID / uGrid.x);
-  ivec2 p = min(ij * uStep, uSize - 1);
-  vec2 W = vec2(uSize);
-  float d = texelFetch(uDisp0, p, 0).r;
-  float z = uDepth0.x / max(d + uDepth0.y, 1e-6);
-  float zr = eyeDepth(p + ivec2(uStep, 0)), zd = eyeDepth(p + ivec2(0, uStep));
-  float zl = eyeDepth(p - ivec2(uStep, 0)), zu = eyeDepth(p - ivec2(0, uStep));
-  float jump = max(max(abs(zr - z), abs(zl - z)), max(abs(zd - z), abs(zu - z))) / z;
-  vTear = jump;
-  vec2 c = vec2(p) + d * uSrcShift;                                   // the grid reference's pixel
-  vec2 q0 = vec2(2.0 * (c.x + 0.5) / W.x - 1.0, 1.0 - 2.0 * (c.y + 0.5) / W.y) * uTan0;
-  vec3 P = uE0 + z * (q0.x * uR0 + q0.y * uU0 + uF0);
-  vec3 rel = P - uE1;
-  float z1 = dot(rel, uF1);
-  vUV = (vec2(p) + 0.5) / W;
-  if (z1 <= 1e-4) { gl_Position = vec4(0.0, 0.0, 2.0, 1.0); return; }  // behind the new eye: clipped
-  vec2 q1 = vec2(dot(rel, uR1), dot(rel, uU1)) / (z1 * uTan1);
-  vec2 x1 = vec2((q1.x + 1.0) * 0.5 * W.x - 0.5, (1.0 - q1.y) * 0.5 * W.y - 0.5);
-  float d1 = uDepth1.x / z1 - uDepth1.y;
-  vec2 xn = x1 - d1 * uDstShift;
-  float depth = clamp((z1 - uRange.x) / (uRange.y - uRange.x), 0.0, 1.0) * 2.0 - 1.0;
-  gl_Position = vec4(2.0 * (xn.x + 0.5) / W.x - 1.0, 1.0 - 2.0 * (xn.y + 0.5) / W.y, depth, 1.0);
-}`;
-
-  const PREVIEW_FS = `#version 300 es
-precision highp float;
-uniform sampler2D uSrc;
-uniform float uTear;
-in vec2 vUV;
-in float vTear;
-out vec4 outColor;
-void main() {
-  if (vTear > uTear) discard;
-  outColor = vec4(texture(uSrc, vUV).rgb, 1.0);
+  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
+  vec2 x = vec2(f.x, uSize.y - 1 - f.y);
+  // the first guess: the held reference's surface behind the same pixel
+  vec2 xs = clamp(x, vec2(0.0), vec2(uSize - 1));
+  for (int i = 0; i < 16; i++) {
+    if (i >= uIter) break;
+    float d = dispAt(xs);
+    float z0 = uDepth0.x / max(d + uDepth0.y, 1e-6);
+    vec3 P = uE0 + z0 * rayDir(xs + d * uSrcShift, uR0, uU0, uF0, uTan0);   // that surface point, in 3-D
+    float z1;
+    project(P, uE1, uR1, uU1, uF1, uTan1, z1);
+    float d1 = uDepth1.x / z1 - uDepth1.y;
+    vec3 Q = uE1 + z1 * rayDir(x + d1 * uDstShift, uR1, uU1, uF1, uTan1);     // this pixel's ray at its depth
+    float zq;
+    vec2 c0 = project(Q, uE0, uR0, uU0, uF0, uTan0, zq);
+    float dq = uDepth0.x / zq - uDepth0.y;
+    xs = clamp(c0 - dq * uSrcShift, vec2(0.0), vec2(uSize - 1));          // where it lies in the reference
+  }
+  outColor = vec4(texture(uSrc, (xs + 0.5) / vec2(uSize)).rgb, 1.0);
 }`;
 
   function compile(gl, vs, fs) {
@@ -204,7 +210,8 @@ void main() {
   }
   // lfnet.serve.scene.orbit_camera of the configured camera (cfg.camera, its pose (0, 0, |eye − target|)):
   // the camera of `pose` with its basis, field of view and depth model (d = alpha / Z_e − beta)
-  function orbitCamera(base, pose, keepCone) {
+  // (focalPx: the focal length in pixels of the picture the depth model is for; default the configured view's)
+  function orbitCamera(base, pose, keepCone, focalPx) {
     const target = base.target;
     let d0 = sub(base.eye, target);
     const dist0 = Math.hypot(d0[0], d0[1], d0[2]);
@@ -222,7 +229,7 @@ void main() {
     const trueUp = cross(right, fwd);
     const baseline = keepCone ? base.baseline * pose.distance / dist0 : base.baseline;
     const conv = base.convergence === null ? null : Math.max(base.convergence + shift, 1e-3);
-    const alpha = baseline * base.focal_px;
+    const alpha = baseline * (focalPx || base.focal_px);
     return { eye: eye, target: target, right: right, up: trueUp, forward: fwd, near: near, far: far,
              tan_half_fov_x: base.tan_half_fov_x, tan_half_fov_y: base.tan_half_fov_y, baseline: baseline,
              convergence: conv, focal_px: base.focal_px, width: base.width, height: base.height,
@@ -236,9 +243,10 @@ void main() {
     if (!gl) return null;
     const warp = compile(gl, FULLSCREEN_VS, WARP_FS);
     const blit = compile(gl, FULLSCREEN_VS, BLIT_FS);
-    const preview = compile(gl, PREVIEW_VS, PREVIEW_FS);
+    const preview = compile(gl, FULLSCREEN_VS, PREVIEW_FS);
     const vao = gl.createVertexArray();
-    const st = { ref: null, quiltTex: null, quiltSize: null, mesh: {}, src: null, fbo: null };
+    const one = new Uint8Array(4);
+    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 4 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -401,37 +409,15 @@ void main() {
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       st.src.ref = best;
     }
-    function meshFor(W, H, step) {
-      const key = W + "x" + H + "/" + step;
-      if (st.mesh[key]) return st.mesh[key];
-      const gw = Math.ceil((W - 1) / step) + 1, gh = Math.ceil((H - 1) / step) + 1;
-      const idx = new Uint32Array((gw - 1) * (gh - 1) * 6);
-      let n = 0;
-      for (let j = 0; j + 1 < gh; j++) {
-        for (let i = 0; i + 1 < gw; i++) {
-          const a = j * gw + i, b = a + 1, c = a + gw, d = c + 1;
-          idx[n++] = a; idx[n++] = c; idx[n++] = b; idx[n++] = b; idx[n++] = c; idx[n++] = d;
-        }
-      }
-      const vaoMesh = gl.createVertexArray();
-      gl.bindVertexArray(vaoMesh);
-      const buf = gl.createBuffer();
-      gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, buf);
-      gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, idx, gl.STATIC_DRAW);
-      gl.bindVertexArray(null);
-      st.mesh[key] = { vao: vaoMesh, count: n, gw: gw, gh: gh };
-      return st.mesh[key];
-    }
-    function drawPreviewView(cam, v, x0, y0, step, tear) {
+    function drawPreviewView(cam, v, x0, y0) {
       const ref = st.ref, W = ref.width, H = ref.height, r = ref.refs[st.src.ref];
-      const c0 = ref.camera, m = meshFor(W, H, step), L = preview.loc;
+      const c0 = ref.camera, L = preview.loc;
       gl.useProgram(preview.program);
       gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, r.disp0);
       gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D, st.src.tex);
       gl.uniform1i(L.uDisp0, 0); gl.uniform1i(L.uSrc, 1);
       gl.uniform2i(L.uSize, W, H);
-      gl.uniform2i(L.uGrid, m.gw, m.gh);
-      gl.uniform1i(L.uStep, step);
+      gl.uniform2i(L.uOrigin, x0, y0);
       gl.uniform2fv(L.uSrcShift, [r.pos[1] - ref.refIndex[1], r.pos[0] - ref.refIndex[0]]);
       const cols = ref.grid[1];
       gl.uniform2fv(L.uDstShift, [(v % cols) - ref.refIndex[1], Math.floor(v / cols) - ref.refIndex[0]]);
@@ -443,31 +429,20 @@ void main() {
       gl.uniform3fv(L.uF1, cam.forward);
       gl.uniform2fv(L.uTan1, [cam.tan_half_fov_x, cam.tan_half_fov_y]);
       gl.uniform2fv(L.uDepth1, [cam.depth.alpha, cam.depth.beta]);
-      gl.uniform2fv(L.uRange, [0.5 * cam.near, 2.0 * cam.far]);
-      gl.uniform1f(L.uTear, tear);
+      gl.uniform1i(L.uIter, st.previewIter);
       gl.viewport(x0, y0, W, H);
-      gl.enable(gl.SCISSOR_TEST);
-      gl.scissor(x0, y0, W, H);
-      const bg = ref.background;
-      gl.clearColor(bg[0], bg[1], bg[2], 1.0);
-      gl.clear(gl.COLOR_BUFFER_BIT | gl.DEPTH_BUFFER_BIT);
-      gl.disable(gl.SCISSOR_TEST);
-      gl.enable(gl.DEPTH_TEST);
-      gl.depthFunc(gl.LESS);
-      gl.bindVertexArray(m.vao);
-      gl.drawElements(gl.TRIANGLES, m.count, gl.UNSIGNED_INT, 0);
       gl.disable(gl.DEPTH_TEST);
       gl.bindVertexArray(vao);
+      gl.drawArrays(gl.TRIANGLES, 0, 3);
     }
     // the held reference re-projected to camera `cam` (orbitCamera), view v (or every view into the quilt)
-    function drawPreview(cam, v, quilt, tear) {
+    function drawPreview(cam, v, quilt) {
       const W = st.ref.width, H = st.ref.height;
-      const t = tear === undefined ? 0.05 : tear;
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
-      if (!quilt) { size(W, H); drawPreviewView(cam, v, 0, 0, 1, t); return; }
+      if (!quilt) { size(W, H); drawPreviewView(cam, v, 0, 0); return; }
       size(quilt[0] * W, quilt[1] * H);
-      const n = st.ref.grid[0] * st.ref.grid[1], step = Math.max(1, Math.round(Math.sqrt(n) / 2));
-      for (let k = 0; k < n; k++) drawPreviewView(cam, k, (k % quilt[0]) * W, Math.floor(k / quilt[0]) * H, step, t);
+      const n = st.ref.grid[0] * st.ref.grid[1];
+      for (let k = 0; k < n; k++) drawPreviewView(cam, k, (k % quilt[0]) * W, Math.floor(k / quilt[0]) * H);
     }
 
     // a quilt image (refined and exact frames): view v's tile, or the whole quilt
@@ -505,6 +480,8 @@ void main() {
       setReference: setReference, drawView: drawView, drawQuilt: drawQuilt, readView: readView, readInputs: readInputs,
       drawPreview: drawPreview, setQuiltImage: setQuiltImage, drawQuiltImage: drawQuiltImage,
       finish: function () { gl.finish(); },
+      sync: function () { gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, one); },
+      set previewIterations(n) { st.previewIter = n; },
     };
   }
 
