@@ -3,15 +3,21 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
+DOCS_STAMP := $(VENV)/.docs-stamp
 PYTEST_ARGS ?= -m "not slow"
 
-.PHONY: run serve test test-all test-slow ci ci-deps lint bench clean
+.PHONY: run serve test test-all test-slow ci ci-deps lint docs bench clean
 
 $(STAMP): pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --upgrade pip
 	$(PY) -m pip install -e ".[dev,peer]"
 	@touch $(STAMP)
+
+# the docs extra (mkdocs, mkdocstrings), once, on top of the environment
+$(DOCS_STAMP): $(STAMP)
+	$(PY) -m pip install -e ".[docs]"
+	@touch $(DOCS_STAMP)
 
 run: $(STAMP)
 	$(VENV)/bin/lfnet-synth $(ARGS)
@@ -27,15 +33,21 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest
 
-# what CI runs (.ci/run): the fast suite, then the slow tests after installing what they need (Chromium, the
-# real volumes: .ci/deps.sh); there a slow test that skips fails the run (tests/conftest.py, LFNET_NO_SLOW_SKIPS)
-ci: test test-slow
+# what CI runs (.ci/run): the fast suite, the strict docs build, then the slow tests after installing what they need
+# (Chromium, the real volumes: .ci/deps.sh); there a slow test that skips fails the run (tests/conftest.py,
+# LFNET_NO_SLOW_SKIPS)
+ci: test docs test-slow
 
 ci-deps: $(STAMP)
 	bash .ci/deps.sh $(PY)
 
 test-slow: ci-deps
 	LFNET_NO_SLOW_SKIPS=1 $(PY) -m pytest -m slow --durations=15; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
+
+# the API reference and the docs pages, offline, into site/ (open site/index.html); strict: a broken link, anchor or
+# docstring reference fails the build (mkdocs.yml)
+docs: $(DOCS_STAMP)
+	$(VENV)/bin/mkdocs build --strict
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
@@ -44,4 +56,4 @@ bench: $(STAMP)
 	$(PY) scripts/benchmark.py $(ARGS)
 
 clean:
-	rm -rf $(VENV) outputs .pytest_cache
+	rm -rf $(VENV) outputs .pytest_cache site

@@ -108,7 +108,7 @@ def synthesise(
         recast: ``0`` (the warp alone), a fraction in (0, 1] of the non-reference pixels to ray-cast exactly,
             highest reliability score first (``1.0`` ray-casts every view), or ``"auto"`` (every pixel whose score
             is ≥ 1); see :mod:`lfnet.synthesis.recast`.
-        reliability: the thresholds of the reliability terms (:class:`ReliabilitySettings`).
+        reliability: the thresholds of the reliability terms (:class:`lfnet.synthesis.reliability.ReliabilitySettings`).
         layers: ``K``, the most depth layers per reference ray (1–8; :mod:`lfnet.render.layers`); ``1`` is the
             single-depth synthesis above, unchanged. With ``K > 1`` every layer is warped by its own disparity
             and the layers are composited in each view (:mod:`lfnet.synthesis.layered_warp`); the re-cast score's

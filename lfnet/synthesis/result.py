@@ -30,7 +30,8 @@ class SynthesisResult:
     zbuffer: ``[1, H, W]`` the heuristic's Z-buffer of the reference view.
     warped: ``[V, 3, H, W]`` what the CNN receives: the warp, with the re-cast pixels when ``recast`` is on (the
         same tensor as ``lightfield`` without a model).
-    timings: stage → ms (:data:`TIMING_KEYS`; :func:`lfnet.synthesis.timing.with_total` adds ``total``).
+    timings: stage → ms (:data:`lfnet.synthesis.timing.TIMING_KEYS`; :func:`lfnet.synthesis.timing.with_total` adds
+        ``total``).
     depth_path: ``"zbuffer"`` or ``"linear"`` (see :func:`lfnet.synthesis.disparity.choose_depth_path`).
     recast_pixels: flat indices ``v·H·W + y·W + x`` of the re-cast pixels (empty without re-casting).
     recast_fraction: their share of the non-reference pixels.
