@@ -7,7 +7,7 @@
 // warper, hold, readView, reference).
 (function () {
   "use strict";
-  const canvas = document.getElementById("lf");
+  let canvas = document.getElementById("lf");
   const statusLine = document.getElementById("status");
   const stageLine = document.getElementById("stage");
   const progress = document.getElementById("progress");
@@ -338,7 +338,16 @@
     st.view = cfg.ref[0] * cfg.cols + cfg.ref[1];
     canvas.width = cfg.width; canvas.height = cfg.height;
     if (params.get("warp") !== "server" && window.LFWarp) {
-      try { st.warper = LFWarp.create(canvas); } catch (e) { api.errors.push("WebGL2: " + e.message); st.warper = null; }
+      try {
+        st.warper = LFWarp.create(canvas);
+      } catch (e) {  // WebGL2 without what the warp needs: a fresh canvas (this one holds a WebGL2 context) in 2-D
+        api.errors.push("WebGL2: " + e.message);
+        errorLine.textContent = "the page's warp is unavailable (" + e.message.split("\n")[0] + "): the server warps";
+        st.warper = null;
+        const fresh = canvas.cloneNode(false);
+        canvas.replaceWith(fresh);
+        canvas = fresh;
+      }
     }
     if (!st.warper) st.ctx = canvas.getContext("2d");
     document.body.dataset.warp = st.warper ? "client" : "server";

@@ -116,8 +116,9 @@ void main() {
   const PREVIEW_FS = `#version 300 es
 precision highp float;
 precision highp int;
+precision highp sampler2DArray;
 uniform sampler2D uDisp0;     // R16F disparity of the source reference (layer 0: the front)
-uniform sampler2D uSrc;       // its colour as the warp shows it at its own place (layers composited)
+uniform sampler2DArray uSrc;  // its colour as the warp shows it at its own place (layers composited)
 uniform ivec2 uSize;
 uniform ivec2 uOrigin;
 uniform vec2 uSrcShift;       // the source reference's offset from the grid's reference (Δcol, Δrow)
@@ -172,7 +173,7 @@ void main() {
     float dq = uDepth0.x / zq - uDepth0.y;
     xs = clamp(c0 - dq * uSrcShift, vec2(0.0), vec2(uSize - 1));          // where it lies in the reference
   }
-  outColor = vec4(texture(uSrc, (xs + 0.5) / vec2(uSize)).rgb, 1.0);
+  outColor = vec4(texture(uSrc, vec3((xs + 0.5) / vec2(uSize), 0.0)).rgb, 1.0);
 }`;
 
   function compile(gl, vs, fs) {
@@ -246,7 +247,7 @@ void main() {
     const preview = compile(gl, FULLSCREEN_VS, PREVIEW_FS);
     const vao = gl.createVertexArray();
     const one = new Uint8Array(4);
-    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 4 };
+    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -282,7 +283,8 @@ void main() {
     function setReference(ref) {
       const W = ref.width, H = ref.height, K = ref.layers;
       const refs = ref.refs.map(function (r) {
-        const color = texArray(gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, W, H, K, gl.NEAREST);
+        // LINEAR: the preview may sample it directly (the warp reads texelFetch, where the filter plays no part)
+        const color = texArray(gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, W, H, K, gl.LINEAR);
         for (let k = 0; k < K; k++) {
           gl.texSubImage3D(gl.TEXTURE_2D_ARRAY, 0, 0, 0, k, W, H, 1, gl.RGBA, gl.UNSIGNED_BYTE, r.colors[k]);
         }
@@ -392,12 +394,17 @@ void main() {
         if (d < bestD) { best = i; bestD = d; }
       });
       const r = ref.refs[best];
+      if (ref.layers === 1) {  // its own colour, as received: no pass needed
+        st.src = Object.assign(st.src || {}, { view: r.color, ref: best });
+        return;
+      }
+      if (st.src && !st.src.fb) st.src = null;
       if (st.src && (st.src.w !== W || st.src.h !== H)) { gl.deleteFramebuffer(st.src.fb); gl.deleteTexture(st.src.tex); st.src = null; }
       if (!st.src) {
-        const tex = tex2d(gl.RGBA8, W, H, gl.LINEAR);
+        const tex = texArray(gl.RGBA8, gl.RGBA, gl.UNSIGNED_BYTE, W, H, 1, gl.LINEAR);
         const fb = gl.createFramebuffer();
         gl.bindFramebuffer(gl.FRAMEBUFFER, fb);
-        gl.framebufferTexture2D(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, gl.TEXTURE_2D, tex, 0);
+        gl.framebufferTextureLayer(gl.FRAMEBUFFER, gl.COLOR_ATTACHMENT0, tex, 0, 0);
         st.src = { fb: fb, tex: tex, w: W, h: H };
       }
       gl.bindFramebuffer(gl.FRAMEBUFFER, st.src.fb);
@@ -408,13 +415,14 @@ void main() {
       ref.nearest = saved;
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       st.src.ref = best;
+      st.src.view = st.src.tex;
     }
     function drawPreviewView(cam, v, x0, y0) {
       const ref = st.ref, W = ref.width, H = ref.height, r = ref.refs[st.src.ref];
       const c0 = ref.camera, L = preview.loc;
       gl.useProgram(preview.program);
       gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D, r.disp0);
-      gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D, st.src.tex);
+      gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, st.src.view);
       gl.uniform1i(L.uDisp0, 0); gl.uniform1i(L.uSrc, 1);
       gl.uniform2i(L.uSize, W, H);
       gl.uniform2i(L.uOrigin, x0, y0);
