@@ -52,7 +52,7 @@ def _initial_settings(cfg: Mapping) -> Settings:
 
 def build_scene(cfg: Mapping) -> LiveScene:
     """The :class:`LiveScene` of a ``conf/serve.yaml`` config (the same scene groups as ``lfnet-synth``)."""
-    from lfnet.synthesis.outputs import display_camera
+    from lfnet.display.looking_glass import display_camera
 
     settings = _initial_settings(cfg)
     volume = build_volume(cfg["volume"])
