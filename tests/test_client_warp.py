@@ -249,10 +249,13 @@ def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_referenc
                 assert worst <= 3, f"{name}: a pixel {worst:.0f}/255 off"
             # the page's orbit camera (LFWarp.orbitCamera) is lfnet.serve.scene.orbit_camera
             drv.execute_script("lfServe.setPose({azimuth: 35, elevation: -20, distance: 2.3})")
-            _held(drv, "h.stage === 'reference' && h.camera.azimuth === 35")
-            mine = drv.execute_script(
-                "const h = lfServe.header; return [h.warp.view, h.warp.depth, "
-                "LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone, h.warp.view.focal_px)]"
+            # read in the same script that sees the reference frame (a refined quilt may replace it next)
+            mine = wait_for(
+                drv,
+                "const h = lfServe.header; if (!h || h.stage !== 'reference' || h.camera.azimuth !== 35) return null;"
+                " return [h.warp.view, h.warp.depth,"
+                " LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone, h.warp.view.focal_px)]",
+                120,
             )
             server, depth, page = mine
             for key in ("eye", "right", "up", "forward"):
@@ -320,6 +323,44 @@ def test_a_page_without_webgl2_falls_back_to_the_server_warp(tmp_path):
             wait_for(drv, "return lfServe.frames.some(f => f.stage === 'warp' && f.camera.azimuth === 25)", 60)
             assert not drv.execute_script("return lfServe.frames.some(f => f.stage === 'preview')")
             assert drv.execute_script("return lfServe.errors.length") == 0
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_the_preview_reprojects_the_reference_to_the_new_pose(tmp_path):
+    """At the held pose the preview is the reference itself; 3° away it is closer to the server's fresh reference
+    for that pose than the held picture left as it was. (A search that accepted every pixel, ghosts and all, scores
+    ~6 dB below the held picture here; larger turns and thin semi-transparent structures: docs/benchmarks.md.)"""
+    import base64
+
+    from .browser import chromium
+    from .test_serve import _start_server
+
+    def pixels(text):
+        return np.frombuffer(base64.b64decode(text), np.uint8).reshape(64, 64, 4)[..., :3].astype(np.float64)
+
+    def psnr(a, b):
+        mse = np.mean(((a - b) / 255.0) ** 2)
+        return 99.0 if mse == 0 else 10 * np.log10(1.0 / mse)
+
+    proc, url = _start_server("volume.shape=[48,48,48]", "camera.width=64", "camera.height=64", "camera.rows=3",
+                              "camera.cols=4", "exact=false", "recast=0", f"hydra.run.dir={tmp_path}",
+                              timeout=300)  # fmt: skip
+    try:
+        with chromium(screenshot_on_failure=tmp_path / "reproject.png") as drv:
+            drv.get(url)
+            _held(drv, "h.stage === 'reference' && h.lod.level === 'full'")
+            ref = drv.execute_script("return lfServe.cfg.ref[0] * lfServe.cfg.cols + lfServe.cfg.ref[1]")
+            held = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
+            same = pixels(drv.execute_script(f"return lfServe.readPreview({{}}, {ref})"))
+            moved = pixels(drv.execute_script(f"return lfServe.readPreview({{azimuth: 3}}, {ref})"))
+            assert psnr(same, held) >= 40.0
+            drv.execute_script("lfServe.setPose({azimuth: 3})")
+            _held(drv, "h.stage === 'reference' && h.lod.level === 'full' && h.camera.azimuth === 3")
+            fresh = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
+            assert psnr(moved, fresh) > psnr(held, fresh) + 1.0, (psnr(moved, fresh), psnr(held, fresh))
     finally:
         proc.terminate()
         proc.wait(timeout=30)

@@ -24,6 +24,12 @@
     get reference() { return st.warper ? st.warper.reference : null; },
     setPose: setPose, setView: setView, send: send,
     readView: function (v) { return b64(st.warper.readView(v)); },
+    // the preview of the held reference at `pose` (view v), as the drag handler would paint it
+    readPreview: function (pose, v) {
+      const p = Object.assign({}, st.pose, pose);
+      const cam = LFWarp.orbitCamera(st.cfg.camera, p, st.cfg.keep_cone, st.warper.reference.camera.focal_px);
+      return b64(st.warper.readView(v, cam));
+    },
     readInputs: function () {
       return st.warper.readInputs().map(function (r) {
         return { pos: r.pos, colors: r.colors.map(b64), disparities: r.disparities.map(function (h) {

@@ -1,7 +1,7 @@
 // The page's warp (issue #29): lfnet.synthesis.warp's backward warp as a WebGL2 fragment shader, the layered
 // warp's backward method for layers, the nearest reference for several references, and the preview that
-// re-projects the last reference to a new pose (a backward search, stretched at holes) while the server casts the
-// next one. Plain WebGL2, no library.
+// re-projects the last reference to a new pose (a fixed-point search, holes in the background colour) while the
+// server casts the next one. Plain WebGL2, no library.
 //
 // Conventions (docs/conventions.md): pixel (x, y) is an index, y from the top; view (row, col) reads the
 // reference at (x + d·(col − c_ref), y + d·(row − r_ref)), d the reference disparity read at the novel pixel
@@ -111,8 +111,8 @@ void main() {
   // Each pixel of the new view looks for the surface point of the held reference that lands on it: guess a point,
   // follow the new view's ray to its depth, look where that lies in the held reference, read the depth there,
   // and repeat (the warp's fixed-point refinement, in 3-D). Where a turn uncovers what the reference never saw,
-  // the search settles on the nearest background it has: the hole is stretched, as the warp stretches the
-  // border, rather than flashing a neutral colour for the ~100 ms until the server's reference arrives.
+  // no surface agrees with the ray: the pixel shows the background colour (neutral), not a ghost of the nearest
+  // surface, for the ~100 ms until the server's reference arrives.
   const PREVIEW_FS = `#version 300 es
 precision highp float;
 precision highp int;
@@ -130,6 +130,8 @@ uniform vec3 uE1, uR1, uU1, uF1;
 uniform vec2 uTan1;
 uniform vec2 uDepth1;         // the new pose's
 uniform int uIter;
+uniform float uTolerance;     // relative depth mismatch beyond which a pixel is a hole
+uniform vec3 uBackground;
 out vec4 outColor;
 
 float dispAt(vec2 s) {
@@ -159,6 +161,7 @@ void main() {
   vec2 x = vec2(f.x, uSize.y - 1 - f.y);
   // the first guess: the held reference's surface behind the same pixel
   vec2 xs = clamp(x, vec2(0.0), vec2(uSize - 1));
+  float zLast = -1.0;
   for (int i = 0; i < 16; i++) {
     if (i >= uIter) break;
     float d = dispAt(xs);
@@ -172,7 +175,13 @@ void main() {
     vec2 c0 = project(Q, uE0, uR0, uU0, uF0, uTan0, zq);
     float dq = uDepth0.x / zq - uDepth0.y;
     xs = clamp(c0 - dq * uSrcShift, vec2(0.0), vec2(uSize - 1));          // where it lies in the reference
+    zLast = zq;
   }
+  // the search has settled on a surface only where this pixel's ray meets it: the point on the ray and the
+  // reference's surface where that point lies agree in depth. Where they do not, the ray passes beside every
+  // surface the reference saw (or the search alternated between two): a hole, shown in the background colour
+  float zr = uDepth0.x / max(dispAt(xs) + uDepth0.y, 1e-6);
+  if (abs(zLast - zr) > uTolerance * zr) { outColor = vec4(uBackground, 1.0); return; }
   outColor = vec4(texture(uSrc, vec3((xs + 0.5) / vec2(uSize), 0.0)).rgb, 1.0);
 }`;
 
@@ -247,7 +256,7 @@ void main() {
     const preview = compile(gl, FULLSCREEN_VS, PREVIEW_FS);
     const vao = gl.createVertexArray();
     const one = new Uint8Array(4);
-    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3 };
+    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3, previewTolerance: 0.3 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -340,12 +349,12 @@ void main() {
       const n = st.ref.grid[0] * st.ref.grid[1];
       for (let v = 0; v < n; v++) drawWarp(v, (v % qcols) * W, Math.floor(v / qcols) * H);
     }
-    // the view v's pixels as RGBA, top row first (readPixels of an offscreen target)
-    function readView(v) {
+    // the view v's pixels as RGBA, top row first (readPixels of an offscreen target); with cam, its preview
+    function readView(v, cam) {
       const W = st.ref.width, H = st.ref.height;
       const fbo = target(W, H);
       gl.bindFramebuffer(gl.FRAMEBUFFER, fbo.fb);
-      drawWarp(v, 0, 0);
+      if (cam) drawPreviewView(cam, v, 0, 0); else drawWarp(v, 0, 0);
       const px = new Uint8Array(W * H * 4);
       gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -438,6 +447,8 @@ void main() {
       gl.uniform2fv(L.uTan1, [cam.tan_half_fov_x, cam.tan_half_fov_y]);
       gl.uniform2fv(L.uDepth1, [cam.depth.alpha, cam.depth.beta]);
       gl.uniform1i(L.uIter, st.previewIter);
+      gl.uniform1f(L.uTolerance, st.previewTolerance);
+      gl.uniform3fv(L.uBackground, ref.background);
       gl.viewport(x0, y0, W, H);
       gl.disable(gl.DEPTH_TEST);
       gl.bindVertexArray(vao);
@@ -490,6 +501,7 @@ void main() {
       finish: function () { gl.finish(); },
       sync: function () { gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, one); },
       set previewIterations(n) { st.previewIter = n; },
+      set previewTolerance(t) { st.previewTolerance = t; },
     };
   }
 
