@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import zlib
+from contextlib import contextmanager
 from dataclasses import replace
 
 import numpy as np
@@ -214,6 +215,25 @@ def _server(tmp_path, *extra):
                          timeout=300)  # fmt: skip
 
 
+@contextmanager
+def _page(tmp_path, shot: str, *extra: str, scene: tuple[str, ...] | None = None):
+    """``(driver, url)``: a server (``_server``'s scene with ``extra``, or the overrides ``scene`` in full) and a
+    headless Chromium, both stopped afterwards; a failure saves the screenshot ``shot`` into ``tmp_path``."""
+    from .browser import chromium
+    from .test_serve import _start_server
+
+    if scene is None:
+        proc, url = _server(tmp_path, *extra)
+    else:
+        proc, url = _start_server(*scene, f"hydra.run.dir={tmp_path}", timeout=300)
+    try:
+        with chromium(screenshot_on_failure=tmp_path / shot) as drv:
+            yield drv, url
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+
+
 def _held(drv, cond: str, seconds=120.0):
     from .browser import wait_for
 
@@ -224,108 +244,93 @@ def _held(drv, cond: str, seconds=120.0):
 def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_references(tmp_path):
     """The page's views (readPixels) against ``warp_light_field`` / the layered warp on the very texels and half
     floats the shader reads, ≥ 45 dB; the page's orbit camera is the server's."""
-    from .browser import chromium, wait_for
+    from .browser import wait_for
     from .page_warp import agreement_db, page_inputs, page_views, python_views
 
-    proc, url = _server(tmp_path, "refine_steps=2")
-    try:
-        with chromium(screenshot_on_failure=tmp_path / "page-warp.png") as drv:
-            drv.get(url)
-            wait_for(drv, "return document.body.dataset.warp === 'client' && lfServe.reference", 120)
-            assert drv.execute_script("return lfServe.renderer")  # WebGL's RENDERER string (SwiftShader here)
-            cases = [("one reference", {}, 1, 1), ("two layers", {"layers": 2}, 2, 1),
-                     ("two references", {"layers": 1, "references": 2}, 1, 2)]  # fmt: skip
-            for i, (name, settings, K, N) in enumerate(cases):
-                seq = 100 + i
-                drv.execute_script(f"lfServe.send({json.dumps({'type': 'settings', 'seq': seq, **settings})})")
-                # the exact frame ends the stages of this state: the reference held is the full-quality one
-                _held(drv, f"h.seq === {seq} && h.stage === 'exact' && r.layers === {K} && r.refs.length === {N}")
-                ref, inputs = page_inputs(drv)
-                assert ref["refineSteps"] == 2
-                views = page_views(drv, ref)
-                refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
-                db, worst = agreement_db(views, python_views(ref, inputs), skip=refs)
-                assert db >= 45.0, f"{name}: {db:.1f} dB (largest difference {worst:.0f}/255)"
-                assert worst <= 3, f"{name}: a pixel {worst:.0f}/255 off"
-            # the page's orbit camera (LFWarp.orbitCamera) is lfnet.serve.scene.orbit_camera
-            drv.execute_script("lfServe.setPose({azimuth: 35, elevation: -20, distance: 2.3})")
-            # read in the same script that sees the reference frame (a refined quilt may replace it next)
-            mine = wait_for(
-                drv,
-                "const h = lfServe.header; if (!h || h.stage !== 'reference' || h.camera.azimuth !== 35) return null;"
-                " return [h.warp.view, h.warp.depth,"
-                " LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone, h.warp.view.focal_px)]",
-                120,
-            )
-            server, depth, page = mine
-            for key in ("eye", "right", "up", "forward"):
-                np.testing.assert_allclose(page[key], server[key], atol=1e-9)
-            for key in ("near", "far"):
-                assert page[key] == pytest.approx(server[key])
-            assert page["depth"]["alpha"] == pytest.approx(depth["alpha"])
-            assert page["depth"]["beta"] == pytest.approx(depth["beta"])
-            assert drv.execute_script("return lfServe.errors.length") == 0
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with _page(tmp_path, "page-warp.png", "refine_steps=2") as (drv, url):
+        drv.get(url)
+        wait_for(drv, "return document.body.dataset.warp === 'client' && lfServe.reference", 120)
+        assert drv.execute_script("return lfServe.renderer")  # WebGL's RENDERER string (SwiftShader here)
+        cases = [("one reference", {}, 1, 1), ("two layers", {"layers": 2}, 2, 1),
+                 ("two references", {"layers": 1, "references": 2}, 1, 2)]  # fmt: skip
+        for i, (name, settings, K, N) in enumerate(cases):
+            seq = 100 + i
+            drv.execute_script(f"lfServe.send({json.dumps({'type': 'settings', 'seq': seq, **settings})})")
+            # the exact frame ends the stages of this state: the reference held is the full-quality one
+            _held(drv, f"h.seq === {seq} && h.stage === 'exact' && r.layers === {K} && r.refs.length === {N}")
+            ref, inputs = page_inputs(drv)
+            assert ref["refineSteps"] == 2
+            views = page_views(drv, ref)
+            refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
+            db, worst = agreement_db(views, python_views(ref, inputs), skip=refs)
+            assert db >= 45.0, f"{name}: {db:.1f} dB (largest difference {worst:.0f}/255)"
+            assert worst <= 3, f"{name}: a pixel {worst:.0f}/255 off"
+        # the page's orbit camera (LFWarp.orbitCamera) is lfnet.serve.scene.orbit_camera
+        drv.execute_script("lfServe.setPose({azimuth: 35, elevation: -20, distance: 2.3})")
+        # read in the same script that sees the reference frame (a refined quilt may replace it next)
+        mine = wait_for(
+            drv,
+            "const h = lfServe.header; if (!h || h.stage !== 'reference' || h.camera.azimuth !== 35) return null;"
+            " return [h.warp.view, h.warp.depth,"
+            " LFWarp.orbitCamera(lfServe.cfg.camera, h.camera, lfServe.cfg.keep_cone, h.warp.view.focal_px)]",
+            120,
+        )
+        server, depth, page = mine
+        for key in ("eye", "right", "up", "forward"):
+            np.testing.assert_allclose(page[key], server[key], atol=1e-9)
+        for key in ("near", "far"):
+            assert page[key] == pytest.approx(server[key])
+        assert page["depth"]["alpha"] == pytest.approx(depth["alpha"])
+        assert page["depth"]["beta"] == pytest.approx(depth["beta"])
+        assert drv.execute_script("return lfServe.errors.length") == 0
 
 
 @pytest.mark.slow
 def test_a_drag_paints_a_preview_before_the_server_answers(tmp_path):
     from selenium.webdriver.common.action_chains import ActionChains
 
-    from .browser import chromium, wait_for
+    from .browser import wait_for
 
-    proc, url = _server(tmp_path)
-    try:
-        with chromium(screenshot_on_failure=tmp_path / "preview.png") as drv:
-            drv.get(url)
-            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
-            before = drv.execute_script("return document.getElementById('lf').toDataURL()")
-            drv.execute_script("lfServe.hold = true")  # the server's answers wait: only the page can paint
-            canvas = drv.find_element("id", "lf")
-            ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(40, 0).release().perform()
-            last = drv.execute_script("return Math.max(...lfServe.frames.map(f => f.seq || 0), 0)")
-            preview = wait_for(drv, "const f = lfServe.frames.filter(f => f.stage === 'preview'); "
-                                    "return f.length && f[f.length - 1]", 30)  # fmt: skip
-            assert preview["latency"] is not None and preview["camera"]["azimuth"] < -5
-            assert drv.execute_script("return lfServe.held.length") > 0  # the server did answer: held back
-            assert not drv.execute_script(f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq > {last})")
-            assert drv.execute_script("return document.getElementById('lf').toDataURL()") != before
-            assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "preview"
-            drv.execute_script("lfServe.release()")
-            seq = preview["seq"]
-            # the held answers decode and the newest wins (a reference, or the exact quilt that followed it)
-            wait_for(drv, f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq >= {seq})", 60)
-            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
-            assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "exact"
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with _page(tmp_path, "preview.png") as (drv, url):
+        drv.get(url)
+        wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+        before = drv.execute_script("return document.getElementById('lf').toDataURL()")
+        drv.execute_script("lfServe.hold = true")  # the server's answers wait: only the page can paint
+        canvas = drv.find_element("id", "lf")
+        ActionChains(drv).move_to_element(canvas).click_and_hold().move_by_offset(40, 0).release().perform()
+        last = drv.execute_script("return Math.max(...lfServe.frames.map(f => f.seq || 0), 0)")
+        preview = wait_for(drv, "const f = lfServe.frames.filter(f => f.stage === 'preview'); "
+                                "return f.length && f[f.length - 1]", 30)  # fmt: skip
+        assert preview["latency"] is not None and preview["camera"]["azimuth"] < -5
+        assert drv.execute_script("return lfServe.held.length") > 0  # the server did answer: held back
+        assert not drv.execute_script(f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq > {last})")
+        assert drv.execute_script("return document.getElementById('lf').toDataURL()") != before
+        assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "preview"
+        drv.execute_script("lfServe.release()")
+        seq = preview["seq"]
+        # the held answers decode and the newest wins (a reference, or the exact quilt that followed it)
+        wait_for(drv, f"return lfServe.frames.some(f => f.stage !== 'preview' && f.seq >= {seq})", 60)
+        wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+        assert drv.execute_script("return document.getElementById('stage').dataset.stage") == "exact"
 
 
 @pytest.mark.slow
 def test_a_page_without_webgl2_falls_back_to_the_server_warp(tmp_path):
-    from .browser import chromium, wait_for
+    from .browser import wait_for
 
-    proc, url = _server(tmp_path)
-    try:
-        with chromium(screenshot_on_failure=tmp_path / "fallback.png") as drv:
-            drv.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": (
-                "const g = HTMLCanvasElement.prototype.getContext; HTMLCanvasElement.prototype.getContext = "
-                "function (t, o) { return t === 'webgl2' ? null : g.call(this, t, o); };")})  # fmt: skip
-            drv.get(url)
-            wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
-            assert drv.execute_script("return [document.body.dataset.warp, lfServe.mode]") == ["server", "server"]
-            stages = drv.execute_script("return lfServe.frames.map(f => f.stage)")
-            assert stages[0] == "warp" and "reference" not in stages
-            drv.execute_script("lfServe.setPose({azimuth: 25})")
-            wait_for(drv, "return lfServe.frames.some(f => f.stage === 'warp' && f.camera.azimuth === 25)", 60)
-            assert not drv.execute_script("return lfServe.frames.some(f => f.stage === 'preview')")
-            assert drv.execute_script("return lfServe.errors.length") == 0
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with _page(tmp_path, "fallback.png") as (drv, url):
+        drv.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": (
+            "const g = HTMLCanvasElement.prototype.getContext; HTMLCanvasElement.prototype.getContext = "
+            "function (t, o) { return t === 'webgl2' ? null : g.call(this, t, o); };")})  # fmt: skip
+        drv.get(url)
+        wait_for(drv, "return document.body.dataset.stage === 'exact'", 120)
+        assert drv.execute_script("return [document.body.dataset.warp, lfServe.mode]") == ["server", "server"]
+        stages = drv.execute_script("return lfServe.frames.map(f => f.stage)")
+        assert stages[0] == "warp" and "reference" not in stages
+        drv.execute_script("lfServe.setPose({azimuth: 25})")
+        wait_for(drv, "return lfServe.frames.some(f => f.stage === 'warp' && f.camera.azimuth === 25)", 60)
+        assert not drv.execute_script("return lfServe.frames.some(f => f.stage === 'preview')")
+        assert drv.execute_script("return lfServe.errors.length") == 0
 
 
 @pytest.mark.slow
@@ -335,9 +340,6 @@ def test_the_preview_reprojects_the_reference_to_the_new_pose(tmp_path):
     ~6 dB below the held picture here; larger turns and thin semi-transparent structures: docs/benchmarks.md.)"""
     import base64
 
-    from .browser import chromium
-    from .test_serve import _start_server
-
     def pixels(text):
         return np.frombuffer(base64.b64decode(text), np.uint8).reshape(64, 64, 4)[..., :3].astype(np.float64)
 
@@ -345,22 +347,17 @@ def test_the_preview_reprojects_the_reference_to_the_new_pose(tmp_path):
         mse = np.mean(((a - b) / 255.0) ** 2)
         return 99.0 if mse == 0 else 10 * np.log10(1.0 / mse)
 
-    proc, url = _start_server("volume.shape=[48,48,48]", "camera.width=64", "camera.height=64", "camera.rows=3",
-                              "camera.cols=4", "exact=false", "recast=0", f"hydra.run.dir={tmp_path}",
-                              timeout=300)  # fmt: skip
-    try:
-        with chromium(screenshot_on_failure=tmp_path / "reproject.png") as drv:
-            drv.get(url)
-            _held(drv, "h.stage === 'reference' && h.lod.level === 'full'")
-            ref = drv.execute_script("return lfServe.cfg.ref[0] * lfServe.cfg.cols + lfServe.cfg.ref[1]")
-            held = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
-            same = pixels(drv.execute_script(f"return lfServe.readPreview({{}}, {ref})"))
-            moved = pixels(drv.execute_script(f"return lfServe.readPreview({{azimuth: 3}}, {ref})"))
-            assert psnr(same, held) >= 40.0
-            drv.execute_script("lfServe.setPose({azimuth: 3})")
-            _held(drv, "h.stage === 'reference' && h.lod.level === 'full' && h.camera.azimuth === 3")
-            fresh = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
-            assert psnr(moved, fresh) > psnr(held, fresh) + 1.0, (psnr(moved, fresh), psnr(held, fresh))
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    scene = ("volume.shape=[48,48,48]", "camera.width=64", "camera.height=64", "camera.rows=3", "camera.cols=4",
+             "exact=false", "recast=0")  # fmt: skip
+    with _page(tmp_path, "reproject.png", scene=scene) as (drv, url):
+        drv.get(url)
+        _held(drv, "h.stage === 'reference' && h.lod.level === 'full'")
+        ref = drv.execute_script("return lfServe.cfg.ref[0] * lfServe.cfg.cols + lfServe.cfg.ref[1]")
+        held = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
+        same = pixels(drv.execute_script(f"return lfServe.readPreview({{}}, {ref})"))
+        moved = pixels(drv.execute_script(f"return lfServe.readPreview({{azimuth: 3}}, {ref})"))
+        assert psnr(same, held) >= 40.0
+        drv.execute_script("lfServe.setPose({azimuth: 3})")
+        _held(drv, "h.stage === 'reference' && h.lod.level === 'full' && h.camera.azimuth === 3")
+        fresh = pixels(drv.execute_script(f"return lfServe.readView({ref})"))
+        assert psnr(moved, fresh) > psnr(held, fresh) + 1.0, (psnr(moved, fresh), psnr(held, fresh))
