@@ -14,7 +14,10 @@ The kernel stays one long loop rather than the torch backend's sampler → volum
 the per-ray state (accumulators, heuristic trackers, the carried slab end) lives in registers across the
 loop, and the parts are marked by comments. Modes that are off are passed as ``None`` (the segment table,
 the jitter offsets), so numba compiles one specialisation per mode and prunes their branches: as run-time
-flags they made point sampling 10–25 % slower (measured against the kernel before pre-integration).
+flags they made point sampling 10–25 % slower (measured against the kernel before pre-integration). A ray
+subset, which changes only how each ray is set up and where its outputs go (once per ray, not per sample), is
+a run-time flag instead: the full render and the re-cast rays share one specialisation (each one costs
+20–50 s of compiling on a cold cache).
 """
 
 from __future__ import annotations
@@ -185,7 +188,7 @@ def _march_kernel(
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, n_surf, bg,
     out_rgb, out_alpha, out_depth, out_samples, out_bricks,
-    lay, lay_n, ltol, lterm, lmin, pix,
+    lay, lay_n, ltol, lterm, lmin, pix, subset,
 ):  # fmt: skip
     V = origins.shape[0]
     D, H, W = vol.shape
@@ -197,18 +200,18 @@ def _march_kernel(
     bw = np.empty(3)  # world size of a brick along x, y, z
     for a in range(3):
         bw[a] = brick / vpw[a]
-    # pix (a ray subset): ray r is pixel pix[r] = view·H·W + y·W + x; its outputs go to position r of one
+    # subset (a ray subset): ray r is pixel pix[r] = view·H·W + y·W + x; its outputs go to position r of one
     # [1, ·, N] plane. Each ray is set up from its view's parameters here, as in the full render.
-    n_rays = V * height * width if pix is None else pix.shape[0]
+    n_rays = pix.shape[0] if subset else V * height * width
     for r in numba.prange(n_rays):
         q = np.int64(r)  # (prange counts unsigned: int64 keeps q, v, p integers when pix is given)
-        if pix is not None:
+        if subset:
             q = pix[r]
         v = q // (height * width)
         p = q - v * height * width
         ov = v
         op = p
-        if pix is not None:
+        if subset:
             ov = 0
             op = np.int64(r)
         py = p // width
@@ -497,6 +500,10 @@ class MarchOutput(NamedTuple):
     bricks: np.ndarray
 
 
+#: the ``pix`` of a full render (the kernel's ``subset`` flag is off): an array, so that the full render and a ray
+#: subset are one specialisation of the kernel
+_NO_PIXELS = np.empty(0, np.int64)
+
 #: edge of the screen tiles a ray subset is marched in (``march_numba(tile=...)``; 0: the given order, which
 #: ``select_pixels`` makes view-major and row-major: measured as fast as 4, 8 or 16 px tiles, docs/benchmarks.md)
 TILE = 0
@@ -576,7 +583,8 @@ def march_numba(
     lo, hi = settings.two_layer
     sh = shading or type("S", (), {"ambient": 0.0, "diffuse": 0.0, "specular": 0.0, "shininess": 1.0})
     # None (not a dummy array) for the modes that are off: numba compiles a specialisation per argument
-    # type and prunes the branches on ``is None``, so point sampling pays nothing for the slab or jitter code
+    # type and prunes the branches on ``is None``, so point sampling pays nothing for the slab or jitter code (a
+    # ray subset is a flag, ``subset``: it changes each ray's set-up only)
     preint = inputs.preint
     cent = inputs.centroid if shading is not None else None
     if pix is None:  # (view slice, ray slice) of each group
@@ -604,7 +612,7 @@ def march_numba(
                 out_rgb[gv] if pix is None else out_rgb, out_alpha[gv] if pix is None else out_alpha,
                 out_depth[gr] if want else out_depth, out_samples[gr], out_bricks[gr],
                 None if seg is None else seg[gr], None if seg is None else seg_n[gr],
-                float(ltol), float(lterm), float(lmin), None if pix is None else pix[gr],
+                float(ltol), float(lterm), float(lmin), _NO_PIXELS if pix is None else pix[gr], pix is not None,
             )  # fmt: skip
     finally:
         numba.set_parallel_chunksize(old)
