@@ -9,10 +9,12 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-import lfnet  # noqa: F401  first: sets passive OpenMP waiting before torch loads its thread pool
+import lfnet  # noqa: F401  (imported first by tests/__init__.py: passive OpenMP waiting, before torch loads)
 from lfnet.camera import LightFieldCamera
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
+
+from .eval_fixtures import eval_run, tiny_data, trained_ckpt  # noqa: F401  (session fixtures, defined once)
 
 torch.set_num_threads(2)
 

@@ -1,4 +1,4 @@
-"""``lfnet-report`` end to end on the evaluation of the tiny data set (fixtures from ``test_evaluation.py``)."""
+"""``lfnet-report`` end to end on the evaluation of the tiny data set (fixtures from ``tests/eval_fixtures.py``)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,10 @@ from pathlib import Path
 import pytest
 
 from lfnet.report.build import SECTIONS, _find_sweep, build_report
-from tests.test_evaluation import eval_run, tiny_data, trained_ckpt  # noqa: F401  (session fixtures)
 
 
 @pytest.fixture(scope="module")
-def report(eval_run, tmp_path_factory) -> dict:  # noqa: F811
+def report(eval_run, tmp_path_factory) -> dict:
     """The report of the evaluation fixture, through the command's config and entry function (the console
     script itself is run by ``test_report_cli_rejects_a_missing_folder``)."""
     from lfnet.cli.report import report_cmd
@@ -35,7 +34,7 @@ def test_report_has_every_section(report):
         assert f"<h2>{title}</h2>" in report["html"]
 
 
-def test_report_figures_exist_and_are_inlined(report, eval_run):  # noqa: F811
+def test_report_figures_exist_and_are_inlined(report, eval_run):
     refs = re.findall(r"!\[[^\]]*\]\((figures/[^)]+\.png)\)", report["md"])
     names = {Path(r).name for r in refs}
     run = json.loads((eval_run / "run.json").read_text())
@@ -62,7 +61,7 @@ def test_report_figures_exist_and_are_inlined(report, eval_run):  # noqa: F811
     assert "http://" not in report["html"] and "https://" not in report["html"]
 
 
-def test_report_numbers_come_from_the_run(report, eval_run):  # noqa: F811
+def test_report_numbers_come_from_the_run(report, eval_run):
     metrics = json.loads((eval_run / "metrics.json").read_text())
     e = metrics["unseen_volume"]["warp:threshold+refine2"]["psnr"]
     assert f"{e['mean']:.2f} ± {e['std']:.2f} (n={e['n']})" in report["md"]
@@ -85,7 +84,7 @@ def test_report_numbers_come_from_the_run(report, eval_run):  # noqa: F811
     assert f"{s['needed_abs']:.4f}" in (eval_run / "residuals.md").read_text()  # the script's own table
 
 
-def test_report_says_what_is_missing(report, eval_run, tmp_path):  # noqa: F811
+def test_report_says_what_is_missing(report, eval_run, tmp_path):
     assert "bench.json not found" in report["md"]
     assert _find_sweep(eval_run, None) == eval_run / "sweep" / "sweep.json"
     assert _find_sweep(eval_run, tmp_path) is None and _find_sweep(tmp_path, None) is None
