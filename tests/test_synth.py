@@ -12,7 +12,7 @@ import torch
 from PIL import Image
 
 from lfnet.cli.synth import synth
-from lfnet.config.hydra import compose
+from lfnet.config.hydra import compose, run
 from lfnet.learn.models import AngularEDSR
 from lfnet.synthesis.pipeline import TIMING_KEYS, synthesise
 
@@ -73,24 +73,30 @@ def test_lfnet_synth_writes_every_output(tmp_path):
 
 
 @pytest.mark.parametrize(
-    ("args", "message"),
-    [
-        (["volume.path=/nonexistent/head.nii.gz"], "not found"),
-        (["tf.preset=bones"], "unknown transfer-function preset"),
-        (["camera.baseline=-0.1"], "baseline"),
-        (["camera.rows=0"], "rows"),
-        (["heuristic=deepest"], "unknown depth heuristic"),
+    ("args", "message", "process"),
+    [  # the first as the console script (a fresh process, its exit status); the others in-process, through the
+        # entry point that the script calls (lfnet.config.hydra.run): the same exit code and stderr
+        (["volume.path=/nonexistent/head.nii.gz"], "not found", True),
+        (["tf.preset=bones"], "unknown transfer-function preset", False),
+        (["camera.baseline=-0.1"], "baseline", False),
+        (["camera.rows=0"], "rows", False),
+        (["heuristic=deepest"], "unknown depth heuristic", False),
     ],
 )
-def test_lfnet_synth_bad_arguments_give_one_line_errors(tmp_path, args, message):
-    proc = subprocess.run(
-        [sys.executable, "-m", "lfnet.cli.synth", *TINY, f"out={tmp_path}", *args],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
-    assert proc.returncode == 2, proc.stderr
-    err = [line for line in proc.stderr.strip().splitlines() if line.strip()]
-    assert len(err) == 1 and err[0].startswith("error:") and message in err[0], proc.stderr
-    assert "Traceback" not in proc.stderr
+def test_lfnet_synth_bad_arguments_give_one_line_errors(tmp_path, capsys, args, message, process):
+    argv = [*TINY, f"out={tmp_path}", *args]
+    if process:
+        proc = subprocess.run([sys.executable, "-m", "lfnet.cli.synth", *argv], capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        code, stderr = proc.returncode, proc.stderr
+    else:
+        with pytest.raises(SystemExit) as exc:
+            run(synth, "synth", argv)
+        code, stderr = exc.value.code, capsys.readouterr().err
+    assert code == 2, stderr
+    err = [line for line in stderr.strip().splitlines() if line.strip()]
+    assert len(err) == 1 and err[0].startswith("error:") and message in err[0], stderr
+    assert "Traceback" not in stderr
 
 
 def test_lfnet_synth_writes_viewer_tf_strip_and_volume_record(tmp_path):
@@ -116,6 +122,7 @@ def test_lfnet_synth_on_a_dicom_ct_folder_needs_no_options(tmp_path):
     assert {"viewer.html", "tf.png", "views.png", "quilt_qs3x3a1.2.png"} <= {p.name for p in out.iterdir()}
 
 
+@pytest.mark.slow  # the device preset is the device's own sweep: 48 views of 420×560 px (11 M rays), by nature
 def test_display_preset_writes_the_device_quilt(tmp_path):
     cfg = compose("synth", ["volume.shape=[16,16,16]", "display=lkg_portrait", f"out={tmp_path}", "gif=false"])
     synth(cfg)
