@@ -5,6 +5,9 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 DOCS_STAMP := $(VENV)/.docs-stamp
 PYTEST_ARGS ?= -m "not slow"
+# the fast suite runs on two pytest-xdist workers, a test file to each at a time (module fixtures are built once),
+# after one numba compile phase that fills the kernel cache for both (tests/kernel_warmup.py); 0: in one process
+PYTEST_WORKERS ?= 2
 
 .PHONY: run serve test test-all test-slow ci ci-deps lint docs bench clean
 
@@ -28,7 +31,7 @@ serve: $(STAMP)
 
 # pytest exits 5 when no test is collected: that is not a failure of the code
 test: $(STAMP)
-	$(PY) -m pytest --durations=15 $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
+	$(PY) -m pytest --durations=15 -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; rc=0; fi; exit $$rc
 
 test-all: $(STAMP)
 	$(PY) -m pytest

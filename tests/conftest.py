@@ -15,8 +15,14 @@ from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
 from .eval_fixtures import eval_run, tiny_data, trained_ckpt  # noqa: F401  (session fixtures, defined once)
+from .kernel_warmup import lock_numba_cache
 
-torch.set_num_threads(2)
+# two cores: two threads, or one (torch's and numba's) for each of pytest-xdist's two workers
+torch.set_num_threads(1 if os.environ.get("PYTEST_XDIST_WORKER") else 2)
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    import numba
+
+    numba.set_num_threads(1)
 
 DEVICES = ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
 
@@ -75,6 +81,55 @@ def small_camera() -> LightFieldCamera:
         far=3.2,
         eye=(0.1, 0.05, 2.2),
     )
+
+
+# ------------------------------------------------------------------------------ the numba compile phase
+#: a session of at least this many tests compiles every kernel first, in parallel (tests/kernel_warmup.py); a
+#: handful of tests compiles only what it uses, as it goes
+WARMUP_MIN_TESTS = 50
+NO_WARMUP_ENV = "LFNET_NO_WARMUP"
+_compile_phase: dict = {}
+# every process of the session (pytest-xdist's workers too) may save a kernel to numba's cache at once
+lock_numba_cache()
+
+
+def _xdist_controller(config) -> bool:
+    return not hasattr(config, "workerinput") and config.getoption("dist", "no") != "no"
+
+
+def _warm(config) -> None:
+    if config.option.collectonly or os.environ.get(NO_WARMUP_ENV) == "1":
+        return
+    from .kernel_warmup import warm
+
+    seconds, workers, jobs = warm()
+    _compile_phase.update(seconds=seconds, workers=workers, jobs=jobs)
+    reporter = config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(f"numba compile phase: {seconds:.1f} s ({len(jobs)} jobs on {workers} processes)")
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session):
+    if _xdist_controller(session.config):  # before the workers start: they load every kernel from the cache
+        _warm(session.config)
+
+
+def pytest_collection_finish(session):
+    if hasattr(session.config, "workerinput") or _xdist_controller(session.config):
+        return
+    if len(session.items) >= WARMUP_MIN_TESTS:
+        _warm(session.config)
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _compile_phase:
+        slowest = max(_compile_phase["jobs"], key=lambda j: j[1])
+        terminalreporter.write_line(
+            f"numba compile phase: {_compile_phase['seconds']:.1f} s of the session, before the first test "
+            f"({len(_compile_phase['jobs'])} jobs on {_compile_phase['workers']} processes; slowest {slowest[0]} "
+            f"{slowest[1]:.1f} s); the tests' durations exclude it"
+        )
 
 
 # ------------------------------------------------------------------------------------ CI: no silent skips
