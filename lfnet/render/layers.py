@@ -124,6 +124,10 @@ class Layers:
     def max_layers(self) -> int:
         return self.alpha.shape[1]
 
+    def view(self, k: int) -> Layers:
+        """The layers of the ``k``-th rendered view alone (``V = 1``)."""
+        return Layers(*(getattr(self, f)[k : k + 1] for f in ("colour", "alpha", "depth", "near", "far", "count")))
+
     def to(self, device) -> Layers:
         return Layers(*(getattr(self, f).to(device) for f in ("colour", "alpha", "depth", "near", "far", "count")))
 

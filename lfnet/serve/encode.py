@@ -13,7 +13,7 @@ import numba
 import numpy as np
 import torch
 
-__all__ = ["decode_quilt", "encode_quilt", "quilt_u8"]
+__all__ = ["decode_quilt", "encode_image", "encode_quilt", "quilt_u8"]
 
 
 def quilt_u8(lightfield: torch.Tensor, layout: tuple[int, int]) -> np.ndarray:
@@ -47,9 +47,9 @@ def _quilt_kernel(src, cols, rows, out):  # pragma: no cover - compiled
                     out[y0 + y, x0 + x, ch] = np.uint8(np.rint(val))
 
 
-def encode_quilt(lightfield: torch.Tensor, layout: tuple[int, int], fmt: str = "jpeg", quality: int = 85) -> bytes:
-    """The quilt of ``lightfield`` as ``fmt`` (``"jpeg"`` at ``quality``, or lossless ``"png"``) bytes."""
-    img = quilt_u8(lightfield, layout)
+def encode_image(img: np.ndarray, fmt: str = "jpeg", quality: int = 85) -> bytes:
+    """``[H, W, 3]`` (or ``[H, W, 4]``, PNG only) uint8 → ``fmt`` bytes: ``"jpeg"`` at ``quality`` (4:2:0), or lossless
+    ``"png"``."""
     if fmt == "jpeg":
         import simplejpeg
 
@@ -58,9 +58,14 @@ def encode_quilt(lightfield: torch.Tensor, layout: tuple[int, int], fmt: str = "
         from PIL import Image
 
         buf = io.BytesIO()
-        Image.fromarray(img, "RGB").save(buf, format="PNG", compress_level=1)
+        Image.fromarray(img, "RGBA" if img.shape[-1] == 4 else "RGB").save(buf, format="PNG", compress_level=1)
         return buf.getvalue()
     raise ValueError(f"format must be 'jpeg' or 'png'; got {fmt!r}")
+
+
+def encode_quilt(lightfield: torch.Tensor, layout: tuple[int, int], fmt: str = "jpeg", quality: int = 85) -> bytes:
+    """The quilt of ``lightfield`` as ``fmt`` (``"jpeg"`` at ``quality``, or lossless ``"png"``) bytes."""
+    return encode_image(quilt_u8(lightfield, layout), fmt, quality)
 
 
 def decode_quilt(data: bytes, layout: tuple[int, int], view_size: tuple[int, int]) -> np.ndarray:

@@ -20,7 +20,6 @@ re-project a reference to a new pose), and the pose's reference camera.
 
 from __future__ import annotations
 
-import io
 import time
 import zlib
 
@@ -29,6 +28,7 @@ import numpy as np
 from lfnet.camera import LightFieldCamera
 from lfnet.images import quantise
 
+from .encode import encode_image
 from .scene import ReferenceCast
 
 __all__ = ["camera_dict", "depth_model", "encode_reference", "reference_header"]
@@ -61,25 +61,10 @@ def camera_dict(cam: LightFieldCamera) -> dict:
 
 
 def _colour(rgba: np.ndarray, layered: bool, fmt: str, quality: int) -> tuple[str, bytes]:
-    """One layer ``[4, H, W]`` float → ``(format, bytes)``."""
+    """One layer ``[4, H, W]`` float → ``(format, bytes)`` (layers: RGBA PNG, opacity cannot go through JPEG)."""
     if layered:
-        from PIL import Image
-
-        buf = io.BytesIO()
-        Image.fromarray(np.ascontiguousarray(quantise(rgba).transpose(1, 2, 0)), "RGBA").save(
-            buf, format="PNG", compress_level=1
-        )
-        return "png", buf.getvalue()
-    img = np.ascontiguousarray(quantise(rgba[:3]).transpose(1, 2, 0))
-    if fmt == "jpeg":
-        import simplejpeg
-
-        return "jpeg", simplejpeg.encode_jpeg(img, quality=int(quality), colorspace="RGB", colorsubsampling="420")
-    from PIL import Image
-
-    buf = io.BytesIO()
-    Image.fromarray(img, "RGB").save(buf, format="PNG", compress_level=1)
-    return "png", buf.getvalue()
+        return "png", encode_image(np.ascontiguousarray(quantise(rgba).transpose(1, 2, 0)), "png")
+    return fmt, encode_image(np.ascontiguousarray(quantise(rgba[:3]).transpose(1, 2, 0)), fmt, quality)
 
 
 def _disparity(d: np.ndarray) -> bytes:

@@ -34,7 +34,6 @@ import torch
 
 from lfnet.camera import LightFieldCamera
 from lfnet.render import LayerSettings, RenderResult, RenderSettings, render
-from lfnet.render.layers import Layers
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities
 from lfnet.synthesis.pipeline import SynthesisResult, plan_references, resolve_settings, synthesise
@@ -133,10 +132,6 @@ class ReferenceCast:
     @property
     def layers(self) -> int:
         return int(self.rgba.shape[1])
-
-
-def _layers_of(layers: Layers, k: int) -> Layers:
-    return Layers(**{name: getattr(layers, name)[k : k + 1] for name in layers.__dataclass_fields__})
 
 
 class LiveScene:
@@ -272,7 +267,7 @@ class LiveScene:
                     rgba[k, 0, :3], rgba[k, 0, 3] = ref.rgb[k].cpu(), 1.0
                     disp[k, 0] = d[0]
                 else:
-                    lay = _layers_of(ref.layers, k)
+                    lay = ref.layers.view(k)
                     ld, _ = layer_disparities(lay, d, cam)
                     rgba[k, :, :3], rgba[k, :, 3:] = lay.colour[0].cpu(), lay.alpha[0].cpu()
                     disp[k] = ld[:, 0].cpu()

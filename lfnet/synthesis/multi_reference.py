@@ -21,7 +21,7 @@ from dataclasses import replace
 import torch
 
 from lfnet.render import RenderSettings, render
-from lfnet.render.layers import Layers, grid_reach
+from lfnet.render.layers import grid_reach
 from lfnet.synthesis.blend import CandidateTable, blend_candidates
 from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
@@ -34,11 +34,6 @@ from lfnet.synthesis.settings import SynthesisSettings
 from lfnet.synthesis.warp import warp_light_field
 
 __all__ = ["synthesise_references"]
-
-
-def _layers_of(layers: Layers, k: int) -> Layers:
-    """The layers of the ``k``-th cast view alone (``V = 1``)."""
-    return Layers(**{name: getattr(layers, name)[k : k + 1] for name in layers.__dataclass_fields__})
 
 
 def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: ReferencePlan, *, model, device, timer,
@@ -74,7 +69,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
             disp.append(d)
             front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][k], camera).to(torch.float32)
             if layering is not None:  # what the layers leave misplaced: their largest in-layer span
-                ld, span = layer_disparities(_layers_of(ref.layers, k), d, camera)
+                ld, span = layer_disparities(ref.layers.view(k), d, camera)
                 spans.append((ld, span))
                 front = d + (span[:, 1] - span[:, 0]).amax(dim=0, keepdim=True)
             fronts.append(front)
@@ -106,7 +101,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
                 ld, span = spans[k]
                 bg = (s.render or RenderSettings()).background
                 merge = layering.merge_px / max(grid_reach(camera), 1e-12)
-                lf = warp_layers(_layers_of(ref.layers, k), ld, camera.grid, ref_index, s.refine_steps, bg,
+                lf = warp_layers(ref.layers.view(k), ld, camera.grid, ref_index, s.refine_steps, bg,
                                  method=layering.warp, span=span, merge=merge, backend=s.warp_backend)  # fmt: skip
                 cand[sl, :3] = lf[targets].cpu()
                 cand[sl, 3:] = warp_light_field(d[None], d[None], grid=camera.grid, ref_index=ref_index,

@@ -498,7 +498,6 @@ void main() {
       get reference() { return st.ref; },
       setReference: setReference, drawView: drawView, drawQuilt: drawQuilt, readView: readView, readInputs: readInputs,
       drawPreview: drawPreview, setQuiltImage: setQuiltImage, drawQuiltImage: drawQuiltImage,
-      finish: function () { gl.finish(); },
       sync: function () { gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, one); },
       set previewIterations(n) { st.previewIter = n; },
       set previewTolerance(t) { st.previewTolerance = t; },
