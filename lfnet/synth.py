@@ -30,6 +30,7 @@ from lfnet.config.scene import (
 from lfnet.display.looking_glass import display_camera
 from lfnet.metrics import score_text
 from lfnet.render import render
+from lfnet.render.prepare import prepare_record
 from lfnet.stability.scene_checks import once_each
 from lfnet.synthesis.files import layer_count, save_synthesis, truth_metrics
 from lfnet.synthesis.pipeline import synthesise
@@ -158,6 +159,7 @@ def run_synthesis(cfg: Mapping) -> dict:
         "recast_cost": res.recast_cost,
         "warnings": warned,
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
+        "prepare": prepare_record(volume),  # the volume's preparation stages and the peak so far (DESIGN §7)
     }
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
     truth = metrics = None
@@ -168,7 +170,8 @@ def run_synthesis(cfg: Mapping) -> dict:
         summary["metrics"] = {k: metrics[k]["mean"] for k in ("psnr", "ssim")} | {"speedup": metrics["speedup"]}
         summary["scores"] = {k: metrics[k] for k in ("psnr", "ssim")}
     plain_cfg = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
-    own = ("first_call_ms", "warnings", "estimate", "full_render")  # the command's entries beside result_record's
+    # the command's entries beside result_record's
+    own = ("first_call_ms", "warnings", "estimate", "prepare", "full_render")
     record = {k: timings[k] for k in own if k in timings}
     save_synthesis(out, res, camera, tf=tf, volume=volume, ground_truth=truth, metrics=metrics,
                    record={**record, "device": str(device), "config": plain_cfg},

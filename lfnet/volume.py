@@ -13,6 +13,7 @@ from __future__ import annotations
 import gzip
 import os
 import re
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,8 +21,13 @@ import numpy as np
 import torch
 
 from lfnet.io.orientation import orient_by_directions, ras_to_world
+from lfnet.io.store import VolumeStore, build_store
 
-__all__ = ["MODALITIES", "SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity", "replace_nonfinite"]
+__all__ = ["COMPACT_MIN_VOXELS", "MODALITIES", "SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity",
+           "replace_nonfinite"]  # fmt: skip
+
+#: ``compact="auto"`` holds a file with more voxels than this (256³) as 16-bit levels (:mod:`lfnet.io.store`)
+COMPACT_MIN_VOXELS = 1 << 24
 
 SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
 DICOM_SUFFIXES = (".dcm", ".dicom", ".ima")
@@ -80,8 +86,52 @@ class Volume:
         self.data = arr.contiguous()
         self.spacing = spacing  # type: ignore[assignment]
 
+    # ------------------------------------------------------------------ compact volumes (lfnet.io.store)
+    @classmethod
+    def from_store(cls, store: VolumeStore, spacing=(1.0, 1.0, 1.0), name: str = "", meta: dict | None = None):
+        """A volume held as 16-bit levels (:class:`~lfnet.io.store.VolumeStore`, on the CPU): the marchers read the
+        levels; ``data`` (a float32 copy, 4 bytes a voxel) is built only when something asks for it."""
+        vol = cls.__new__(cls)
+        vol.spacing = _check_spacing(spacing)
+        vol.name, vol.meta, vol.store = name, dict(meta or {}), store
+        return vol
+
+    def __getattr__(self, key: str):
+        # ``data`` of a compact volume: the float32 intensities, built on first use (and kept; see ``device``,
+        # ``histogram`` and ``value_range`` for what needs no copy)
+        if key == "data" and self.__dict__.get("store") is not None:
+            self.__dict__["data"] = torch.from_numpy(self.store.floats())
+            return self.__dict__["data"]
+        if key == "store":
+            return None
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {key!r}")
+
+    @property
+    def compact(self) -> bool:
+        """Whether the voxels are held as 16-bit levels (``store``) rather than float32 ``data``."""
+        return self.store is not None
+
+    @property
+    def device(self) -> torch.device:
+        return torch.device("cpu") if self.compact else self.data.device
+
+    def value_range(self) -> tuple[float, float]:
+        """The smallest and largest intensity (no copy of a compact volume)."""
+        if self.compact:
+            return self.store.value_range()
+        return float(self.data.min()), float(self.data.max())
+
+    def histogram(self, bins: int = 128) -> np.ndarray:
+        """Voxels per bin of ``bins`` equal bins of [0, 1] (from a compact volume's level counts: no pass)."""
+        if self.compact:
+            return self.store.histogram(bins)
+        values = self.data.detach().cpu().numpy().reshape(-1)
+        return np.histogram(values, bins=bins, range=(0.0, 1.0))[0].astype(np.int64)
+
     @property
     def shape(self) -> tuple[int, int, int]:
+        if self.compact:
+            return self.store.shape
         return tuple(int(s) for s in self.data.shape)  # type: ignore[return-value]
 
     @property
@@ -113,13 +163,17 @@ class Volume:
         return tuple(sp * s for sp in self.spacing)  # type: ignore[return-value]
 
     def to(self, device: torch.device | str) -> Volume:
+        if self.compact and torch.device(device).type == "cpu":  # the levels stay where they are: no copy
+            vol = Volume.from_store(self.store, self.spacing, self.name, self.meta)
+            return vol
         return Volume(self.data.to(device), self.spacing, self.name, dict(self.meta))
 
     def numpy(self) -> np.ndarray:
         return self.data.detach().cpu().numpy()
 
     def __repr__(self) -> str:
-        return f"Volume(name={self.name!r}, shape={self.shape}, spacing={self.spacing})"
+        held = ", compact" if self.compact else ""
+        return f"Volume(name={self.name!r}, shape={self.shape}, spacing={self.spacing}{held})"
 
     # ------------------------------------------------------------------ what users already hold
     @classmethod
@@ -312,6 +366,8 @@ def load_volume(
     *,
     series: str | None = None,
     intensity="auto",
+    compact="auto",
+    downsample: int = 1,
 ) -> Volume:
     """Read a volume file or a DICOM folder into a :class:`Volume` in the project's world orientation.
 
@@ -336,6 +392,11 @@ def load_volume(
         series: the DICOM ``SeriesInstanceUID`` to read when a folder holds several (``volume.series=UID``).
         intensity: ``"auto"``, ``"ct"``, ``"percentile"`` or an ``IntensityMapping`` (see
             :func:`lfnet.io.intensity.choose_mapping`).
+        compact: hold the voxels as 16-bit levels (:mod:`lfnet.io.store`: 2 bytes a voxel, built slab by slab from
+            the file, which ``.npy`` files map rather than read) — ``"auto"``: for more than
+            :data:`COMPACT_MIN_VOXELS` voxels; ``True``/``False``: always/never (``volume.compact``).
+        downsample: store the mean of every ``f × f × f`` block (``volume.downsample``; compact only): ``f³`` times
+            less memory, for a volume that does not fit.
 
     Raises:
         FileNotFoundError: when the file or folder does not exist.
@@ -393,13 +454,26 @@ def load_volume(
         label = path.name[: -len(suffix)] if suffix else path.stem
     hint = extra.pop("modality", None) or None
     return _from_raw(data, spacing, label, {"path": str(path), **extra}, hint=hint, keep=keep, normalise=normalise,
-                     percentiles=percentiles, intensity=intensity, where=f"{path}: ")  # fmt: skip
+                     percentiles=percentiles, intensity=intensity, where=f"{path}: ", compact=compact,
+                     downsample=downsample)  # fmt: skip
+
+
+def _use_compact(compact, data: np.ndarray, normalise: bool, downsample: int) -> bool:
+    if compact not in ("auto", True, False):
+        raise ValueError(f"volume.compact must be auto, true or false; got {compact!r}")
+    if int(downsample) != 1:
+        if compact is False or not normalise:
+            raise ValueError("volume.downsample needs a compact, normalised volume (volume.compact=auto or true)")
+        return True
+    return normalise and (compact is True or (compact == "auto" and data.size > COMPACT_MIN_VOXELS))
 
 
 def _from_raw(data: np.ndarray, spacing, name: str, meta: dict, *, hint: str | None, keep: np.ndarray | None,
-              normalise: bool, percentiles, intensity, where: str = "") -> Volume:  # fmt: skip
+              normalise: bool, percentiles, intensity, where: str = "", compact=False,
+              downsample: int = 1) -> Volume:  # fmt: skip
     """Raw voxels → a :class:`Volume`: the checks, NaN/Inf replacement, modality and intensity mapping shared by
-    :func:`load_volume` and :meth:`Volume.from_array` (``where`` prefixes the error messages)."""
+    :func:`load_volume` and :meth:`Volume.from_array` (``where`` prefixes the error messages); ``compact``: as
+    16-bit levels built slab by slab (:func:`lfnet.io.store.build_store`)."""
     from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
 
     if data.ndim != 3:
@@ -410,6 +484,20 @@ def _from_raw(data: np.ndarray, spacing, name: str, meta: dict, *, hint: str | N
     data, nonfinite = replace_nonfinite(data)  # NaN/Inf voxels: counted, rendered as background, never propagated
     if nonfinite:
         meta["nonfinite_voxels"] = nonfinite
+    if _use_compact(compact, data, normalise, downsample):
+        from lfnet.stability.cost import check_volume
+
+        t0 = time.perf_counter()
+        check_volume(data.shape, int(downsample), where)  # refused in one line before the work, naming the knob
+        modality, reason = detect_modality(data, hint=hint, keep=keep)
+        mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
+        store = build_store(data, mapping.low, mapping.high, None if keep is None else ~keep, int(downsample))
+        f = int(downsample)
+        meta |= {"modality": modality, "modality_reason": reason, "intensity": mapping}
+        meta["load_ms"] = 1e3 * (time.perf_counter() - t0)
+        if f > 1:
+            meta["downsample"] = f
+        return Volume.from_store(store, spacing=tuple(f * float(sp) for sp in spacing), name=name, meta=meta)
     if normalise:
         modality, reason = detect_modality(data, hint=hint, keep=keep)
         mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
@@ -428,8 +516,8 @@ def _is_dicom(path: Path) -> bool:
 
 
 def _read_npy(path: Path):
-    try:
-        data = np.load(path, allow_pickle=False)
+    try:  # mapped, not read: only the compact store's slab-by-slab pass touches the pages (and releases them)
+        data = np.load(path, allow_pickle=False, mmap_mode="r")
     except Exception as exc:
         raise ValueError(f"cannot read {path} as .npy (truncated or not an array file): {exc}") from exc
     return data, (1.0, 1.0, 1.0)

@@ -23,12 +23,15 @@ import os
 import tempfile
 import time
 
-#: the march kernel's specialisations the suite uses: (pre-integrated, shaded, jittered, layers), each ``None`` or
-#: an array in the kernel's arguments (shading without pre-integration passes no centroid table; a ray subset is a
-#: run-time flag, the same specialisation as the full render)
+#: the march kernel's specialisations the suite uses: (pre-integrated, shaded, jittered, layers[, compact]), each
+#: ``None`` or an array in the kernel's arguments (compact: the volume is uint16 levels, not float32; shading without
+#: pre-integration passes no centroid table; a ray subset is a run-time flag, the same specialisation as the full
+#: render)
 MARCH_MODES = [
     *[(True, shaded, jittered, layered) for shaded in (True, False) for jittered, layered in [(0, 0), (1, 0), (0, 1)]],
     *[(False, False, jittered, layered) for jittered, layered in [(0, 0), (1, 0), (0, 1)]],
+    # a compact volume (uint16 levels, issue #31): pre-integrated, lit and unlit (tests/test_volume_store.py)
+    *[(True, shaded, 0, 0, 1) for shaded in (True, False)],
 ]
 
 _LOCK = os.path.join(tempfile.gettempdir(), f"lfnet-numba-cache-{os.getuid() if hasattr(os, 'getuid') else 0}.lock")
@@ -86,14 +89,18 @@ def _scene():
     return vol, tf, cam
 
 
-def march(mode: tuple[bool, bool, bool, bool]) -> None:
+def march(mode: tuple) -> None:
     """One specialisation of the march kernel (a ray subset of it: the full render is the same one)."""
+    from lfnet.io.store import build_store
     from lfnet.render.numba_marcher import march_numba
     from lfnet.render.prepare import prepare
     from lfnet.render.settings import RenderSettings, Shading
+    from lfnet.volume import Volume
 
-    preintegrated, shaded, jittered, layered = map(bool, mode)
+    preintegrated, shaded, jittered, layered, compact = map(bool, (*mode, 0)[:5])
     vol, tf, cam = _scene()
+    if compact:
+        vol = Volume.from_store(build_store(vol.numpy(), 0.0, 1.0), name="warmup")
     s = RenderSettings(preintegrated=preintegrated, shading=Shading() if shaded else None, jitter=jittered)
     layers = (2, 0.01, 0.99, 1e-3) if layered else None
     march_numba(prepare(vol, tf, s), cam, list(range(cam.n_views)), s, layers=layers)

@@ -88,24 +88,24 @@ def test_regula_falsi_moves_the_shading_point_onto_the_datas_crossing(steps):
     box_min, vpw = np.zeros(3), np.ones(3)
     # ray along +z through voxel column (1, 1), slab from z = 0.5 (value 0) to z = 4.5 (value 1)
     args = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.5, 4.5, steps, box_min, vpw, 4, 4, 6)
-    u = shading_fraction(cent, vol, 0.0, 1.0, 1.0, *args)
+    u = shading_fraction(cent, vol, 1.0, 0.0, 1.0, 1.0, *args)
     z = 0.5 + 4.0 * u
     assert trilinear(vol, 1.0, 1.0, z) == pytest.approx(0.5, abs=1e-6)
     assert z == pytest.approx(1.5, abs=1e-6)
-    assert shading_fraction(cent, vol, 0.0, 1.0, 1.0, *args[:8], 0, *args[9:]) == 0.5  # no steps: the centroid
+    assert shading_fraction(cent, vol, 1.0, 0.0, 1.0, 1.0, *args[:8], 0, *args[9:]) == 0.5  # no steps: the centroid
 
 
 def test_smooth_linear_or_faint_slabs_keep_the_models_centroid():
     vol = _ray_volume(np.linspace(0.2, 0.7, 6).astype(np.float32))  # linear: the model is exact
     cent = np.full((5, 5), 0.3, np.float32)
     ray = (1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 4.0, 3, np.zeros(3), np.ones(3), 4, 4, 6)
-    assert shading_fraction(cent, vol, 0.3, 0.6, 1.0, *ray) == pytest.approx(0.3, abs=1e-6)
+    assert shading_fraction(cent, vol, 1.0, 0.3, 0.6, 1.0, *ray) == pytest.approx(0.3, abs=1e-6)
     step = _ray_volume(np.array([0, 0, 1, 1, 1, 1], np.float32))  # the steep profile of the test above
     flat = SURFACE_MIN_DV / 2  # end values this close: nothing is located
-    assert shading_fraction(cent, step, 0.3, 0.3 + flat, 1.0, *ray) == pytest.approx(0.3)
+    assert shading_fraction(cent, step, 1.0, 0.3, 0.3 + flat, 1.0, *ray) == pytest.approx(0.3)
     faint = 0.5 * SURFACE_MIN_ALPHA  # too faint for its shading point to show
-    assert shading_fraction(cent, step, 0.0, 1.0, faint, *ray) == pytest.approx(0.3)
-    assert shading_fraction(cent, step, 0.0, 1.0, 1.0, *ray) != pytest.approx(0.3)
+    assert shading_fraction(cent, step, 1.0, 0.0, 1.0, faint, *ray) == pytest.approx(0.3)
+    assert shading_fraction(cent, step, 1.0, 0.0, 1.0, 1.0, *ray) != pytest.approx(0.3)
 
 
 # ---------------------------------------------------------------------- gradients

@@ -45,8 +45,12 @@ def build_volume(cfg: Mapping) -> Volume:
     path = cfg.get("path")
     if path:
         pct = cfg.get("percentiles")
+        compact = cfg.get("compact", "auto")
+        compact = compact if isinstance(compact, bool) else str(compact if compact is not None else "auto")
         return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None,
-                           series=cfg.get("series"), intensity=str(cfg.get("intensity") or "auto"))  # fmt: skip
+                           series=cfg.get("series"), intensity=str(cfg.get("intensity") or "auto"),
+                           compact={"true": True, "false": False}.get(compact, compact),
+                           downsample=int(cfg.get("downsample") or 1))  # fmt: skip
     node = cfg.get("phantom")
     if not isinstance(node, Mapping) or "_target_" not in node:
         raise ValueError(

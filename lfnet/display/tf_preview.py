@@ -28,13 +28,13 @@ _TEXT = (200, 200, 200)
 def _histogram(source, bins: int) -> np.ndarray:
     from lfnet.volume import Volume
 
-    if isinstance(source, Volume):
-        values = source.numpy()
-    elif isinstance(source, torch.Tensor):
+    if isinstance(source, Volume):  # (a compact volume counts its levels: no copy of the voxels)
+        return source.histogram(bins).astype(np.float64)
+    if isinstance(source, torch.Tensor):
         values = source.detach().cpu().numpy()
     else:
         values = np.asarray(source)
-    if values.ndim == 1 and not isinstance(source, Volume) and values.size == bins:
+    if values.ndim == 1 and values.size == bins:
         return values.astype(np.float64)  # already a histogram over [0, 1]
     counts, _ = np.histogram(np.clip(values.reshape(-1), 0.0, 1.0), bins=bins, range=(0.0, 1.0))
     return counts.astype(np.float64)

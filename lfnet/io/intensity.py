@@ -46,6 +46,9 @@ _AIR_BAND = (-1100.0, -900.0)
 _ABOVE_AIR_BAND = (-900.0, -700.0)
 _MIN_AIR_FRACTION = 0.02
 _MAX_SAMPLES = 2_000_000
+#: larger integer volumes get their percentiles from a count of every value (lfnet.io.store.integer_percentiles,
+#: equal to np.percentile to the last bits) rather than a float64 copy of the whole volume
+_COUNT_PERCENTILES_ABOVE = 1 << 22
 
 
 @dataclass(frozen=True)
@@ -191,6 +194,15 @@ def choose_mapping(
         raise ValueError(f"intensity must be 'auto', 'ct', 'percentile' or an IntensityMapping; got {intensity!r}")
     if intensity == "ct" or (intensity == "auto" and modality == "CT"):
         return IntensityMapping.ct()
+    if percentiles is not None and np.asarray(data).size > _COUNT_PERCENTILES_ABOVE:
+        from lfnet.io.store import integer_percentiles
+
+        p_lo, p_hi = (float(p) for p in percentiles)
+        if not (0.0 <= p_lo < p_hi <= 100.0):
+            raise ValueError(f"percentiles must satisfy 0 <= low < high <= 100; got {percentiles}")
+        counted = integer_percentiles(np.asarray(data), (p_lo, p_hi), keep)  # a large integer file: no float copy
+        if counted is not None:
+            return IntensityMapping("percentile", counted[0], max(counted), params={"percentiles": [p_lo, p_hi]})
     # the window uses every voxel (as lfnet.volume.normalise_intensity always did), not the detection sample
     vals = np.asarray(data, dtype=np.float64) if keep is None else np.asarray(data, dtype=np.float64)[keep]
     if vals.size == 0:

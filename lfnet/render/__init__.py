@@ -110,7 +110,7 @@ def _resolve(volume, tf, camera, settings, backend, device, overrides):
     settings = settings or RenderSettings()
     if overrides:
         settings = RenderSettings(**{**settings.__dict__, **overrides})
-    device = torch.device(device) if device is not None else volume.data.device
+    device = torch.device(device) if device is not None else volume.device
     if backend == "auto":
         backend = "numba" if device.type == "cpu" and settings.dtype in ("float32", "float64") else "torch"
     check_marching(volume, camera, settings)  # a step too small for the sample budget: one line, before the work

@@ -35,7 +35,7 @@ from ._kernels import voxel as _voxel
 from .preintegration import SAME_VALUE
 from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
-from .shading import blinn_phong, shading_fraction
+from .shading import blinn_phong, gradient_at, shading_fraction
 
 __all__ = ["TILE", "MarchOutput", "march_numba", "tile_order"]
 
@@ -184,7 +184,7 @@ def _layer_finish(lay, n, lmin):
 def _march_kernel(
     origins, shifts, basis, tanx, tany, width, height, z_start, z_far,
     vis_min, vis_max, box_min, vpw,
-    vol, lut, grad, empty_dist, brick, use_ess, preint, cent, jit,
+    vol, vscale, lut, grad, gmode, gs, empty_dist, brick, use_ess, preint, cent, jit,
     step, term, fh_alpha, thr, low, high, want,
     shade, ka, kd, ks, shin, headlight, light, n_surf, bg,
     out_rgb, out_alpha, out_depth, out_samples, out_bricks,
@@ -316,18 +316,18 @@ def _march_kernel(
                     vx, vy, vz = _voxel(
                         ox, oy, oz, dx, dy, dz, min((k + 1 + jr - 0.5) * step, t_hi), box_min, vpw, W, H, D
                     )
-                    vb = _trilinear(vol, vx, vy, vz)
+                    vb = _trilinear(vol, vx, vy, vz) * vscale
                     if k == k_known:
                         val = v_known
                     else:
                         fx, fy, fz = _voxel(
                             ox, oy, oz, dx, dy, dz, max((k + jr - 0.5) * step, t_lo), box_min, vpw, W, H, D
                         )
-                        val = _trilinear(vol, fx, fy, fz)
+                        val = _trilinear(vol, fx, fy, fz) * vscale
                     k_known = k + 1
                     v_known = vb
                 else:
-                    val = _trilinear(vol, ux, uy, uz)
+                    val = _trilinear(vol, ux, uy, uz) * vscale
                     vb = val
                 a = 0.0
                 table = False
@@ -363,12 +363,15 @@ def _march_kernel(
                         if cent is not None:  # a slab: at the centroid of its absorption (lfnet.render.shading)
                             tf_ = max((k + jr - 0.5) * step, t_lo)
                             tb_ = min((k + 1 + jr - 0.5) * step, t_hi)
-                            uc = shading_fraction(cent, vol, val, vb, a, ox, oy, oz, dx, dy, dz, tf_, tb_, n_surf,
-                                                  box_min, vpw, W, H, D)  # fmt: skip
+                            uc = shading_fraction(cent, vol, vscale, val, vb, a, ox, oy, oz, dx, dy, dz, tf_, tb_,
+                                                  n_surf, box_min, vpw, W, H, D)  # fmt: skip
                             vx, vy, vz = _voxel(ox, oy, oz, dx, dy, dz, tf_ + uc * (tb_ - tf_), box_min, vpw, W, H, D)
-                        gx = _trilinear(grad[0], vx, vy, vz)
-                        gy = _trilinear(grad[1], vx, vy, vz)
-                        gz = _trilinear(grad[2], vx, vy, vz)
+                        if gmode == 0:  # the stored gradient volume
+                            gx = _trilinear(grad[0], vx, vy, vz)
+                            gy = _trilinear(grad[1], vx, vy, vz)
+                            gz = _trilinear(grad[2], vx, vy, vz)
+                        else:  # computed here from the voxels around the point (1: central, 2: Sobel)
+                            gx, gy, gz = gradient_at(vol, vx, vy, vz, gmode == 2, gs)
                         sr, sg, sb = blinn_phong(sr, sg, sb, gx, gy, gz, dx, dy, dz, headlight, light, ka, kd, ks, shin)
                     z = t * zpt
                     if not gdone:
@@ -556,7 +559,11 @@ def march_numba(
     basis = np.stack([camera.right, camera.true_up, camera.forward]).astype(np.float64)
     z_start = camera.near if camera.clip_depth is None else max(camera.near, camera.clip_depth)
     shading = settings.shading
-    grad = inputs.gradient if shading is not None else np.zeros((3, 2, 2, 2), np.float32)
+    # the gradient: a stored volume (gmode 0) or computed at each lit sample (1: central, 2: Sobel; compact volumes)
+    on_sample = inputs.gradient_at_sample if shading is not None else None
+    gmode = 0 if on_sample is None else (2 if on_sample == "sobel" else 1)
+    grad = inputs.gradient if shading is not None and gmode == 0 else np.zeros((3, 2, 2, 2), np.float32)
+    gs = float(inputs.scale) / np.asarray(inputs.voxel_world[::-1], dtype=np.float64)  # per level and voxel, x y z
     light = np.zeros(3)
     headlight = True
     if shading is not None and shading.light is not None:
@@ -602,7 +609,8 @@ def march_numba(
                 float(z_start), float(camera.far),
                 inputs.visible_min.astype(np.float64), inputs.visible_max.astype(np.float64),
                 inputs.box_min.astype(np.float64), inputs.voxel_per_world.astype(np.float64),
-                inputs.volume, inputs.lut, grad, inputs.empty_distance, int(inputs.brick),
+                inputs.volume, float(inputs.scale), inputs.lut, grad, gmode, gs, inputs.empty_distance,
+                int(inputs.brick),
                 bool(settings.empty_space_skipping), preint, cent, None if jit is None else jit[gr],
                 float(inputs.step), float(settings.termination), float(inputs.first_hit_alpha),
                 float(settings.threshold), float(lo), float(hi), want,

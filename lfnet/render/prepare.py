@@ -23,6 +23,7 @@ entry for any pair of values in that range (:func:`~lfnet.render.preintegration.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,8 +36,9 @@ from lfnet.volume import Volume
 from .preintegration import preintegration_centroid, preintegration_table, square_has_opacity
 from .settings import RenderSettings
 from .shading import gradient_volume
+from .volume_kernels import level_brick_ranges
 
-__all__ = ["MarchInputs", "brick_ranges", "jitter_offsets", "occupancy_grid", "prepare"]
+__all__ = ["MarchInputs", "brick_ranges", "jitter_offsets", "occupancy_grid", "prepare", "prepare_record"]
 
 
 @dataclass
@@ -59,12 +61,18 @@ class MarchInputs:
         brick: brick edge in voxels.
         visible_min, visible_max: world AABB of the visible bricks (empty: min > max).
         first_hit_alpha: the corrected-opacity threshold equivalent to ``first_hit_eps`` on TF opacity.
-        gradient: ``[3, D, H, W]`` intensity gradient (world units, components x, y, z) or ``None``.
+        gradient: ``[3, D, H, W]`` intensity gradient (world units, components x, y, z), or ``None``: unlit, or lit
+            with the gradient computed at each sample (``gradient_at_sample``).
         preint: ``[N, N, 4]`` pre-integrated segment table (``[front, back] → premultiplied RGB, α``) for
             this step, or ``None`` for plain sampling.
         centroid: ``[N, N]`` where inside a slab its light is absorbed (the shading point,
             :func:`~lfnet.render.preintegration.preintegration_centroid`), with pre-integration and shading; else
             ``None``.
+        scale: the intensity of one unit of ``volume`` (a compact volume's uint16 levels; 1 for float32).
+        gradient_at_sample: the estimator (``"central"``/``"sobel"``) the numba marcher evaluates at each lit sample
+            from the scalar voxels instead of reading ``gradient`` (compact volumes: no gradient volume is stored);
+            ``None``: read ``gradient``.
+        voxel_world: voxel size along ``(z, y, x)`` in world units.
     """
 
     volume: np.ndarray
@@ -84,6 +92,17 @@ class MarchInputs:
     gradient: np.ndarray | None
     preint: np.ndarray | None = None
     centroid: np.ndarray | None = None
+    scale: float = 1.0
+    gradient_at_sample: str | None = None
+    voxel_world: tuple[float, float, float] = (1.0, 1.0, 1.0)
+
+    def dense_gradient(self) -> np.ndarray:
+        """``gradient``, or (computed once, 12 bytes a voxel) the gradient volume of the estimator evaluated at the
+        sample: for the torch marcher, which reads a gradient volume."""
+        if self.gradient is None:
+            data = torch.from_numpy(self.volume.astype(np.float32) * np.float32(self.scale))
+            self.gradient = gradient_volume(data, self.voxel_world, self.gradient_at_sample or "sobel")
+        return self.gradient
 
 
 def default_step(volume: Volume) -> float:
@@ -205,9 +224,38 @@ def prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> M
     return inputs
 
 
+def _stage(volume: Volume, name: str, t0: float) -> float:
+    """Record a preparation stage's wall time on the volume (:func:`prepare_record`); returns the time now."""
+    now = time.perf_counter()
+    stages = volume.__dict__.setdefault("_prepare_ms", {})
+    stages[name] = stages.get(name, 0.0) + 1e3 * (now - t0)
+    return now
+
+
+def prepare_record(volume: Volume) -> dict:
+    """``timings.json["prepare"]`` (DESIGN §7): the preparation's stages in ms — reading and mapping the file into
+    its store (``load``, from :func:`lfnet.volume.load_volume`), the brick ranges, the TF tables and occupancy, the
+    shading tables (with a float32 volume's gradient volume; a compact volume computes it at the sample) — how the
+    voxels are held, and ``peak_bytes``: the
+    process's peak resident memory so far (``ru_maxrss``; ``None`` where it cannot be read)."""
+    try:
+        import resource
+
+        peak = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+    except (ImportError, OSError):
+        peak = None
+    load = volume.meta.get("load_ms")
+    stages = {**({"load": load} if load is not None else {}), **volume.__dict__.get("_prepare_ms", {})}
+    held = "uint16 levels" if volume.compact else "float32"
+    bytes_ = volume.store.nbytes if volume.compact else int(np.prod(volume.shape)) * 4
+    return {"stages_ms": stages, "voxels": held, "voxel_bytes": bytes_, "peak_bytes": peak}
+
+
 def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> MarchInputs:
-    data = volume.data.detach().to("cpu", torch.float32).contiguous()
-    D, H, W = data.shape
+    t0 = time.perf_counter()
+    store = volume.store  # a compact volume: its uint16 levels are marched as they are (lfnet.io.store)
+    data = None if store is not None else volume.data.detach().to("cpu", torch.float32).contiguous()
+    D, H, W = volume.shape
     ez, ey, ex = volume.extent
     box_min = np.array([-ex / 2, -ey / 2, -ez / 2])
     box_max = -box_min
@@ -217,6 +265,7 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     lut = tf.lut(settings.lut_size).astype(np.float64)
     lut[:, 3] = correct_opacity(lut[:, 3], step, unit)
     lut = lut.astype(np.float32)
+    t0 = _stage(volume, "copy", t0)
 
     preint = None
     reach = (0, 0, 0)
@@ -224,11 +273,16 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
         preint = preintegration_table(tf, step / unit, settings.preintegration_size)
         # a slab's ends lie within Δs/2 of its sample: whole voxels along (z, y, x)
         reach = tuple(int(math.ceil(0.5 * step * vpw - 1e-9)) for vpw in voxel_per_world[::-1])
-    lo, hi = _cached(
-        volume,
-        ("bricks", settings.brick_size, reach),
-        lambda: tuple(t.numpy() for t in brick_ranges(data, settings.brick_size, reach)),
-    )
+    if store is not None:
+        lo, hi = _cached(volume, ("bricks", settings.brick_size, reach),
+                         lambda: level_brick_ranges(store.q, store.scale, settings.brick_size, reach))  # fmt: skip
+    else:
+        lo, hi = _cached(
+            volume,
+            ("bricks", settings.brick_size, reach),
+            lambda: tuple(t.numpy() for t in brick_ranges(data, settings.brick_size, reach)),
+        )
+    t0 = _stage(volume, "brick_ranges", t0)
     occ = occupancy_grid(lo, hi, lut[:, 3])
     if preint is not None:  # exactly equal end values use the 1-D table, all others the 2-D one
         occ |= square_has_opacity(preint[..., 3], lo, hi).astype(np.uint8)
@@ -247,13 +301,20 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     first_hit_alpha = float(correct_opacity(np.array(fh), step, unit)) if fh > 0 else 0.0
     gradient = None
     centroid = None
+    t0 = _stage(volume, "tables_occupancy", t0)
+    on_sample = None
     if settings.shading is not None:
         kind = settings.shading.gradient
-        gradient = _cached(volume, ("gradient", kind), lambda: gradient_volume(data, volume.voxel_size_world, kind))
+        if store is not None:  # computed at each lit sample from the levels: nothing stored, nothing to wait for
+            on_sample = kind
+        else:
+            gradient = _cached(volume, ("gradient", kind),
+                               lambda: gradient_volume(data, volume.voxel_size_world, kind))  # fmt: skip
         if preint is not None:
             centroid = preintegration_centroid(tf, step / unit, settings.preintegration_size)
+    _stage(volume, "shading_tables", t0)  # (a float32 volume: its gradient volume too)
     return MarchInputs(
-        volume=data.numpy(),
+        volume=store.q if store is not None else data.numpy(),
         box_min=box_min,
         box_max=box_max,
         voxel_per_world=voxel_per_world,
@@ -270,4 +331,7 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
         gradient=gradient,
         preint=preint,
         centroid=centroid,
+        scale=1.0 if store is None else float(store.scale),
+        gradient_at_sample=on_sample,
+        voxel_world=tuple(float(v) for v in volume.voxel_size_world),
     )

@@ -33,7 +33,7 @@ import torch.nn.functional as F
 
 from ._kernels import bilerp2, trilinear, voxel
 
-__all__ = ["GRADIENTS", "blinn_phong", "gradient_volume", "shading_fraction"]
+__all__ = ["GRADIENTS", "blinn_phong", "gradient_at", "gradient_volume", "shading_fraction"]
 
 #: Gradient estimators (``Shading.gradient``): ``central`` differences of the voxels (one-sided at the borders),
 #: or ``sobel``: the same central difference smoothed by the binomial ``[1, 2, 1] / 4`` across the other two axes
@@ -85,9 +85,10 @@ SURFACE_MIN_ALPHA = 0.1
 
 
 @numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
-def shading_fraction(cent, vol, val, vb, a, ox, oy, oz, dx, dy, dz, t_f, t_b, steps, box_min, vpw, W, H, D):
+def shading_fraction(cent, vol, vscale, val, vb, a, ox, oy, oz, dx, dy, dz, t_f, t_b, steps, box_min, vpw, W, H, D):
     """The shading point of the slab from ``t_f`` (value ``val``) to ``t_b`` (value ``vb``) of opacity ``a``, a
-    fraction of the slab from its front: the centroid ``u*`` of the table ``cent [N, N]``, then (for a steep slab)
+    fraction of the slab from its front (``vol · vscale``: the intensities):
+    the centroid ``u*`` of the table ``cent [N, N]``, then (for a steep slab)
     ``steps`` regula-falsi steps onto the data's crossing of ``s*`` (module docstring)."""
     nc = cent.shape[0]
     xf = val * (nc - 1)
@@ -104,7 +105,7 @@ def shading_fraction(cent, vol, val, vb, a, ox, oy, oz, dx, dy, dz, t_f, t_b, st
     sb = vb - target
     for _ in range(steps):
         x, y, z = voxel(ox, oy, oz, dx, dy, dz, t_f + u * (t_b - t_f), box_min, vpw, W, H, D)
-        sc = trilinear(vol, x, y, z) - target
+        sc = trilinear(vol, x, y, z) * vscale - target
         if (sc < 0.0) == (sa < 0.0):
             ua = u
             sa = sc
@@ -135,3 +136,67 @@ def blinn_phong(sr, sg, sb, gx, gy, gz, dx, dy, dz, headlight, light, ka, kd, ks
     spec = ks * ndh**shin
     diff = ka + kd * ndl
     return min(sr * diff + spec, 1.0), min(sg * diff + spec, 1.0), min(sb * diff + spec, 1.0)
+
+
+# ---------------------------------------------------------------------- gradients at the sample (compact volumes)
+@numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
+def _diff(vol, z, y, x, comp, D, H, W):
+    """``torch.gradient``'s difference of voxel ``(z, y, x)`` along ``comp`` (0: x, 1: y, 2: z), per voxel: central
+    inside, one-sided at the two ends."""
+    if comp == 0:
+        a, b, n, i = max(x - 1, 0), min(x + 1, W - 1), W, x
+        lo, hi = float(vol[z, y, a]), float(vol[z, y, b])
+    elif comp == 1:
+        a, b, n, i = max(y - 1, 0), min(y + 1, H - 1), H, y
+        lo, hi = float(vol[z, a, x]), float(vol[z, b, x])
+    else:
+        a, b, n, i = max(z - 1, 0), min(z + 1, D - 1), D, z
+        lo, hi = float(vol[a, y, x]), float(vol[b, y, x])
+    return (hi - lo) * (0.5 if 0 < i < n - 1 else 1.0)
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
+def _component(vol, ix, iy, iz, fx, fy, fz, comp, sobel, D, H, W):
+    """Component ``comp`` of the voxel gradient (:func:`gradient_volume`'s, per voxel) trilinearly read at
+    ``(ix + fx, iy + fy, iz + fz)``: each of the 8 corners' difference, smoothed by ``[1, 2, 1] / 4`` across the
+    two other axes (edge-replicated) for ``sobel``."""
+    acc = 0.0
+    r = 1 if sobel else 0
+    for cz in range(2):
+        wz = fz if cz else 1.0 - fz
+        for cy in range(2):
+            wy = fy if cy else 1.0 - fy
+            for cx in range(2):
+                w = wz * wy * (fx if cx else 1.0 - fx)
+                z0, y0, x0 = iz + cz, iy + cy, ix + cx
+                s = 0.0
+                for a in range(-r, r + 1):
+                    wa = 0.5 if a == 0 else 0.25
+                    for b in range(-r, r + 1):
+                        wb = wa * (0.5 if b == 0 else 0.25) if sobel else 1.0
+                        if comp == 0:  # smoothed across z and y
+                            z, y, x = min(max(z0 + a, 0), D - 1), min(max(y0 + b, 0), H - 1), x0
+                        elif comp == 1:  # across z and x
+                            z, y, x = min(max(z0 + a, 0), D - 1), y0, min(max(x0 + b, 0), W - 1)
+                        else:  # across y and x
+                            z, y, x = z0, min(max(y0 + a, 0), H - 1), min(max(x0 + b, 0), W - 1)
+                        s += wb * _diff(vol, z, y, x, comp, D, H, W)
+                acc += w * s
+    return acc
+
+
+@numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy", inline="always")
+def gradient_at(vol, ux, uy, uz, sobel, gs):
+    """The world gradient ``(x, y, z)`` at voxel coordinates ``(ux, uy, uz)``, computed from the scalar voxels around
+    it: equal (to float rounding) to reading :func:`gradient_volume` of ``central`` or ``sobel`` kind trilinearly
+    there, without storing it. ``gs [3]``: world gradient per level difference per voxel along ``(x, y, z)`` (the
+    store's scale over the voxel's world size)."""
+    D, H, W = vol.shape
+    ix = min(int(ux), W - 2)
+    iy = min(int(uy), H - 2)
+    iz = min(int(uz), D - 2)
+    fx, fy, fz = ux - ix, uy - iy, uz - iz
+    gx = _component(vol, ix, iy, iz, fx, fy, fz, 0, sobel, D, H, W) * gs[0]
+    gy = _component(vol, ix, iy, iz, fx, fy, fz, 1, sobel, D, H, W) * gs[1]
+    gz = _component(vol, ix, iy, iz, fx, fy, fz, 2, sobel, D, H, W) * gs[2]
+    return gx, gy, gz

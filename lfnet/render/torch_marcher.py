@@ -403,6 +403,14 @@ class HeuristicTracker:
 
 
 # ---------------------------------------------------------------------------------------------- the marcher
+def _intensities(inputs: MarchInputs, device, sdtype) -> torch.Tensor:
+    """The intensities as a ``sdtype`` tensor on ``device``: a compact volume's levels times their scale."""
+    if inputs.scale == 1.0 and inputs.volume.dtype != np.uint16:
+        return torch.as_tensor(inputs.volume, device=device).to(sdtype)
+    levels = torch.from_numpy(inputs.volume.astype(np.int32)).to(device)
+    return (levels.to(torch.float64 if sdtype == torch.float64 else torch.float32) * inputs.scale).to(sdtype)
+
+
 def _volume_fields(inputs: MarchInputs, settings: RenderSettings, device, sdtype, cdtype) -> VolumeFields:
     shading = settings.shading
     light = None
@@ -415,8 +423,8 @@ def _volume_fields(inputs: MarchInputs, settings: RenderSettings, device, sdtype
     if inputs.centroid is not None:
         centroid = torch.as_tensor(inputs.centroid, device=device).to(cdtype).reshape(-1, 1)
     return VolumeFields(
-        volume=torch.as_tensor(inputs.volume, device=device).to(sdtype)[None, None],
-        gradient=None if shading is None else torch.as_tensor(inputs.gradient, device=device).to(sdtype)[None],
+        volume=_intensities(inputs, device, sdtype)[None, None],
+        gradient=None if shading is None else torch.as_tensor(inputs.dense_gradient(), device=device).to(sdtype)[None],
         lut=torch.as_tensor(inputs.lut, device=device).to(cdtype),
         preint=preint,
         centroid=centroid,

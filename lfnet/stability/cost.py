@@ -20,6 +20,8 @@ import os
 import re
 from dataclasses import dataclass, field
 
+import numpy as np
+
 # the marching budget is the renderer's own check (every render makes it); the estimate counts and refuses samples
 # the same way, and its refusals are the same error
 from lfnet.render.budget import ResourceLimitError, samples_per_ray
@@ -34,6 +36,7 @@ __all__ = [
     "available_memory",
     "check_cost",
     "check_samples",
+    "check_volume",
     "estimate_synthesis",
     "format_bytes",
     "is_out_of_memory",
@@ -54,6 +57,38 @@ LIGHTFIELD_COPIES = 4
 #: images, their products, five blurred moments and the intermediate of each separable blur, per channel). With
 #: these constants the estimate matched the measured growth of the peak RSS within 3 % (docs/stability.md)
 TRUTH_BYTES_PER_RAY = CAST_BYTES_PER_RAY + 3 * 8 * 14
+
+
+#: the resident memory of an lfnet process before its volume: Python with torch, numba and lfnet imported, the numba
+#: kernels loaded (measured: the peak of ``lfnet-synth`` on the 64³ phantom, docs/benchmarks.md "Clinical-size")
+PROCESS_BYTES = 750_000_000
+#: bytes per voxel a lit float32 volume adds at its peak: ``gradient_volume``'s three float32 components, their stacked
+#: copy and a padded copy and output per smoothing pass (measured 60 B/voxel at 512³, docs/benchmarks.md)
+DENSE_GRADIENT_BYTES_PER_VOXEL = 60
+
+
+def check_volume(shape, downsample: int = 1, where: str = "", memory_fraction: float = DEFAULT_MEMORY_FRACTION,
+                 available: int | None = None) -> None:  # fmt: skip
+    """Refuse, before any voxel is read, a volume whose compact store (2 bytes a voxel, :mod:`lfnet.io.store`) would
+    not fit in ``memory_fraction`` of the available memory, in one line naming ``volume.downsample``.
+
+    Raises:
+        ResourceLimitError: naming the size, the memory and the knob.
+    """
+    f = max(1, int(downsample))
+    voxels = int(np.prod([n // f for n in shape]))
+    need = 2 * voxels  # (the process itself is resident already: MemAvailable has counted it)
+    available = available_memory() if available is None else available
+    if available is None or need <= memory_fraction * available:
+        return
+    fits = next((k for k in (2, 3, 4, 6, 8) if k > f and 2 * int(np.prod([n // k for n in shape]))
+                 <= memory_fraction * available), None)  # fmt: skip
+    hint = f"volume.downsample={fits} ({fits**3}× fewer voxels)" if fits else "a smaller crop of the file"
+    raise ResourceLimitError(
+        f"{where}this {'×'.join(str(n) for n in shape)} volume needs about {format_bytes(need)} of memory held as "
+        f"16-bit levels{f' at volume.downsample={f}' if f > 1 else ''}, over {100 * memory_fraction:.0f} % of the "
+        f"{format_bytes(available)} available: lower it with {hint}"
+    )
 
 
 @dataclass(frozen=True)
@@ -158,14 +193,15 @@ def estimate_synthesis(
     px, shaded = h * w, settings.shading is not None if shading is None else shading
     size = f"camera.width × camera.height ({w}×{h})"
     grid = f"{size} or camera.rows × camera.cols ({camera.rows}×{camera.cols})"
-    voxels = D * H * W * 4 * (1 + (6 if shaded else 0))  # the volume (+ its gradient and torch.gradient's parts)
+    if getattr(volume, "compact", False):  # uint16 levels; the gradient is computed at the sample, never stored
+        voxels, knob = volume.store.nbytes, "volume.downsample=2 (8× fewer voxels)"
+    else:  # float32 and, lit, the gradient volume's transient peak (gradient_volume's full-size float32 parts)
+        voxels = D * H * W * (4 + (DENSE_GRADIENT_BYTES_PER_VOXEL if shaded else 0))
+        knob = "a smaller volume (volume.shape)" + (" or render.shading=false" if shaded else "")
     tables = 4 * settings.preintegration_size**2 * 4 + 4 * settings.lut_size * 4
     buffers = [
-        Buffer(
-            "volume tables",
-            voxels + tables,
-            "a smaller volume (volume.shape)" + (" or render.shading=false" if shaded else ""),
-        ),
+        Buffer("process", PROCESS_BYTES, "nothing (the interpreter with torch and numba loaded)"),
+        Buffer("volume tables", voxels + tables, knob),
         Buffer(
             "reference casts",
             references * px * (CAST_BYTES_PER_RAY + (layers - 1) * LAYER_BYTES_PER_RAY),
@@ -207,7 +243,8 @@ def check_cost(
     if available is None:
         return
     limit = memory_fraction * available
-    if est.total_bytes > limit:
+    # the process is resident already (MemAvailable has counted it): what is left to allocate is the rest
+    if est.total_bytes - sum(b.bytes for b in est.buffers if b.name == "process") > limit:
         big = est.largest
         raise ResourceLimitError(
             f"this run needs about {format_bytes(est.total_bytes)} of memory ({big.name} {format_bytes(big.bytes)}), "

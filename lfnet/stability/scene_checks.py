@@ -142,7 +142,7 @@ def _volume_check(volume) -> list[str]:
     if bad:
         out.append(f"{bad} of {total} voxels were NaN or Inf; they were replaced by the lowest finite value "
                    f"(rendered as background)")  # fmt: skip
-    lo, hi = float(volume.data.min()), float(volume.data.max())
+    lo, hi = volume.value_range()  # (a compact volume: from its level counts, no copy)
     if lo == hi:
         out.append(f"the volume is constant ({lo:.3g} everywhere): no structure to see, no depth to warp by")
     return out
