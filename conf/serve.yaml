@@ -21,6 +21,8 @@ quality: 85           # JPEG quality of the frames
 format: jpeg          # jpeg | png (lossless)
 exact: true           # send the exact frame once the user holds still
 drag_step: 1.0        # the reference cast's step (voxels) while input keeps coming (client warp); 0: full quality
+warp_budget_ms: null  # the warp frame's budget (server warp): the planner picks references/layers/re-cast; null: as set
+refined_budget_ms: null  # the refined frame's budget (e.g. 800): the planner's pick instead of recast's rule
 display: null         # a Looking Glass device (lkg_portrait, ...): its sweep and quilt
 display_view_cone: null
 warmup: true          # compile the kernels before the address line, so the first frame is fast

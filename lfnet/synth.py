@@ -96,13 +96,20 @@ def load_mask_model(cfg: Mapping, grid: tuple[int, int] | None = None):
 def estimate_run(cfg: Mapping, volume, camera, settings):
     """The cost estimate of the run ``cfg`` describes (:func:`lfnet.stability.cost.estimate_synthesis`)."""
     from lfnet.stability.cost import estimate_synthesis
+    from lfnet.synthesis.planner import PLAN_RECAST, PLAN_REFERENCES, PROBE_LAYERS
     from lfnet.synthesis.references import AUTO_MAX_FRACTION
-    from lfnet.synthesis.settings import parse_references
+    from lfnet.synthesis.settings import parse_layers, parse_references
 
     recast, refs = parse_recast(cfg.get("recast", 0)), parse_references(cfg.get("references", 1))
-    # auto: counted at its cap, the most it may cast
+    layers = parse_layers(cfg.get("layers", 1))
+    # auto and a plan: counted at their caps, the most they may cast
     references = refs if refs != "auto" else max(1, int(AUTO_MAX_FRACTION * camera.n_views))
-    return estimate_synthesis(volume, camera, settings, exact=bool(cfg.get("exact")), layers=int(cfg.get("layers", 1)),
+    if cfg.get("target_psnr") is not None or cfg.get("budget_ms") is not None:
+        references = max(references, min(max(PLAN_REFERENCES), max(1, camera.n_views // 4)))
+        recast = max(1.0 if recast == "auto" else recast, max(PLAN_RECAST))
+        layers = PROBE_LAYERS if layers in (1, "auto") else layers
+    layers = PROBE_LAYERS if layers == "auto" else layers
+    return estimate_synthesis(volume, camera, settings, exact=bool(cfg.get("exact")), layers=layers,
                               recast=1.0 if recast == "auto" else recast, references=references)  # fmt: skip
 
 
@@ -161,6 +168,10 @@ def run_synthesis(cfg: Mapping) -> dict:
         "estimate": estimate_run(cfg, volume, camera, settings).to_dict(),
         "prepare": prepare_record(volume),  # the volume's preparation stages and the peak so far (DESIGN §7)
     }
+    if res.predicted is not None:
+        timings["predicted"] = res.predicted.to_dict()
+    if res.plan is not None:
+        timings["plan"] = res.plan
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
     truth = metrics = None
     if cfg.get("exact"):
@@ -180,6 +191,13 @@ def run_synthesis(cfg: Mapping) -> dict:
     if res.recast_fraction:
         line += f"; re-cast {100 * res.recast_fraction:.2f} % of the pixels"
     print(f"timings: {line}")
+    if res.plan is not None:
+        c = res.plan["chosen"]
+        print(f"plan: references={c['references']} layers={c['layers']} recast={c['recast']:g} "
+              f"(predicted {c['predicted_psnr']:.1f} dB in {c['predicted_ms']:.0f} ms): {res.plan['why']}")  # fmt: skip
+    if res.predicted is not None:
+        print(f"predicted: PSNR {res.predicted.psnr:.2f} dB against the exact light field "
+              f"(calibration {res.predicted.calibration})")  # fmt: skip
     if "metrics" in summary:
         m = summary["scores"]
         print(f"vs ray-cast: PSNR {score_text(m['psnr'], ' dB')}, SSIM {score_text(m['ssim'], fmt='.4f')}, "

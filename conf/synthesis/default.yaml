@@ -8,10 +8,13 @@ defaults:
 heuristic: two_layer  # first_hit | threshold | two_layer | peak | gradient | expected
 refine_steps: 0       # fixed-point refinement of the warp (0 = the paper's single read)
 recast: 0             # ray-cast exactly where the warp is unreliable: 0 (off) | a fraction of the pixels | auto
-layers: 1             # depth layers per reference ray, 1-8 (1 = single-depth synthesis; layering/ tunes them)
+layers: 1             # depth layers per reference ray, 1-8 | auto (from a probe; 1 = single depth; layering/ tunes them)
 references: 1         # reference views ray-cast and blended: 1 (the paper's) | N | auto (from the disparity spread)
 depth_path: auto      # zbuffer | linear | auto (Z-buffer unless too imprecise)
 mask: analytic        # what ranks the pixels to re-cast: analytic (the reliability score) | learned
 mask_checkpoint: null # the learned mask (lfnet-train experiment=mask_head checkpoint), with mask=learned
 render_backend: auto  # auto (numba on the CPU, torch on CUDA) | numba | torch
 warp_backend: auto    # auto | numba | kornia
+predict: true         # predict the light field's PSNR against the exact one (timings.json "predicted")
+target_psnr: null     # plan: the fastest light field predicted to reach this PSNR in dB (lfnet.synthesis.planner)
+budget_ms: null       # plan: the best predicted light field within this many ms (not with target_psnr)

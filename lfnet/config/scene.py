@@ -179,24 +179,24 @@ def memory_fraction(cfg: Mapping | None) -> float:
 
 #: the top-level keys of ``conf/synthesis/default.yaml`` that :func:`build_synthesis` reads
 SYNTHESIS_KEYS = ("heuristic", "refine_steps", "recast", "layers", "references", "depth_path", "render_backend",
-                  "warp_backend")  # fmt: skip
+                  "warp_backend", "predict", "target_psnr", "budget_ms")  # fmt: skip
 
 
 def build_synthesis(cfg: Mapping, mask=None):
     """The :class:`lfnet.synthesis.settings.SynthesisSettings` of a command's config: the keys of the ``synthesis``
     group (``conf/synthesis/default.yaml``: heuristic, refine_steps, recast, layers, references, depth_path,
-    backends), its ``reliability`` and ``layering`` groups and ``render`` (:func:`build_settings`); ``mask`` is
-    the learned mask already loaded (``mask=learned``), or ``None``. Missing keys take the dataclass defaults."""
-    from lfnet.synthesis.settings import SynthesisSettings
+    backends, predict, target_psnr, budget_ms), its ``reliability`` and ``layering`` groups and ``render``
+    (:func:`build_settings`); ``mask`` is the learned mask already loaded (``mask=learned``), or ``None``. Missing
+    keys take the dataclass defaults."""
+    from lfnet.synthesis.settings import SynthesisSettings, parse_layers
 
     kw = {k: cfg[k] for k in SYNTHESIS_KEYS if cfg.get(k) is not None}
-    layers = kw.get("layers", 1)
-    if isinstance(layers, bool) or not isinstance(layers, int):
-        raise ValueError(f"layers must be an integer in [1, 8]; got {layers!r}")
+    layers = parse_layers(kw.get("layers", 1))
+    kw["layers"] = layers
     if "refine_steps" in kw:
         kw["refine_steps"] = int(kw["refine_steps"])
     return SynthesisSettings(**kw, reliability=build_reliability(cfg.get("reliability")),
-                             layering=build_layering(cfg.get("layering"), max(1, min(8, layers))),
+                             layering=build_layering(cfg.get("layering"), 4 if layers == "auto" else layers),
                              render=build_settings(cfg.get("render")), mask=mask)  # fmt: skip
 
 

@@ -19,12 +19,14 @@ Method specs (strings; a dict with the fields of :class:`Method` does the same):
     warp:two_layer+recast0.05+learnedmask   ... ranked by the learned mask of ``mask_checkpoint`` (lfnet.learn.mask)
     warp:two_layer+refs2      two reference views ray-cast and blended (lfnet.synthesis.references)
     warp:two_layer+refsauto   ... as many as the scene's disparity spread asks for (can be combined with +recastF)
+    plan:35dB                 the planner (lfnet.synthesis.planner): the fastest light field predicted to reach 35 dB
+    plan:300ms                ... the best predicted within 300 ms on this machine (+HEURISTIC: its depth heuristic)
 
 Re-casting methods re-render the sample's scene from its ids (``timing.scenes``, as the timing does): the stored
 reference view, Z-buffers and camera give the score (without the transparency term: the data set stores no
 accumulated opacity), the rebuilt volume, TF and generating render settings give the exact pixels. Methods with
-several references (``+refsN``, ``+refsauto``) synthesise from the rebuilt scene entirely
-(:func:`lfnet.synthesis.pipeline.synthesise`): the data set stores one reference view. A learned
+several references (``+refsN``, ``+refsauto``) and planned methods (``plan:…``) synthesise from the rebuilt scene
+entirely (:func:`lfnet.synthesis.pipeline.synthesise`): the data set stores one reference view. A learned
 mask (``+learnedmask``; the checkpoint is ``lfnet-eval mask_checkpoint=PATH``) ranks the pixels from the warp, the
 reference view and the ``two_layer``/``first_hit`` disparities instead.
 """
@@ -45,7 +47,7 @@ from lfnet.synthesis.pipeline import FRONT_HEURISTIC, synthesise, warp_reference
 from lfnet.synthesis.recast import parse_recast, select_pixels, write_pixels
 from lfnet.synthesis.reliability import reliability_score, score_settings
 from lfnet.synthesis.residual import apply_residual
-from lfnet.synthesis.settings import SynthesisSettings, parse_references
+from lfnet.synthesis.settings import SynthesisSettings, parse_references, parse_target
 
 __all__ = ["Method", "build_model", "mask_model", "parse_method", "parse_methods", "predict"]
 
@@ -63,6 +65,7 @@ class Method:
         recast: selective exact re-casting after the warp (:func:`lfnet.synthesis.recast.parse_recast`).
         mask_checkpoint: a learned reliability mask that ranks the re-cast pixels (``None``: the analytic score).
         references: reference views ray-cast and blended (:func:`lfnet.synthesis.settings.parse_references`).
+        target_psnr, budget_ms: a planned method's target (:mod:`lfnet.synthesis.planner`), else ``None``.
     """
 
     name: str
@@ -73,20 +76,28 @@ class Method:
     recast: float | str = 0
     mask_checkpoint: str | None = None
     references: int | str = 1
+    target_psnr: float | None = None
+    budget_ms: float | None = None
+
+    @property
+    def planned(self) -> bool:
+        return self.target_psnr is not None or self.budget_ms is not None
 
     @property
     def needs_scene(self) -> bool:
-        """Re-casting and several references ray-cast from the rebuilt scene."""
-        return bool(self.recast) or self.references != 1
+        """Re-casting, several references and plans ray-cast from the rebuilt scene."""
+        return bool(self.recast) or self.references != 1 or self.planned
 
     @property
     def kind(self) -> str:
-        """``"warp"``, ``"ckpt"`` or ``"model"``."""
+        """``"warp"``, ``"ckpt"``, ``"model"`` or ``"plan"``."""
+        if self.planned:
+            return "plan"
         return "ckpt" if self.checkpoint else ("model" if self.model else "warp")
 
     @property
     def has_network(self) -> bool:
-        return self.kind != "warp"
+        return self.kind in ("ckpt", "model")
 
     @property
     def warp_key(self) -> tuple[str, int]:
@@ -104,6 +115,8 @@ class Method:
             "recast": self.recast,
             "mask_checkpoint": self.mask_checkpoint,
             "references": self.references,
+            "target_psnr": self.target_psnr,
+            "budget_ms": self.budget_ms,
         }
 
 
@@ -124,6 +137,10 @@ def _check_method(m: Method) -> Method:
         object.__setattr__(m, "references", parse_references(m.references))
     except ValueError as exc:
         raise ValueError(f"method {m.name!r}: {exc}") from None
+    try:
+        parse_target(m.target_psnr, m.budget_ms)
+    except ValueError as exc:
+        raise ValueError(f"method {m.name!r}: {exc}") from None
     if m.references != 1 and (m.kind != "warp" or m.mask_checkpoint):
         raise ValueError(f"method {m.name!r}: several references go with warp methods and the analytic mask only")
     return m
@@ -140,7 +157,7 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
     if isinstance(spec, Mapping):
         d = dict(spec)
         unknown = set(d) - {"name", "heuristic", "refine_steps", "checkpoint", "model", "recast", "mask_checkpoint",
-                            "references"}  # fmt: skip
+                            "references", "target_psnr", "budget_ms"}  # fmt: skip
         if unknown:
             raise ValueError(f"method {d}: unknown keys {sorted(unknown)}")
         if "name" not in d:
@@ -149,11 +166,13 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
         return _check_method(Method(**d))
     s = str(spec)
     kind, sep, rest = s.partition(":")
-    if not sep or kind not in ("warp", "ckpt", "model") or not rest:
+    if not sep or kind not in ("warp", "ckpt", "model", "plan") or not rest:
         raise ValueError(
-            f"bad method {s!r}; expected warp:HEURISTIC[+refineN], ckpt:PATH[+HEURISTIC][+refineN] "
-            "or model:CLASS[+HEURISTIC]"
+            f"bad method {s!r}; expected warp:HEURISTIC[+refineN], ckpt:PATH[+HEURISTIC][+refineN], "
+            "model:CLASS[+HEURISTIC] or plan:PdB|Tms[+HEURISTIC]"
         )
+    if kind == "plan":
+        return _parse_plan(s, rest)
     first, *mods = rest.split("+")
     heuristic, refine, recast = ("two_layer", 0, 0) if kind != "warp" else (first, 0, 0)
     learned, refs = None, 1
@@ -187,6 +206,29 @@ def parse_method(spec, mask_checkpoint: str | None = None) -> Method:
     return _check_method(Method(name, heuristic, refine, model=first))
 
 
+def _parse_plan(s: str, rest: str) -> Method:
+    """``plan:35dB[+HEURISTIC]`` or ``plan:300ms[+HEURISTIC]``."""
+    first, *mods = rest.split("+")
+    v = first.strip().lower()
+    if v.endswith("db"):
+        target = {"target_psnr": v[:-2]}
+    elif v.endswith("ms"):
+        target = {"budget_ms": v[:-2]}
+    else:
+        raise ValueError(f"method {s!r}: a plan is plan:PdB (a PSNR target) or plan:Tms (a time budget)")
+    try:
+        p, t = parse_target(**target)
+    except ValueError as exc:
+        raise ValueError(f"method {s!r}: {exc}") from None
+    heuristic = "two_layer"
+    for mod in mods:
+        if mod not in HEURISTICS:
+            raise ValueError(f"method {s!r}: cannot read {mod!r} (a plan takes a depth heuristic only)")
+        heuristic = mod
+    key = "target_psnr" if p == "psnr" else "budget_ms"
+    return _check_method(Method(s, heuristic, **{key: t}))
+
+
 def parse_methods(specs: Sequence, mask_checkpoint: str | None = None) -> list[Method]:
     """Parse a list of specs; repeated names get ``#2``, ``#3`` … appended (``run.json`` maps them to files)."""
     if not specs:
@@ -209,7 +251,7 @@ def build_model(method: Method, grid: tuple[int, int], device: torch.device | st
         ValueError: when the network was built for another grid than the data set's.
         FileNotFoundError: for a missing checkpoint.
     """
-    if method.kind == "warp":
+    if method.kind in ("warp", "plan"):
         return None
     if method.kind == "ckpt":
         path = Path(method.checkpoint).expanduser()
@@ -265,7 +307,7 @@ def predict(
         if m.warp_key not in warps:
             zbuffer = item["depth"][m.heuristic].to(device)[None]
             warps[m.warp_key] = warp_reference(ref, zbuffer, camera, m.refine_steps)
-        if m.references != 1:
+        if m.references != 1 or m.planned:
             out[m.name] = _synthesise_from_scene(camera, m, scene)
             continue
         warped, disp = warps[m.warp_key]
@@ -284,11 +326,12 @@ def predict(
 
 def _synthesise_from_scene(camera, m: Method, scene) -> dict[str, torch.Tensor]:
     if scene is None:
-        raise ValueError(f"method {m.name!r} ray-casts several references: it needs the data set's scenes")
+        raise ValueError(f"method {m.name!r} ray-casts from the scene: it needs the data set's scenes")
     volume, tf, kw = scene
     settings = SynthesisSettings(heuristic=m.heuristic, refine_steps=m.refine_steps, recast=m.recast,
                                  references=m.references, render=kw["settings"],
-                                 render_backend=kw.get("backend", "auto"))  # fmt: skip
+                                 render_backend=kw.get("backend", "auto"), target_psnr=m.target_psnr,
+                                 budget_ms=m.budget_ms)  # fmt: skip
     res = synthesise(volume, tf, camera, settings=settings)
     return {"out": res.lightfield, "warped": res.warped}
 

@@ -47,7 +47,8 @@ def stage_times(
         stages, _ = time_synthesis(volume, tf, camera, reps, heuristic=m.heuristic, model=model,
                                    settings=settings, refine_steps=m.refine_steps, device=device,
                                    render_backend=backend, warp_out=buf, recast=m.recast,
-                                   references=m.references)  # fmt: skip
+                                   references=m.references, target_psnr=m.target_psnr,
+                                   budget_ms=m.budget_ms)  # fmt: skip
         out["methods"][m.name] = stages
     full = median_ms(
         lambda: render(

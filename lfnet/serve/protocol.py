@@ -76,6 +76,10 @@ class Settings:
             ``refine_after_ms``; ``0`` casts at full quality every time. Client warp only.
         drag_scale: the resolution of that cheaper cast, a fraction of the view's width and height in
             [0.125, 1] (the page shows it scaled up to the picture; 1: full resolution).
+        warp_budget_ms: the ``warp`` frame's time budget (server warp): the planner
+            (:mod:`lfnet.synthesis.planner`) picks references, layers and re-casting for it, once per TF and
+            settings; ``None``: the settings as given.
+        refined_budget_ms: the same for the ``refined`` frame (instead of ``recast``'s fixed rule).
     """
 
     recast: float | str = "auto"
@@ -88,6 +92,8 @@ class Settings:
     warp: str = "server"
     drag_step: float = 1.0
     drag_scale: float = 0.5
+    warp_budget_ms: float | None = None
+    refined_budget_ms: float | None = None
 
 
 #: the largest ``drag_step`` (voxels) a client may ask for
@@ -107,7 +113,11 @@ SETTINGS = (
     "warp",
     "drag_step",
     "drag_scale",
+    "warp_budget_ms",
+    "refined_budget_ms",
 )
+#: the largest stage budget a client may ask for (ms)
+MAX_BUDGET_MS = 60000.0
 
 
 @dataclass(frozen=True)
@@ -229,6 +239,14 @@ def parse_settings(msg: dict) -> dict[str, object]:
         if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or not 0.125 <= v <= 1:
             raise ProtocolError(f"drag_scale must be a fraction in [0.125, 1]; got {v!r}"[:300])
         out["drag_scale"] = float(v)
+    for key in ("warp_budget_ms", "refined_budget_ms"):
+        if key in msg:
+            v = msg[key]
+            ok = v is None or (not isinstance(v, bool) and isinstance(v, int | float) and math.isfinite(v)
+                               and 1 <= v <= MAX_BUDGET_MS)  # fmt: skip
+            if not ok:
+                raise ProtocolError(f"{key} must be null or a number of ms in [1, {MAX_BUDGET_MS:g}]; got {v!r}"[:300])
+            out[key] = None if v is None else float(v)
     return out
 
 

@@ -37,6 +37,8 @@ from lfnet.render import LayerSettings, RenderResult, RenderSettings, render
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities
 from lfnet.synthesis.pipeline import SynthesisResult, plan_references, resolve_settings, synthesise
+from lfnet.synthesis.planner import plan_synthesis
+from lfnet.synthesis.predicted_error import predict_references, predict_single
 from lfnet.synthesis.references import nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings
 from lfnet.synthesis.result import FRONT_HEURISTIC
@@ -190,6 +192,7 @@ class LiveScene:
         self.pose0 = Pose(0.0, 0.0, float(np.linalg.norm(np.asarray(camera.eye) - np.asarray(camera.target))))
         # one warp buffer for every client: synthesis is serialised and a frame is encoded before the next
         self._buffer = torch.empty(1, camera.n_views, 3, camera.height, camera.width)
+        self._plans: dict = {}  # (stage, budget, settings) → (tf, chosen settings, plan)
 
     def initial_state(self) -> ViewState:
         return ViewState(self.pose0, self.tf, self.settings)
@@ -197,24 +200,54 @@ class LiveScene:
     def camera(self, pose: Pose) -> LightFieldCamera:
         return orbit_camera(self.base_camera, pose, self.keep_cone)
 
-    def _synthesise(self, state: ViewState, **kwargs) -> SynthesisResult:
+    def _synthesise(self, state: ViewState, layers: int | None = None, **kwargs) -> SynthesisResult:
         s = state.settings
-        layering = replace(self.layering, max_layers=int(s.layers))
-        warp_out = self._buffer if s.layers == 1 else None
+        layers = int(s.layers if layers is None else layers)
+        layering = replace(self.layering, max_layers=layers)
+        warp_out = self._buffer if layers == 1 else None
         return synthesise(self.volume, state.tf, self.camera(state.pose),
                           heuristic=s.heuristic, settings=self.render_settings, refine_steps=self.refine_steps,
-                          depth_path=self.depth_path, reliability=self.reliability, layers=int(s.layers),
+                          depth_path=self.depth_path, reliability=self.reliability, layers=layers,
                           layering=layering, warp_out=warp_out, split_timing=False,
                           **{"references": s.references, **kwargs})  # fmt: skip
 
+    def plan(self, state: ViewState, stage: str, budget_ms: float):
+        """The planner's choice (:mod:`lfnet.synthesis.planner`) for ``stage`` at ``budget_ms``: ``(settings,
+        plan)``, planned once per TF and settings at the pose it is first asked at (a drag re-uses it; the probe
+        alone would cost more than an interactive frame's budget)."""
+        s = state.settings
+        key = (stage, budget_ms, s.heuristic)
+        hit = self._plans.get(key)
+        if hit is None or hit[0] is not state.tf:
+            synth = resolve_settings(None, s.heuristic, {"render": self.render_settings, "budget_ms": budget_ms,
+                                                         "refine_steps": self.refine_steps,
+                                                         "reliability": self.reliability,
+                                                         "depth_path": self.depth_path})  # fmt: skip
+            chosen, plan = plan_synthesis(self.volume, state.tf, self.camera(state.pose), synth,
+                                          self.volume.data.device)  # fmt: skip
+            hit = self._plans[key] = (state.tf, chosen, plan)
+        return hit[1], hit[2]
+
+    def _planned(self, state: ViewState, stage: str, budget_ms: float, **kwargs) -> SynthesisResult:
+        chosen, plan = self.plan(state, stage, budget_ms)
+        res = self._synthesise(state, layers=chosen.layers, recast=chosen.recast, references=chosen.references,
+                               **kwargs)  # fmt: skip
+        res.plan = plan
+        return res
+
     def warp(self, state: ViewState) -> SynthesisResult:
-        """The warp-only light field; its reference cast also tracks the front, for :meth:`refine`."""
+        """The warp-only light field (with ``warp_budget_ms``: the planner's choice for it); its reference cast
+        also tracks the front, for :meth:`refine`."""
+        if state.settings.warp_budget_ms is not None:
+            return self._planned(state, "warp", state.settings.warp_budget_ms, track_front=True)
         return self._synthesise(state, recast=0, track_front=True)
 
     def refine(self, state: ViewState, warped: SynthesisResult | ReferenceCast) -> SynthesisResult:
         """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`, or its full-quality
         :meth:`reference`) is unreliable, reusing its reference cast (with one reference; several are cast
-        again)."""
+        again). With ``refined_budget_ms``: the planner's choice for that budget, synthesised anew."""
+        if state.settings.refined_budget_ms is not None:
+            return self._planned(state, "refined", state.settings.refined_budget_ms)
         views = warped.views if isinstance(warped, ReferenceCast) else warped.reference_views
         cast = warped.render if isinstance(warped, ReferenceCast) else warped.reference_render
         if len(views) > 1 or (isinstance(warped, ReferenceCast) and warped.lod["level"] != "full"):
@@ -279,6 +312,25 @@ class LiveScene:
                              {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels,
                               "scale": scale, "width": cam.width, "height": cam.height},
                              {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")})  # fmt: skip
+
+    def predict(self, cast: ReferenceCast) -> dict:
+        """The predicted error of the page's warp of ``cast`` (each view from its nearest reference, the
+        layers' front with layers; :mod:`lfnet.synthesis.predicted_error`), at the cast's own resolution."""
+        cam, ref = cast.camera, cast.render
+        refs = []
+        for k, view in enumerate(cast.views):
+            front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][k], cam).to("cpu", torch.float32)
+            if cast.layers > 1:  # what the layers leave misplaced is behind the front-most layer
+                front = torch.maximum(front, cast.disparity[k].amax(dim=0, keepdim=True))
+            refs.append((view, ref.rgb[k].to("cpu", torch.float32), cast.disparity[k, :1], front,
+                         ref.alpha[k].to("cpu", torch.float32)))  # fmt: skip
+        if len(refs) == 1:
+            view, colour, d, front, alpha = refs[0]
+            p = predict_single(colour, d, front, alpha, cam.grid, layers=cast.layers > 1, reliability=self.reliability)
+        else:
+            pairs = [[(cast.nearest[v], 0.0)] if v not in cast.views else [] for v in range(cam.n_views)]
+            p = predict_references(refs, cam.grid, pairs, reliability=self.reliability)
+        return p.to_dict()
 
     def exact_chunks(self, state: ViewState) -> list[list[int]]:
         """The view chunks of the exact stage, the reference view first (it is already known exactly)."""

@@ -229,8 +229,9 @@ class Session:
             if state.settings.warp == "client":  # the page shows the exact stage's progress
                 await self._send_json({"type": "progress", "stage": "exact", "done": done, "total": cam.n_views,
                                        "seq": seq})  # fmt: skip
+        exact = {"predicted": {"psnr": None, "exact": True}}  # every view ray-cast: nothing to predict
         frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
-                                                                             "total": render_ms}))  # fmt: skip
+                                                                             "total": render_ms}, exact))  # fmt: skip
         if not self._stale(version):
             await self._send_frame(frame)
 
@@ -260,13 +261,22 @@ class Session:
                    "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]}}  # fmt: skip
         header["ms"]["total"] = header["ms"]["render_reference"] + header["ms"]["disparity"]
         header["bytes"] = sum(len(b) for b in blobs)
+        header["predicted"] = self.scene.predict(cast)
         return cast, _Frame("reference", header, blobs)
 
     def _warp_frame(self, state: ViewState, seq: int | None):
         res = self.scene.warp(state)
-        return res, self._frame("warp", state, seq, res.lightfield, self.scene.stage_ms(res))
+        return res, self._frame("warp", state, seq, res.lightfield, self.scene.stage_ms(res), _prediction(res))
 
     def _refined_frame(self, state: ViewState, seq: int | None, warped):
         res = self.scene.refine(state, warped)
-        extra = {"recast_fraction": res.recast_fraction}
+        extra = {"recast_fraction": res.recast_fraction, **_prediction(res)}
         return self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra)
+
+
+def _prediction(res) -> dict:
+    """A frame header's ``predicted`` (and, when planned, the plan's choice and why) from a synthesis."""
+    out = {} if res.predicted is None else {"predicted": res.predicted.to_dict()}
+    if res.plan is not None:
+        out["plan"] = {"chosen": res.plan["chosen"], "why": res.plan["why"], "target": res.plan["target"]}
+    return out

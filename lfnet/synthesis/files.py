@@ -79,8 +79,11 @@ def save_synthesis(
 
 def result_record(res, volume=None) -> dict:
     """The ``timings.json`` entries of one synthesis: the stage times and ``total``, ``recast_fraction``,
-    ``layer_count``, ``references``, ``recast_cost``, ``device``, ``depth_path`` and ``volume``
-    (:func:`lfnet.io.intensity.volume_record`)."""
+    ``layer_count``, ``references``, ``recast_cost``, ``device``, ``depth_path``, ``volume``
+    (:func:`lfnet.io.intensity.volume_record`) and, when there are, ``predicted`` and ``plan``."""
+    extra = {"predicted": res.predicted.to_dict()} if getattr(res, "predicted", None) is not None else {}
+    if getattr(res, "plan", None) is not None:
+        extra["plan"] = res.plan
     return {
         **with_total(res.timings),
         "recast_fraction": res.recast_fraction,
@@ -90,6 +93,7 @@ def result_record(res, volume=None) -> dict:
         "device": str(res.lightfield.device),
         "depth_path": res.depth_path,
         "volume": volume_record(volume),
+        **extra,
     }
 
 
@@ -98,8 +102,14 @@ def truth_metrics(res, truth: torch.Tensor, camera: LightFieldCamera, timings: d
     means), the speed-up ``full_render / total`` (``None`` when the truth was not timed), the re-cast fraction."""
     scores = lightfield_scores(res.lightfield.cpu(), truth.cpu(), camera.reference_view)
     speedup = timings["full_render"] / timings["total"] if "full_render" in timings else None
-    return {**scores, "speedup": speedup, "recast_fraction": res.recast_fraction,
-            "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
+    out = {**scores, "speedup": speedup, "recast_fraction": res.recast_fraction,
+           "reference_view": camera.reference_view, "grid": list(camera.grid)}  # fmt: skip
+    pred = getattr(res, "predicted", None)
+    if pred is not None:  # the prediction beside the measurement (DESIGN §7)
+        measured = scores["psnr"]["mean"]
+        out["predicted"] = {"psnr": pred.psnr, "measured_psnr": measured, "calibration": pred.calibration,
+                            "error_db": None if measured is None else pred.psnr - measured}  # fmt: skip
+    return out
 
 
 def write_outputs(

@@ -25,6 +25,7 @@ from lfnet.render.layers import grid_reach
 from lfnet.synthesis.blend import CandidateTable, blend_candidates
 from lfnet.synthesis.disparity import eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
+from lfnet.synthesis.predicted_error import predict_references
 from lfnet.synthesis.recast import cast_pixels, select_pixels
 from lfnet.synthesis.references import ReferencePlan, nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings, reliability_score
@@ -130,6 +131,10 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
             cost = {"score_ms": 0.0, "select_ms": 1e3 * (time.perf_counter() - t0)}  # the score is the blend's
             exact = cast_pixels(volume, tf, camera, flat, warped, cost, settings=s.render, backend=s.render_backend,
                                 device=device)  # fmt: skip
+    predicted = None
+    if s.predict:
+        refs = [(view, ref.rgb[k], disp[k], fronts[k], ref.alpha[k]) for k, view in enumerate(views)]
+        predicted = predict_references(refs, camera.grid, pairs, recast_pixels=flat, reliability=s.reliability)
     centre = min(range(len(views)), key=lambda k: _distance(views[k], camera.reference_view, cols))
     out = warped
     if model is not None:
@@ -139,6 +144,7 @@ def synthesise_references(volume, tf, camera, s: SynthesisSettings, plan: Refere
                 out[view] = ref.rgb[k]
     n_free = (V - len(views)) * H * W
     return SynthesisResult(
+        predicted=predicted,
         lightfield=out,
         disparity=disp[centre],
         reference=ref.rgb[centre],

@@ -18,6 +18,8 @@ from lfnet.render.layers import grid_reach
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.multi_reference import synthesise_references
+from lfnet.synthesis.planner import plan_synthesis, probe_scene
+from lfnet.synthesis.predicted_error import predict_single
 from lfnet.synthesis.recast import cast_pixels, select_pixels
 from lfnet.synthesis.references import ReferencePlan, auto_references, place_references
 from lfnet.synthesis.reliability import reliability_score, score_settings
@@ -133,6 +135,10 @@ def synthesise(
     """
     s = resolve_settings(settings, heuristic, options)
     device = torch.device(device) if device is not None else volume.data.device
+    if s.target_psnr is not None or s.budget_ms is not None or s.layers == "auto":
+        if reference is not None:
+            raise ValueError("reusing a reference cast (reference=...) needs fixed layers and no plan")
+        return _planned(volume, tf, camera, s, model, device, warp_out, track_front, split_timing)
     timer = StageTimer(device)
     path = choose_depth_path(camera, torch.float32) if s.depth_path == "auto" else s.depth_path
     plan = plan_references(volume, tf, camera, s, device, timer)
@@ -145,7 +151,7 @@ def synthesise(
     render_backend, warp_backend, reliability, mask_model = s.render_backend, s.warp_backend, s.reliability, s.mask
     layering = s.layer_settings()
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
-    front = bool(recast) or track_front
+    front = bool(recast) or track_front or s.predict
     tracked = (heuristic,) if not front or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
     def cast(heuristics, split=None):
@@ -198,12 +204,20 @@ def synthesise(
             cost = {"score_ms": 1e3 * (t1 - t0), "select_ms": 1e3 * (time.perf_counter() - t1)}
             exact = cast_pixels(volume, tf, camera, flat, warped, cost, settings=settings, backend=render_backend,
                                 device=device)  # fmt: skip
+    predicted = None
+    if s.predict:  # not a stage: the synthesis' own time stays comparable with and without it
+        front_d = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][0], camera).to(torch.float32)
+        if layering is not None:
+            front_d = disparity + (layer_span[:, 1] - layer_span[:, 0]).amax(dim=0, keepdim=True)
+        predicted = predict_single(ref.rgb[0], disparity, front_d, ref.alpha[0], camera.grid, recast_pixels=flat,
+                                   layers=layering is not None, reliability=reliability)  # fmt: skip
     out = warped
     if model is not None:
         with timer("cnn"):
             out = add_residual(model, warped, disparity, device, flat, exact)
     V, H, W = camera.n_views, camera.height, camera.width
     return SynthesisResult(
+        predicted=predicted,
         lightfield=out,
         disparity=disparity,
         reference=ref.rgb[0],
@@ -224,6 +238,24 @@ def synthesise(
         tf=tf,
         volume=volume,
     )
+
+
+def _planned(volume, tf, camera, s, model, device, warp_out, track_front, split_timing) -> SynthesisResult:
+    """``layers=auto`` alone, or a plan (:mod:`lfnet.synthesis.planner`): probe, choose, synthesise; the probe's
+    time (cast, warp and predictions) joins ``render_reference``, as ``references=auto``'s probe does."""
+    t0 = time.perf_counter()
+    if s.target_psnr is None and s.budget_ms is None:
+        probe = probe_scene(volume, tf, camera, s, device)
+        chosen = s.replace(layers=probe.layers)
+        plan = None
+    else:
+        chosen, plan = plan_synthesis(volume, tf, camera, s, device)
+    probe_ms = 1e3 * (time.perf_counter() - t0)
+    res = synthesise(volume, tf, camera, model=model, settings=chosen, device=device, warp_out=warp_out,
+                     track_front=track_front, split_timing=split_timing)  # fmt: skip
+    res.timings["render_reference"] = res.timings.get("render_reference", 0.0) + probe_ms
+    res.plan = plan
+    return res
 
 
 def _check_reuse(ref, tracked: tuple[str, ...], layering: LayerSettings | None, path: str):

@@ -140,7 +140,8 @@ def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shif
                   hole_px, min_cov, want_terms, score, terms, cov, dmax, best):  # fmt: skip  # pragma: no cover
     """disp, front, alpha, weight (contrast weight in [0, 1]) [H, W] float32; shifts [V, 2] float32; inv_th [4]
     (1 / thresholds) → score [V, H, W];
-    terms [4, V, H, W] when ``want_terms`` (else a dummy); cov, dmax [V, H, W] float32 scratch.
+    terms [4, V, H, W] when ``want_terms`` is 1, [1, V, H, W] holding the largest term when it is 2 (else a
+    dummy); cov, dmax [V, H, W] float32 scratch.
 
     One job per view: its forward splat writes only its own scratch planes, so the views run in parallel
     without write races.
@@ -157,8 +158,10 @@ def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shif
         c, m, sc = cov[v], dmax[v], score[v]
         if mag == zero:
             sc[:] = zero
-            if want_terms:
+            if want_terms == 1:
                 terms[:, v] = zero
+            elif want_terms == 2:
+                terms[0, v] = zero
             continue
         c[:] = zero
         m[:] = -np.inf
@@ -225,11 +228,13 @@ def _terms_kernel(disp, front, alpha, colour, has_colour, inv_cmin, weight, shif
                 ws = weight[ny, nx]
                 rest = max(foot * inv_th[1], tr * inv_th[2], outside * inv_th[3])
                 sc[y, x] = max(dis * inv_th[0] * wd, rest * ws)
-                if want_terms:
+                if want_terms == 1:
                     terms[0, v, y, x] = dis
                     terms[1, v, y, x] = foot
                     terms[2, v, y, x] = tr
                     terms[3, v, y, x] = outside
+                elif want_terms == 2:  # the largest alone (the predicted error's misplacement)
+                    terms[0, v, y, x] = max(dis, foot, tr, outside)
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
@@ -286,7 +291,8 @@ def _run(
             warped.detach().to("cpu", torch.float32).numpy())  # fmt: skip
         return torch.from_numpy(gather_score(d, f, a, None if colour is None else col, weight, shifts, s, lf)), None
     score = np.empty((V, H, W), np.float32)
-    terms = np.empty((4, V, H, W) if want_terms else (4, 1, 1, 1), np.float32)
+    mode = 2 if want_terms == "max" else int(bool(want_terms))
+    terms = np.empty({0: (4, 1, 1, 1), 1: (4, V, H, W), 2: (1, V, H, W)}[mode], np.float32)
     cov = np.empty((V, H, W), np.float32)
     dmax = np.empty((V, H, W), np.float32)
     inv_th = (1.0 / s.thresholds()).astype(np.float32)
@@ -294,7 +300,7 @@ def _run(
     best = np.empty((V, H, W), np.int32)
     _terms_kernel(d, f, a, col, colour is not None, np.float32(1.0 / s.contrast_min), weight,
                   shifts, inv_th, f32(s.alpha_low), f32(s.alpha_high), f32(s.hole_px), f32(s.min_coverage),
-                  want_terms, score, terms, cov, dmax, best)  # fmt: skip
+                  mode, score, terms, cov, dmax, best)  # fmt: skip
     return torch.from_numpy(score), torch.from_numpy(terms) if want_terms else None
 
 
@@ -361,7 +367,14 @@ def reliability_score_and_terms(
     alpha: torch.Tensor | None = None,
     settings: ReliabilitySettings | None = None,
     colour: torch.Tensor | None = None,
+    *,
+    ref_index: tuple[int, int] | None = None,
+    views=None,
+    largest_only: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """:func:`reliability_score` and :func:`reliability_terms` from one pass (the learned mask's features):
-    ``(score [V, H, W], terms [4, V, H, W])``, float32 on the CPU; the terms in pixels, as there."""
-    return _run(disparity, grid, front_disparity, alpha, colour, settings, True)
+    """:func:`reliability_score` and :func:`reliability_terms` from one pass (the learned mask's features, the
+    predicted error): ``(score [V, H, W], terms [4, V, H, W])``, float32 on the CPU; the terms in pixels, as there;
+    ``ref_index`` and ``views`` as in :func:`reliability_score`; ``largest_only``: ``terms`` is ``[1, V, H, W]``, the
+    largest of the four (a quarter of the memory)."""
+    want = "max" if largest_only else True
+    return _run(disparity, grid, front_disparity, alpha, colour, settings, want, ref_index, views)

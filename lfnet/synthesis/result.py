@@ -48,6 +48,11 @@ class SynthesisResult:
     recast_cost: the re-cast stage's cost model (``timings.json["recast_cost"]``): ``score_ms``, ``select_ms``,
         ``prepare_ms``, ``setup_ms``, ``march_ms``, ``rays``, ``samples``, ``bricks``, ``samples_per_ray``
         (:func:`lfnet.synthesis.recast.cast_pixels`); empty without re-casting.
+    predicted: the predicted error (:class:`lfnet.synthesis.predicted_error.PredictedError`; its ``to_dict()`` is
+        ``timings.json["predicted"]``): the predicted PSNR per view and its mean over the non-reference views;
+        ``None`` with ``predict=False``.
+    plan: with ``target_psnr`` or ``budget_ms``, the planner's candidates, choice and why
+        (``timings.json["plan"]``, :mod:`lfnet.synthesis.planner`); else ``None``.
     camera: the :class:`lfnet.camera.LightFieldCamera` synthesised (its grid and reference view), ``tf`` the
         transfer function and ``volume`` the volume: what :meth:`save`, :meth:`metrics` and the notebook view
         need (``None`` in a result built by hand; :meth:`save` then takes them as arguments).
@@ -70,6 +75,8 @@ class SynthesisResult:
     reference_views: tuple[int, ...] = ()
     blend_score: torch.Tensor | None = None
     recast_cost: dict = field(default_factory=dict)
+    predicted: object | None = None
+    plan: dict | None = None
     camera: object | None = None
     tf: object | None = None
     volume: object | None = field(default=None, repr=False)

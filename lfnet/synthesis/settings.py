@@ -11,13 +11,16 @@ a ``SynthesisSettings`` replace its fields. Hydra builds it from the ``synthesis
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from lfnet.render import HEURISTICS, LayerSettings, RenderSettings
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.reliability import ReliabilitySettings
 
-__all__ = ["REFERENCE_FORMS", "SynthesisSettings", "parse_references"]
+__all__ = ["LAYER_FORMS", "REFERENCE_FORMS", "SynthesisSettings", "parse_layers", "parse_references", "parse_target"]
+
+LAYER_FORMS = "an integer in [1, 8] or 'auto'"
 
 REFERENCE_FORMS = "a positive integer (1: one reference view, the paper's synthesis) or 'auto'"
 _DEPTH_PATHS = ("auto", "zbuffer", "linear")
@@ -49,6 +52,60 @@ def parse_references(value) -> int | str:
     return value
 
 
+def _positive(name: str, value) -> float | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        v = value.strip().lower().removesuffix("db").removesuffix("ms").strip()
+        try:
+            value = float(v)
+        except ValueError:
+            raise ValueError(f"{name} must be a positive number; got {value!r}") from None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive number; got {value!r}")
+    return float(value)
+
+
+def parse_target(target_psnr=None, budget_ms=None) -> tuple[str, float] | None:
+    """``("psnr", P)``, ``("budget", T)`` or ``None``.
+
+    >>> parse_target(35), parse_target(budget_ms="300ms"), parse_target()
+    (('psnr', 35.0), ('budget', 300.0), None)
+
+    Raises:
+        ValueError: both given, or a value that is not a positive number, in one line.
+    """
+    p, t = _positive("target_psnr", target_psnr), _positive("budget_ms", budget_ms)
+    if p is not None and t is not None:
+        raise ValueError(f"give target_psnr or budget_ms, not both (got {p:g} dB and {t:g} ms)")
+    if p is not None:
+        return ("psnr", p)
+    return ("budget", t) if t is not None else None
+
+
+def parse_layers(value) -> int | str:
+    """``layers``: an integer in [1, 8] or ``"auto"``.
+
+    >>> parse_layers("2"), parse_layers(1), parse_layers("AUTO")
+    (2, 1, 'auto')
+
+    Raises:
+        ValueError: anything else, in one line.
+    """
+    if isinstance(value, str):
+        v = value.strip().lower()
+        if v == "auto":
+            return "auto"
+        if not v.lstrip("+").isdigit():
+            raise ValueError(f"layers must be {LAYER_FORMS}; got {value!r}")
+        value = int(v)
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not (1 <= value <= 8):
+        raise ValueError(f"layers must be {LAYER_FORMS}; got {value!r}")
+    return value
+
+
 @dataclass(frozen=True)
 class SynthesisSettings:
     """Every option of one synthesis (:func:`lfnet.synthesis.pipeline.synthesise` documents each in full).
@@ -59,7 +116,8 @@ class SynthesisSettings:
         depth_path: ``"zbuffer"``, ``"linear"`` or ``"auto"``.
         recast: ``0``, a fraction in (0, 1] or ``"auto"`` (:func:`lfnet.synthesis.recast.parse_recast`).
         reliability: the reliability terms' thresholds (``None``: the defaults).
-        layers: K depth layers per reference ray (1–8; 1: single depth).
+        layers: K depth layers per reference ray (1–8; 1: single depth) or ``"auto"`` (K from a probe of how much
+            colour lies behind the first layer, :func:`lfnet.synthesis.planner.auto_layer_count`).
         layering: the other layer settings (``max_layers`` is set from ``layers``).
         references: how many reference views are ray-cast and blended (:mod:`lfnet.synthesis.references`):
             ``1`` (today's synthesis), ``N`` or ``"auto"``.
@@ -68,6 +126,12 @@ class SynthesisSettings:
         render: the render settings of every reference cast and re-cast ray (``None``: the defaults).
         render_backend: ``"auto"``, ``"numba"`` or ``"torch"``.
         warp_backend: ``"auto"``, ``"numba"`` or ``"kornia"``.
+        target_psnr: plan the synthesis (:mod:`lfnet.synthesis.planner`): the fastest light field predicted to reach
+            this PSNR (dB) against the exact one; ``None``: no plan.
+        budget_ms: plan for the best predicted light field within this many ms on this machine (not with
+            ``target_psnr``).
+        predict: predict the light field's error against the exact one (:mod:`lfnet.synthesis.predicted_error`;
+            ``SynthesisResult.predicted``); it tracks the front in the reference cast, and is not a timed stage.
 
     >>> SynthesisSettings(recast="0.05", references="2").recast, SynthesisSettings(references="2").references
     (0.05, 2)
@@ -85,6 +149,9 @@ class SynthesisSettings:
     render: RenderSettings | None = None
     render_backend: str = "auto"
     warp_backend: str = "auto"
+    predict: bool = True
+    target_psnr: float | None = None
+    budget_ms: float | None = None
 
     def __post_init__(self) -> None:
         if self.heuristic not in HEURISTICS:
@@ -93,9 +160,14 @@ class SynthesisSettings:
             raise ValueError(f"depth_path must be 'auto', 'zbuffer' or 'linear'; got {self.depth_path!r}")
         if isinstance(self.refine_steps, bool) or not isinstance(self.refine_steps, int) or self.refine_steps < 0:
             raise ValueError(f"refine_steps must be an integer >= 0; got {self.refine_steps!r}")
-        layers = self.layers
-        if isinstance(layers, bool) or not isinstance(layers, int) or not (1 <= layers <= 8):
-            raise ValueError(f"layers must be an integer in [1, 8]; got {layers!r}")
+        object.__setattr__(self, "layers", parse_layers(self.layers))
+        parse_target(self.target_psnr, self.budget_ms)  # one line for both, a negative or a non-number
+        for name in ("target_psnr", "budget_ms"):
+            v = getattr(self, name)
+            if isinstance(v, str):
+                object.__setattr__(self, name, float(v.strip().lower().removesuffix("db").removesuffix("ms")))
+        if not isinstance(self.predict, bool):
+            raise ValueError(f"predict must be true or false; got {self.predict!r}")
         if self.render_backend not in _BACKENDS:
             raise ValueError(f"render_backend must be one of {_BACKENDS}; got {self.render_backend!r}")
         if self.warp_backend not in _WARP_BACKENDS:
@@ -120,7 +192,9 @@ class SynthesisSettings:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     def layer_settings(self) -> LayerSettings | None:
-        """The layer settings for ``layers`` (``None``: single-depth synthesis)."""
+        """The layer settings for ``layers`` (``None``: single-depth synthesis; ``auto`` must be resolved first)."""
+        if self.layers == "auto":
+            raise ValueError("layers='auto' is resolved by synthesise() from its probe; give an integer here")
         if self.layers == 1:
             return None
         base = self.layering or LayerSettings()

@@ -172,6 +172,11 @@
       " (row " + r + ", col " + c + ")";
     if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
     if (h.bytes) text += " · " + (h.bytes / 1024).toFixed(0) + " KiB";
+    if (h.predicted) {  // how far from the exact light field, predicted by the server (DESIGN §7)
+      const p = h.predicted.exact ? "exact" : "predicted " + h.predicted.psnr.toFixed(1) + " dB";
+      text += " · " + p;
+      document.body.dataset.predicted = h.predicted.exact ? "exact" : h.predicted.psnr.toFixed(2);
+    }
     text += " · " + (st.warper ? "page warp" : "server warp");
     statusLine.textContent = text;
     stageLine.dataset.stage = kind === "preview" ? "preview" : h.stage;

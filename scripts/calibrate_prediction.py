@@ -1,0 +1,225 @@
+"""Fit the predicted error's calibration and the planner's cost model (``lfnet/synthesis/calibration.json``).
+
+On ``data_gen`` scenes that no benchmark reports — phantom subjects other than seed 0 (the benchmarks' head and
+heart), random TFs and presets, random baselines and image sizes — every scene is ray-cast in full (the exact light
+field, the same render settings) and synthesised with a spread of configurations (references × layers × re-cast
+budget); each gives, per view, the measured PSNR and the prediction's raw errors at full resolution and from the
+planner's probe, and the measured stage time with the probe's cost terms. The fit:
+
+* per family (``single``, ``layers``, ``references``, and ``probe_*`` for the planner): the scale and the share
+  the re-cast ranking misses (``missed``), with one floor, by least squares on the light fields' mean PSNR (dB);
+* the cost model's coefficients by non-negative least squares on the relative time error.
+
+    python scripts/calibrate_prediction.py [--scenes 18] [--data runs/calibration_data.json] [--refit]
+
+``--refit`` fits again from the saved data without casting anything. The fit's residuals (and a leave-one-scene-out
+check) are written into the calibration's ``fit`` record.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.optimize import least_squares, nnls
+
+from lfnet.config.hydra import compose
+from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
+from lfnet.render import render
+from lfnet.synthesis.pipeline import synthesise
+from lfnet.synthesis.planner import COST_DEFAULTS, cost_terms, probe_features, probe_raw, probe_scene
+from lfnet.synthesis.predicted_error import CALIBRATION_FILE, ErrorCalibration, psnr_of
+from lfnet.synthesis.references import place_references
+from lfnet.synthesis.settings import SynthesisSettings
+
+FAMILIES = ("single", "layers", "references")
+#: (references, layers, recast); layers 0 = the probe's auto K (skipped when it is 1)
+CONFIGS = [(1, 1, 0.0), (1, 1, 0.02), (1, 1, 0.1), (1, 0, 0.0), (1, 0, 0.05), (2, 1, 0.0), (4, 1, 0.0),
+           (4, 1, 0.05), (6, 1, 0.0), (9, 1, 0.02), (1, 2, 0.0)]  # fmt: skip
+PRESETS = {"head": ["head_skin", "head_mixed", "head_bone", "head_brain"], "heart": ["heart_vessels"]}
+
+
+def scene_overrides(i: int, rng: np.random.Generator) -> list[str]:
+    """Scene ``i``: a phantom subject other than seed 0, a random TF (or, every third scene, a preset), a random
+    baseline (0.5× to 4× the default) and size."""
+    family = "heart" if i % 3 == 2 else "head"
+    tf = f"tf.random_seed={1000 + i}" if i % 3 != 1 else f"tf.preset={rng.choice(PRESETS[family])}"
+    size = int(rng.choice([160, 192, 224, 256]))
+    base = float(rng.uniform(0.003, 0.024))
+    return [f"volume={family}", f"volume.seed={1 + i}", tf, f"camera.baseline={base:.4f}",
+            f"camera.width={size}", f"camera.height={size}"]  # fmt: skip
+
+
+def measure_scene(overrides: list[str], log=print) -> dict:
+    cfg = compose("synth", overrides)
+    volume = build_volume(cfg.volume)
+    tf, camera, settings = build_tf(cfg.tf, volume), build_camera(cfg.camera), build_settings(cfg.render)
+    truth = render(volume, tf, camera, views="all", heuristics=(), settings=settings).rgb
+    base = SynthesisSettings(render=settings)
+    probe_scene(volume, tf, camera, base, "cpu")  # warm-up
+    probe = probe_scene(volume, tf, camera, base, "cpu")
+    cal = ErrorCalibration()
+    raws = {1: probe_raw(probe, False, base, cal), probe.layers: probe_raw(probe, True, base, cal)}
+    points = []
+    for refs, layers, recast in CONFIGS:
+        k = probe.layers if layers == 0 else layers
+        if layers == 0 and k == 1:
+            continue
+        s = base.replace(references=refs, layers=k, recast=recast)
+        synthesise(volume, tf, camera, settings=s)  # warm-up
+        res = synthesise(volume, tf, camera, settings=s)
+        err = (res.lightfield.cpu() - truth).pow(2).mean(dim=(1, 2, 3)).double().numpy()
+        views = list(res.reference_views)
+        free = [v for v in range(camera.n_views) if v not in views]
+        p = res.predicted
+        H, W = camera.height, camera.width
+        share = np.zeros(camera.n_views)
+        if res.recast_pixels.numel():
+            share = np.bincount((res.recast_pixels // (H * W)).numpy(), minlength=camera.n_views) / (H * W)
+        raw = raws[k] if k in raws else raws[1]
+        _, feats = probe_features(raw, place_references(camera.grid, refs).views, camera.grid, [recast])
+        pt, pr, ps = feats[recast]
+        points.append({
+            "references": refs, "layers": k, "recast": recast, "family": p.family, "free": free,
+            "measured_mse": err.tolist(), "total": p.raw_total.tolist(), "remaining": p.raw_remaining.tolist(),
+            "share": share.tolist(), "probe_total": pt.tolist(), "probe_remaining": pr.tolist(),
+            "probe_share": ps.tolist(), "ms": sum(res.timings.values()),
+            "terms": cost_terms(probe.ray_ms, probe.warp_ms, camera, refs, k, recast),
+        })  # fmt: skip
+        mean = np.mean([psnr_of(err[v]) for v in free])
+        log(f"  refs {refs} layers {k} recast {recast}: {mean:.2f} dB, {points[-1]['ms']:.0f} ms")
+    return {"overrides": overrides, "auto_layers": probe.layers, "points": points}
+
+
+def _mean_psnr(mse: np.ndarray, free) -> float:
+    return float(np.mean([psnr_of(float(mse[v])) for v in free]))
+
+
+def _model(params, pts, prefix: str):
+    """Predicted mean PSNR of each point from the params ``[log floor, (log k, missed) per family]``."""
+    floor = np.exp(params[0])
+    out = []
+    for p in pts:
+        i = FAMILIES.index(p["family"])
+        k, lam = np.exp(params[1 + 2 * i]), params[2 + 2 * i]
+        t, r, s = (np.asarray(p[prefix + n]) for n in ("total", "remaining", "share"))
+        keep = 1.0 - s
+        mse = k * (lam * t * keep + (1 - lam) * r) + floor * keep
+        out.append(_mean_psnr(mse, p["free"]))
+    return np.array(out)
+
+
+def fit_error(pts, prefix: str) -> np.ndarray:
+    measured = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in pts])
+    x0 = np.array([np.log(1e-5)] + [np.log(0.6), 0.3] * len(FAMILIES))
+    lo = [np.log(1e-8)] + [np.log(1e-3), 0.0] * len(FAMILIES)
+    hi = [np.log(1e-2)] + [np.log(1e2), 1.0] * len(FAMILIES)
+    return least_squares(lambda q: _model(q, pts, prefix) - measured, x0, bounds=(lo, hi)).x
+
+
+def fit_cost(pts) -> dict:
+    names = list(COST_DEFAULTS)
+    A = np.array([[p["terms"][n] for n in names] for p in pts]) / np.array([p["ms"] for p in pts])[:, None]
+    coef, _ = nnls(A, np.ones(len(pts)))
+    return dict(zip(names, coef.tolist(), strict=True))
+
+
+def fit(data: dict) -> dict:
+    scenes = data["scenes"]
+    pts = [p for sc in scenes for p in sc["points"]]
+    measured = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in pts])
+    full, probe = fit_error(pts, ""), fit_error(pts, "probe_")
+    cost = fit_cost(pts)
+    # leave one scene out: each scene predicted by the fit of the others
+    loo, loo_probe = [], []
+    for i in range(len(scenes)):
+        rest = [p for j, sc in enumerate(scenes) if j != i for p in sc["points"]]
+        mine = scenes[i]["points"]
+        meas = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in mine])
+        loo += list(_model(fit_error(rest, ""), mine, "") - meas)
+        loo_probe += list(_model(fit_error(rest, "probe_"), mine, "probe_") - meas)
+    scale, missed = {}, {}
+    for i, f in enumerate(FAMILIES):
+        scale[f], missed[f] = float(np.exp(full[1 + 2 * i])), float(full[2 + 2 * i])
+        scale["probe_" + f], missed["probe_" + f] = float(np.exp(probe[1 + 2 * i])), float(probe[2 + 2 * i])
+    res_full = _model(full, pts, "") - measured
+    res_probe = _model(probe, pts, "probe_") - measured
+    times = np.array([sum(cost[n] * p["terms"][n] for n in cost) for p in pts])
+    rel = times / np.array([p["ms"] for p in pts]) - 1
+
+    def stats(r):
+        r = np.abs(np.asarray(r))
+        return {
+            "median_abs_db": float(np.median(r)),
+            "within_1_5_db": float(np.mean(r <= 1.5)),
+            "max_abs_db": float(r.max()),
+        }
+
+    return {
+        "name": f"fit-{datetime.date.today().isoformat()}",
+        "cap_px": 8.0,
+        "factor": 2,
+        "floor": float(np.exp(full[0])),
+        "scale": scale,
+        "fit": {
+            "missed": missed,
+            "probe_floor": float(np.exp(probe[0])),
+            "cost": cost,
+            "scenes": [sc["overrides"] for sc in scenes],
+            "points": len(pts),
+            "residuals": {
+                "full": stats(res_full),
+                "probe": stats(res_probe),
+                "leave_one_scene_out": {"full": stats(loo), "probe": stats(loo_probe)},
+                "time_relative": {
+                    "median_abs": float(np.median(np.abs(rel))),
+                    "within_25pc": float(np.mean(np.abs(rel) <= 0.25)),
+                },
+            },
+            "command": "python scripts/calibrate_prediction.py",
+        },
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", type=int, default=18)
+    ap.add_argument("--data", type=Path, default=Path("runs/calibration_data.json"))
+    ap.add_argument("--out", type=Path, default=CALIBRATION_FILE)
+    ap.add_argument("--refit", action="store_true", help="fit again from --data without casting")
+    args = ap.parse_args(argv)
+    torch.set_num_threads(2)
+    if args.refit:
+        data = json.loads(args.data.read_text())
+    else:
+        data = {"scenes": []}
+        if args.data.is_file():  # resume: an interrupted run keeps the scenes it measured
+            data = json.loads(args.data.read_text())
+        rng = np.random.default_rng(20261222)
+        plans = [scene_overrides(i, rng) for i in range(args.scenes)]
+        done = {tuple(sc["overrides"]) for sc in data["scenes"]}
+        for i, ov in enumerate(plans):
+            if tuple(ov) in done:
+                continue
+            print(f"[{i + 1}/{len(plans)}] {' '.join(ov)}", flush=True)
+            t0 = time.perf_counter()
+            data["scenes"].append(measure_scene(ov))
+            args.data.parent.mkdir(parents=True, exist_ok=True)
+            args.data.write_text(json.dumps(data))
+            print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
+    cal = fit(data)
+    args.out.write_text(json.dumps(cal, indent=1) + "\n")
+    r = cal["fit"]["residuals"]
+    print(f"wrote {args.out}: {cal['fit']['points']} points; full {r['full']}; probe {r['probe']}; "
+          f"leave-one-scene-out {r['leave_one_scene_out']}; time {r['time_relative']}")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
