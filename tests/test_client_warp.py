@@ -77,6 +77,9 @@ def decode_payloads(header: dict, blobs: list[bytes]) -> tuple[np.ndarray, np.nd
         ({"drag_step": True}, "drag_step must be"),
         ({"drag_scale": 0.1}, r"drag_scale must be a fraction in \[0.125, 1\]"),
         ({"drag_scale": 2}, "drag_scale must be"),
+        ({"warp_budget_ms": 0}, r"warp_budget_ms must be null or a number of ms in \[1, 60000\]"),
+        ({"refined_budget_ms": "fast"}, "refined_budget_ms must be null or a number of ms"),
+        ({"refined_budget_ms": float("inf")}, "not a number JSON allows|refined_budget_ms must be"),
     ],
 )
 def test_bad_warp_settings_are_refused(payload, match):
@@ -93,6 +96,8 @@ def test_reference_frame_carries_what_the_python_warp_needs(scene):
         assert header["stage"] == "reference" and header["layers"] == 1 and header["reference_views"] == [4]
         assert [p["kind"] for p in header["payloads"]] == ["color", "disparity"]
         assert header["lod"]["level"] == "full" and header["bytes"] == sum(map(len, blobs))
+        # the page's warp says how far it is from the exact light field (DESIGN §7)
+        assert header["predicted"]["per_view"][4] is None and 0 < header["predicted"]["psnr"] <= 60
         assert header["warp"]["nearest"] == [0] * 9 and header["warp"]["positions"] == [[1, 1]]
         rgba, disp = decode_payloads(header, blobs)
         state = scene.initial_state()

@@ -418,3 +418,33 @@ def test_several_references_serve_every_stage():
     assert len(warped.reference_views) == 2
     refined = scene.refine(state, warped)
     assert len(refined.reference_views) == 2 and refined.recast_fraction > 0
+
+
+def test_every_frame_header_carries_the_predicted_error(client):
+    with client.websocket_connect("/ws") as ws:
+        frames = [h for h, _ in frames_until(ws, "exact")]
+    by_stage = {h["stage"]: h for h in frames}
+    for stage in ("warp", "refined"):
+        p = by_stage[stage]["predicted"]
+        assert 0 < p["psnr"] <= 60 and p["calibration"] and len(p["per_view"]) == 9
+    assert by_stage["refined"]["predicted"]["psnr"] >= by_stage["warp"]["predicted"]["psnr"]  # re-cast is exact
+    assert by_stage["exact"]["predicted"] == {"psnr": None, "exact": True}
+
+
+def test_a_stage_budget_runs_the_planner_once_per_tf(client, scene, monkeypatch):
+    import lfnet.serve.scene as live
+
+    calls = []
+    real = live.plan_synthesis
+    monkeypatch.setattr(live, "plan_synthesis", lambda *a, **k: calls.append(1) or real(*a, **k))
+    with client.websocket_connect("/ws") as ws:
+        frames_until(ws, "exact")
+        ws.send_json({"type": "settings", "refined_budget_ms": 5000, "warp_budget_ms": 2000})
+        frames = dict((h["stage"], h) for h, _ in frames_until(ws, "exact"))
+        assert frames["refined"]["plan"]["target"] == {"budget_ms": 5000.0}
+        assert frames["warp"]["plan"]["target"] == {"budget_ms": 2000.0}
+        assert set(frames["refined"]["plan"]["chosen"]) >= {"references", "layers", "recast"}
+        n = len(calls)
+        ws.send_json({"type": "camera", "azimuth": 3.0})  # a new pose, the same TF and settings: no new plan
+        frames_until(ws, "exact")
+    assert n == 2 and len(calls) == 2
