@@ -242,12 +242,15 @@ def test_timings_table1(eval_run):
 def test_sweep_outputs(eval_run):
     sw = json.loads((eval_run / "sweep" / "sweep.json").read_text())
     labels = [p["label"] for p in sw["points"]]
-    assert labels == ["base", "peak", "CNN 4x8", "ray-cast all, step 2 vox"]
+    assert labels == ["base", "peak", "CNN 4x8", "ray-cast all, step 2 vox", "plan 50 ms", "plan 30 dB"]
+    plans = [p for p in sw["points"] if p["family"] == "plan"]
+    assert all(set(p["plan"]["chosen"]) >= {"references", "layers", "recast"} and p["plan"]["why"] for p in plans)
+    assert all(p["predicted_psnr"] > 0 for p in sw["points"] if p["family"] in ("synthesis", "plan"))
     cnn = sw["points"][2]
     assert cnn["psnr"] is None and "untrained" in cnn["note"] and cnn["time_ms"] > 0
     assert all(p["psnr"] is not None and math.isfinite(p["psnr"]) for i, p in enumerate(sw["points"]) if i != 2)
     assert sw["pareto_front"] == pareto_front(sw["points"]) and sw["recommendation"]["rule"]
-    assert len(_csv(eval_run / "sweep" / "sweep.csv")) == 4
+    assert len(_csv(eval_run / "sweep" / "sweep.csv")) == 6
     assert (eval_run / "sweep" / "figures" / "speed_accuracy.png").stat().st_size > 0
 
 

@@ -40,6 +40,7 @@ axes:                         # one value at a time, the rest as in base
   baseline: [2, 4, 8]         # × the camera's baseline (scored against that baseline's exact light field)
   references: [2, 4, auto]    # reference views ray-cast and blended (lfnet.synthesis.references)
 oracle: [0.005, 0.01, 0.02, 0.05, 0.1, 0.2]   # re-cast the pixels with the largest true error: the best a mask can do
+planner: {budgets_ms: [100, 300], targets_db: [35, 38]}   # the planner's picks (lfnet.synthesis.planner), marked on the figure
 extra:                        # further points: deltas to base
   - {backend: torch}          # float32 on the torch backend: float16's like-for-like baseline
   - {step_voxels: 1.0, early_termination: 0.95}

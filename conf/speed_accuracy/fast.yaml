@@ -22,6 +22,7 @@ axes:
   baseline: [4]
   references: [2]
 oracle: []          # the oracle curve: see default.yaml
+planner: {budgets_ms: [50], targets_db: [30]}
 extra:
   - {baseline: 4, layers: 4}
   - {baseline: 4, references: 4}

@@ -20,6 +20,9 @@ Honesty: a CNN point without a checkpoint is an *untrained* network, so only its
 SSIM are reported as n/a (``None``). CNN points are timed on the first scene only (a CNN's cost does not depend on
 the content).
 
+The planner (``planner: {budgets_ms: [...], targets_db: [...]}``) adds its picks as points of family ``plan``,
+marked on the figure; every synthesis point carries its predicted PSNR (``predicted_psnr``) beside the measured one.
+
 The Pareto front: points not dominated in (lower time, higher PSNR). The recommended default: among the synthesis
 points, the fastest one within ``rule_db`` dB of the best synthesis PSNR (the rule is written into the output).
 """
@@ -138,6 +141,13 @@ def expand_points(cfg: Mapping) -> list[dict]:
     for budget in cfg.get("oracle") or []:  # re-cast the pixels with the largest true error: the best any mask does
         points.append({"family": "oracle", "label": f"oracle re-cast {100 * float(budget):g} %", "axis": "oracle",
                        **base, "recast": float(budget)})  # fmt: skip
+    plan = dict(cfg.get("planner") or {})  # the planner's picks (lfnet.synthesis.planner), marked on the figure
+    for t in plan.get("budgets_ms") or []:
+        points.append({"family": "plan", "label": f"plan {float(t):g} ms", "axis": "plan", **base,
+                       "budget_ms": float(t)})  # fmt: skip
+    for t in plan.get("targets_db") or []:
+        points.append({"family": "plan", "label": f"plan {float(t):g} dB", "axis": "plan", **base,
+                       "target_psnr": float(t)})  # fmt: skip
     for p in points:  # scores at another image size or baseline are against another exact light field
         p["comparable"] = p["size"] == base["size"] and float(p["baseline"]) == float(base["baseline"])
     return points
@@ -289,7 +299,8 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
     fn = functools.partial(synthesise, sc["volume"], sc["tf"], cam, p["heuristic"], model, settings=st,
                            refine_steps=int(p["refine_steps"]), device=device, render_backend=backend,
                            recast=recast, layers=int(p.get("layers", 1)), layering=timing.get("layering"),
-                           references=p.get("references", 1))  # fmt: skip
+                           references=p.get("references", 1), target_psnr=p.get("target_psnr"),
+                           budget_ms=p.get("budget_ms"))  # fmt: skip
     with torch.no_grad():
         reps, min_time = (timing["cnn_repeats"], 0.0) if model is not None else (timing["repeats"], timing["min_time"])
         wall, n_timed, st_list, res = _time_call(fn, reps, min_time)
@@ -304,6 +315,10 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
         stages = with_total({**stages, "recast": ms})
     row = {"time_ms": stages["total"], "wall_ms": wall, "timed_calls": n_timed, "stages_ms": stages,
            "recast_fraction": res.recast_fraction if p["family"] != "oracle" else float(p["recast"])}  # fmt: skip
+    if res.predicted is not None:
+        row["predicted_psnr"] = res.predicted.psnr
+    if res.plan is not None:  # what the planner chose, and why
+        row["plan"] = {k: res.plan[k] for k in ("chosen", "why", "warnings")}
     return row, lf
 
 
@@ -396,6 +411,9 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         p["time_ms"] = _mean([r["time_ms"] for r in per_scene])
         p["psnr"], p["ssim"] = _mean([r["psnr"] for r in per_scene]), _mean([r["ssim"] for r in per_scene])
         p["st_lpips"] = _mean([r["st_lpips"] for r in per_scene])
+        p["predicted_psnr"] = _mean([r.get("predicted_psnr") for r in per_scene])
+        if per_scene and "plan" in per_scene[0]:  # the first scene's choice (every scene's is in its row)
+            p["plan"] = per_scene[0]["plan"]
         p["st_lpips_note"] = next((r["st_lpips_note"] for r in per_scene if r.get("st_lpips_note")), "")
         p["note"] = (
             "untrained CNN: time only, PSNR n/a"

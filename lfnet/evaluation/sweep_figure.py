@@ -24,16 +24,17 @@ def speed_accuracy_plot(result: Mapping, path: Path) -> Path:
     for a in axes:
         mine = [p for p in scored if p["axis"] == a]
         if mine:
-            marker = "s" if a == "raycast" else "^" if a == "size" else "o"
+            marker = {"raycast": "s", "size": "^", "plan": "P"}.get(a, "o")
             label = f"{a} (vs its own exact LF; not in the front)" if a in ("size", "baseline") else a
             ax.scatter(
                 [p["time_ms"] for p in mine],
                 [p["psnr"] for p in mine],
                 color=colours[a],
                 marker=marker,
-                label=label,
-                zorder=3,
-                s=28,
+                label="the planner's picks" if a == "plan" else label,
+                zorder=6 if a == "plan" else 3,
+                s=90 if a == "plan" else 28,
+                edgecolors="k" if a == "plan" else None,
             )
     for p in scored:
         ax.annotate(p["label"], (p["time_ms"], p["psnr"]), fontsize=6.5, xytext=(3, 3), textcoords="offset points")
