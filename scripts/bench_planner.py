@@ -116,7 +116,8 @@ def bench_scene(name, scene, repeats, quick, log=print) -> dict:
         row = _point(scene, truth, repeats, budget_ms=budget)
         within = [r for r in sweep if r["time_ms"] <= budget]
         best = max(within, key=lambda r: r["psnr"]) if within else None
-        row |= {"budget_factor": factor, "sweep_best": best, "gap_db": None if best is None else row["psnr"] - best["psnr"]}
+        gap = None if best is None else row["psnr"] - best["psnr"]
+        row |= {"budget_factor": factor, "sweep_best": best, "gap_db": gap}
         planned.append(row)
         log(f"  [{name}] budget {budget:.0f} ms: {row['psnr']:.2f} dB in {row['time_ms']:.0f} ms (sweep best "
             f"{'-' if best is None else format(best['psnr'], '.2f')})")  # fmt: skip
