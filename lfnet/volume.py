@@ -26,8 +26,9 @@ from lfnet.io.store import VolumeStore, build_store
 __all__ = ["COMPACT_MIN_VOXELS", "MODALITIES", "SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity",
            "replace_nonfinite"]  # fmt: skip
 
-#: ``compact="auto"`` holds a file with more voxels than this (256³) as 16-bit levels (:mod:`lfnet.io.store`)
-COMPACT_MIN_VOXELS = 1 << 24
+#: ``compact="auto"`` holds a file with more voxels than this (161³) as 16-bit levels (:mod:`lfnet.io.store`): at 256³
+#: the float32 Sobel gradient already delays the first lit picture by 3–6 s (docs/benchmarks.md, issue #31)
+COMPACT_MIN_VOXELS = 1 << 22
 
 SUPPORTED_SUFFIXES = (".npy", ".nii", ".nii.gz", ".nrrd", ".nhdr", ".mhd", ".mha", ".inv3", ".dcm")
 DICOM_SUFFIXES = (".dcm", ".dicom", ".ima")
@@ -572,10 +573,41 @@ def _pyvista_world(grid, scalars: str | None = None):
     return np.ascontiguousarray(np.transpose(xyz, (2, 1, 0))), tuple(float(spacing_ijk[a]) for a in order[::-1])
 
 
+def _nrrd_mapped(path: Path):
+    """The data of an uncompressed NRRD (attached or detached, ``encoding: raw``) as a read-only memory map indexed
+    ``(i, j, k)`` like ``nrrd.read``'s, and its header; ``None`` for anything else (read by pynrrd instead)."""
+    import nrrd
+    from nrrd.reader import _determine_datatype
+
+    with open(path, "rb") as fh:
+        header = nrrd.read_header(fh)
+        offset = fh.tell()
+    if header.get("encoding") != "raw" or int(header.get("line skip", 0) or 0) != 0:
+        return None
+    data_file = header.get("data file", header.get("datafile"))
+    if data_file is not None:
+        if str(data_file).startswith("LIST") or "%" in str(data_file):
+            return None
+        target = Path(data_file) if Path(data_file).is_absolute() else path.parent / data_file
+        offset = int(header.get("byte skip", 0) or 0)
+    else:
+        target = path
+        if int(header.get("byte skip", 0) or 0) != 0:
+            return None
+    sizes = [int(n) for n in header["sizes"]]
+    dtype = _determine_datatype(header)
+    if offset < 0 or target.stat().st_size - offset < int(np.prod(sizes)) * dtype.itemsize:
+        return None  # (pynrrd's own reading gives its error)
+    data = np.memmap(target, dtype=dtype, mode="r", offset=offset, shape=tuple(sizes[::-1]))  # (k, j, i)
+    data = data.transpose()  # (i, j, k), as nrrd.read returns it
+    return (data if dtype.isnative else data.astype(dtype.newbyteorder("="))), header
+
+
 def _read_nrrd(path: Path):
     import nrrd
 
-    data, header = nrrd.read(str(path))  # array indexed (i, j, k) in file order
+    mapped = _nrrd_mapped(path)  # an uncompressed file is mapped, not read (lfnet.io.store reads it once, slab by slab)
+    data, header = mapped if mapped is not None else nrrd.read(str(path))  # array indexed (i, j, k) in file order
     if data.ndim != 3:
         raise ValueError(f"{path}: expected a 3-D NRRD volume, got shape {data.shape}")
     dirs = header.get("space directions")
@@ -615,20 +647,19 @@ def _read_metaimage(path: Path):
     sixty tested lines; nibabel/pynrrd already read NIfTI/NRRD and pydicom DICOM, with the control over
     padding, series and one-line errors that lfnet needs.
     """
-    raw_bytes = path.read_bytes()
     header: dict[str, str] = {}
-    offset = 0
-    for line in raw_bytes.split(b"\n"):
-        offset += len(line) + 1
-        text = line.decode("latin-1").strip()
-        if not text:
-            continue
-        m = re.match(r"^(\w+)\s*=\s*(.*)$", text)
-        if not m:
-            raise ValueError(f"{path}: malformed MetaImage header line {text[:60]!r}")
-        header[m.group(1)] = m.group(2).strip()
-        if m.group(1) == "ElementDataFile":
-            break
+    with open(path, "rb") as fh:  # the header only: uncompressed data is mapped below, not read
+        for line in iter(fh.readline, b""):
+            text = line.decode("latin-1").strip()
+            if not text:
+                continue
+            m = re.match(r"^(\w+)\s*=\s*(.*)$", text)
+            if not m:
+                raise ValueError(f"{path}: malformed MetaImage header line {text[:60]!r}")
+            header[m.group(1)] = m.group(2).strip()
+            if m.group(1) == "ElementDataFile":
+                break
+        offset = fh.tell()
     for key in ("DimSize", "ElementType", "ElementDataFile"):
         if key not in header:
             raise ValueError(f"{path}: MetaImage header lacks {key}")
@@ -645,25 +676,31 @@ def _read_metaimage(path: Path):
     if n_channels != 1:
         raise ValueError(f"{path}: only scalar MetaImages are supported (ElementNumberOfChannels={n_channels})")
     data_file = header["ElementDataFile"]
-    if data_file == "LOCAL":
-        payload = raw_bytes[offset:]
-    else:
-        raw_path = path.parent / data_file
-        if not raw_path.is_file():
-            raise ValueError(f"{path}: data file {raw_path} not found")
-        payload = raw_path.read_bytes()
+    raw_path, start = (path, offset) if data_file == "LOCAL" else (path.parent / data_file, 0)
+    if not raw_path.is_file():
+        raise ValueError(f"{path}: data file {raw_path} not found")
+    n_expected = int(np.prod(dims)) * dtype.itemsize
     if header.get("CompressedData", "False").lower() == "true":
         import zlib
 
+        payload = raw_path.read_bytes()[start:]
         try:
             payload = zlib.decompress(payload)
         except zlib.error:
             payload = gzip.decompress(payload)
-    n_expected = int(np.prod(dims)) * dtype.itemsize
-    if len(payload) < n_expected:
-        raise ValueError(f"{path}: truncated data: {len(payload)} bytes, expected {n_expected} for {dims} × {etype}")
-    data = np.frombuffer(payload[:n_expected], dtype=dtype).reshape(dims[::-1])  # (k, j, i)
-    data = np.transpose(data, (2, 1, 0)).astype(dtype.newbyteorder("="))  # (i, j, k)
+        size = len(payload)
+    else:  # mapped: only the compact store's slab pass reads it (lfnet.io.store)
+        size = raw_path.stat().st_size - start
+        payload = None
+    if size < n_expected:
+        raise ValueError(f"{path}: truncated data: {size} bytes, expected {n_expected} for {dims} × {etype}")
+    if payload is None:
+        data = np.memmap(raw_path, dtype=dtype, mode="r", offset=start, shape=tuple(dims[::-1]))  # (k, j, i)
+    else:
+        data = np.frombuffer(payload[:n_expected], dtype=dtype).reshape(dims[::-1])
+    data = np.transpose(data, (2, 1, 0))  # (i, j, k)
+    if not dtype.isnative:
+        data = data.astype(dtype.newbyteorder("="))
     spacing = np.asarray([float(v) for v in header.get("ElementSpacing", header.get("ElementSize", "1 1 1")).split()])
     tm = header.get("TransformMatrix", header.get("Orientation", header.get("Rotation")))
     directions = np.asarray([float(v) for v in tm.split()]).reshape(3, 3) if tm else np.eye(3)

@@ -4,8 +4,9 @@ For each side length it writes a synthetic int16 CT-like ``.npy`` (``scripts/pro
 air, a soft-tissue ball in a bone shell, noise) into ``--dir`` (default ``runs/bench_volumes``; git ignores
 ``runs/``), then runs ``lfnet-synth volume.path=FILE`` (lit, the default 8×8 grid at 256²) in a fresh process and
 records its wall time to the first light field (the first ``synthesise`` call's return, timed from the spawn) and
-to its exit (every file written), its peak resident memory (``ru_maxrss`` of the child, from
-``wait4``), the synthesis time (``timings.json`` ``total``), ``first_call_ms``, the preparation's stages
+to its exit (every file written), its peak resident memory (``VmHWM`` of the child's own ``/proc/self/status`` at
+exit: ``ru_maxrss`` carries the forking parent's peak over ``exec``), the synthesis time (``timings.json``
+``total``), ``first_call_ms``, the preparation's stages
 (``timings.json["prepare"]``) and ``estimate.memory_bytes`` against the measured peak. The same for the real volumes
 that are installed (Debian's invesalius-examples CT, nimare's MNI152 T1). ``--cold`` also runs the listed sides on
 an empty numba cache (``NUMBA_CACHE_DIR`` set to a fresh folder: every kernel compiles). ``--serve SIDE`` starts
@@ -54,7 +55,12 @@ def real_volumes() -> dict[str, Path]:
 #: the child: ``lfnet-synth`` as its console script runs it, with the first ``synthesise`` call's return timed (the
 #: first light field in memory, before its files are written)
 _CHILD = """
-import os, sys, time
+import atexit, os, sys, time
+def peak():  # this process's own high-water mark (ru_maxrss would carry the forking parent's over exec)
+    with open("/proc/self/status") as f:
+        hwm = [line.split()[1] for line in f if line.startswith("VmHWM:")]
+    print(f"BENCH_PEAK_BYTES {int(hwm[0]) * 1024}", flush=True)
+atexit.register(peak)
 import lfnet.synth as run
 real = run.synthesise
 def timed(*args, **kwargs):
@@ -81,13 +87,14 @@ def run_synth(path: Path, out: Path, env: dict | None = None) -> dict:
     _, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     first = [float(line.split()[1]) for line in output.splitlines() if line.startswith("BENCH_FIRST_LF ")]
+    hwm = [int(line.split()[1]) for line in output.splitlines() if line.startswith("BENCH_PEAK_BYTES ")]
     proc.returncode = os.waitstatus_to_exitcode(status)
     if proc.returncode != 0:
         return {"error": output.strip().splitlines()[-1] if output.strip() else f"exit {proc.returncode}",
                 "wall_s": wall, "peak_rss_bytes": usage.ru_maxrss * 1024}  # fmt: skip
     timings = json.loads((out / "timings.json").read_text())
     est = timings.get("estimate", {}).get("memory_bytes")
-    peak = usage.ru_maxrss * 1024
+    peak = hwm[0] if hwm else usage.ru_maxrss * 1024
     return {
         "first_light_field_s": first[0] if first else None,
         "wall_s": wall,
@@ -156,15 +163,18 @@ def main() -> None:
             rec["warm"] = runs
             ok = [r for r in runs if "error" not in r]
             if ok:
-                rec["warm_median"] = {k: sorted(r[k] for r in ok)[len(ok) // 2]
-                                      for k in ("first_light_field_s", "wall_s", "peak_rss_bytes", "synthesis_ms")}  # fmt: skip
+                keys = ("first_light_field_s", "wall_s", "peak_rss_bytes", "synthesis_ms")
+                rec["warm_median"] = {k: sorted(r[k] for r in ok)[len(ok) // 2] for k in keys}
         if isinstance(what, int) and what in args.cold:
             with tempfile.TemporaryDirectory(prefix="lfnet-numba-cold-") as cache:
                 rec["cold"] = run_synth(
                     path, args.dir / f"out_{name}_cold", env={**os.environ, "NUMBA_CACHE_DIR": cache}
                 )
         if isinstance(what, int) and what in args.serve:
-            rec["serve"] = run_serve(path)
+            try:
+                rec["serve"] = run_serve(path)
+            except (RuntimeError, OSError, TimeoutError) as exc:  # recorded, not fatal: the other volumes still run
+                rec["serve"] = {"error": f"{type(exc).__name__}: {exc}"}
         print(json.dumps(rec), flush=True)
         records.append(rec)
         if isinstance(what, int) and not args.keep:

@@ -73,6 +73,11 @@ def test_npy_is_memory_mapped_and_marched_without_a_float_copy(tmp_path):
     render(vol, tf, LightFieldCamera.looking_at_volume(distance=1.9, rows=1, cols=1, width=8, height=8),
            settings=RenderSettings(shading=Shading()))  # fmt: skip
     assert "data" not in vol.__dict__  # the levels were marched; no float32 copy was made
+    from lfnet.render.prepare import prepare_record
+
+    record = prepare_record(vol)  # timings.json["prepare"]
+    assert {"load", "brick_ranges", "tables_occupancy", "shading_tables"} <= set(record["stages_ms"])
+    assert record["voxels"] == "uint16 levels" and record["voxel_bytes"] == raw.size * 2 and record["peak_bytes"] > 0
     dense = load_volume(tmp_path / "ct.npy", compact=False)
     torch.testing.assert_close(vol.data, dense.data, rtol=0, atol=0)  # built on request: the same intensities
     assert vol.value_range() == dense.value_range()
@@ -174,3 +179,44 @@ def test_padding_is_zero_and_counted_as_zero():
     t = IntensityMapping.ct()(raw, padding=pad)
     np.testing.assert_array_equal(store.floats(), t)
     np.testing.assert_array_equal(store.histogram(32), np.histogram(t, bins=32, range=(0.0, 1.0))[0])
+
+
+def test_a_reoriented_view_is_stored_as_the_array_it_shows():
+    raw = ct_like(12)[:, :10]
+    view = np.flip(np.transpose(raw, (2, 0, 1)), axis=1)  # as a header's axis order and flips leave a memory map
+    t = IntensityMapping.ct()(view)
+    np.testing.assert_array_equal(build_store(view, -1024.0, 3071.0).floats(), t)
+    half = build_store(view, -1024.0, 3071.0, downsample=2)
+    expect = t[:, :, :10].reshape(6, 2, 6, 2, 5, 2).mean(axis=(1, 3, 5))
+    assert float(np.abs(half.floats() - expect).max()) <= 0.5 / 65535 + 1e-7
+
+
+def _is_mapped(a) -> bool:
+    while a is not None:
+        if isinstance(a, np.memmap):
+            return True
+        a = getattr(a, "base", None)
+    return False
+
+
+@pytest.mark.parametrize("detached", [False, True])
+def test_uncompressed_nrrd_and_metaimage_are_mapped_and_read_as_before(tmp_path, detached):
+    import nrrd
+
+    from lfnet.volume import _nrrd_mapped, _read_metaimage
+
+    raw = ct_like(10)[:, :8]
+    path = tmp_path / ("v.nhdr" if detached else "v.nrrd")
+    header = {"encoding": "raw", "space": "left-posterior-superior", "space directions": np.diag([1.0, 2.0, 1.5])}
+    nrrd.write(str(path), raw, header, detached_header=detached)
+    mapped, _ = _nrrd_mapped(path)
+    assert _is_mapped(mapped)
+    np.testing.assert_array_equal(mapped, nrrd.read(str(path))[0])
+    compact, dense = (load_volume(path, compact=c) for c in (True, False))
+    np.testing.assert_array_equal(compact.store.floats(), dense.data.numpy())
+    (tmp_path / "m.raw").write_bytes(np.ascontiguousarray(raw).tobytes())
+    (tmp_path / "m.mhd").write_text("NDims = 3\nDimSize = 10 8 10\nElementType = MET_SHORT\n"
+                                     "ElementSpacing = 1 1 1\nElementDataFile = m.raw\n")  # fmt: skip
+    assert _is_mapped(_read_metaimage(tmp_path / "m.mhd")[0])
+    compact, dense = (load_volume(tmp_path / "m.mhd", compact=c) for c in (True, False))
+    np.testing.assert_array_equal(compact.store.floats(), dense.data.numpy())

@@ -7,5 +7,5 @@ path: null           # a volume file or a DICOM folder (docs/real_data.md)
 series: null         # the DICOM SeriesInstanceUID to read when the folder holds several
 intensity: auto      # auto (CT in HU through a fixed window, else robust percentiles) | ct | percentile
 percentiles: [0.5, 99.5]
-compact: auto        # a file held as 16-bit levels, marched as they are: auto (over 256³ voxels) | true | false
+compact: auto        # a file held as 16-bit levels, marched as they are: auto (over 161³ = 4.2 M voxels) | true | false
 downsample: 1        # f: store the mean of each f×f×f block (f³ times less memory; for a volume that does not fit)

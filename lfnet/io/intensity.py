@@ -113,7 +113,15 @@ class IntensityMapping:
 
 def _sample(data: np.ndarray, keep: np.ndarray | None) -> np.ndarray:
     """At most ~2 M values of ``data`` (a regular stride through the flattened array), padding removed."""
-    flat = np.asarray(data).reshape(-1)
+    data = np.asarray(data)
+    if not data.flags.c_contiguous and data.ndim == 3 and data.size > _MAX_SAMPLES:
+        # a reoriented view of a mapped file: a regular 3-D stride (flattening it would copy every voxel)
+        s = max(1, round((data.size / _MAX_SAMPLES) ** (1 / 3)))
+        vals = data[::s, ::s, ::s]
+        if keep is not None:
+            vals = vals[np.asarray(keep, dtype=bool)[::s, ::s, ::s]]
+        return vals.reshape(-1).astype(np.float64)
+    flat = data.reshape(-1)
     mask = None if keep is None else np.asarray(keep, dtype=bool).reshape(-1)
     step = max(1, flat.size // _MAX_SAMPLES)
     vals = flat[::step]

@@ -54,7 +54,10 @@ def read_inv3(path: str | Path):
     orientation = int(main.get("orientation", _AXIAL))
     if orientation != _AXIAL:
         raise ValueError(f"{path}: only axial InVesalius projects are read (orientation={orientation})")
-    data = np.frombuffer(payload[:n], dtype=dtype).reshape(shape).astype(np.float32)  # (k, j, i)
+    # kept in the file's type (int16 HU): an integer CT maps exactly onto the compact store's levels (lfnet.io.store)
+    data = np.frombuffer(payload[:n], dtype=dtype).reshape(shape)  # (k, j, i)
+    if not data.dtype.isnative:
+        data = data.astype(data.dtype.newbyteorder("="))
     sx, sy, sz = (float(s) for s in main.get("spacing", (1.0, 1.0, 1.0)))
     # LPS directions of the array axes: k → superior, j → anterior (rows flipped), i → left
     directions = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])

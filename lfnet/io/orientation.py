@@ -13,7 +13,9 @@ def ras_to_world(data: np.ndarray, zooms: tuple[float, float, float]):
     # (R, A, S) -> (A, S, R); then flip R so that +x is the subject's left
     world = np.transpose(data, (1, 2, 0))[:, :, ::-1]
     spacing = (zooms[1], zooms[2], zooms[0])
-    return np.ascontiguousarray(world), spacing
+    # a view, not a copy: a memory-mapped file stays mapped until the compact store reads it once
+    # (lfnet.io.store); the float mapping of a small volume makes its own contiguous array
+    return world, spacing
 
 
 def orient_by_directions(data: np.ndarray, directions: np.ndarray, spacing_ijk: np.ndarray, lps: bool):

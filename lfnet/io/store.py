@@ -108,6 +108,10 @@ def _release(raw: np.ndarray) -> None:
             pass
 
 
+def _slowest_axis(raw: np.ndarray) -> int:
+    return int(np.argmax([abs(st) if n > 1 else 0 for st, n in zip(raw.strides, raw.shape)]))
+
+
 def _exact_window(raw: np.ndarray, low: float, high: float) -> bool:
     return (np.issubdtype(raw.dtype, np.integer) and float(low).is_integer() and float(high).is_integer()
             and 0 < high - low <= LEVELS)  # fmt: skip
@@ -133,9 +137,14 @@ def build_store(raw: np.ndarray, low: float, high: float, padding: np.ndarray | 
     if f < 1 or min(raw.shape) // f < 2:
         raise ValueError(f"volume.downsample={downsample} must be a positive integer leaving 2 voxels per axis of "
                          f"{tuple(raw.shape)}")  # fmt: skip
-    shape = tuple(n // f for n in raw.shape)
+    q = np.empty(tuple(n // f for n in raw.shape), np.uint16)
+    # slabs along the axis slowest in the file (largest stride): a reoriented memory map is then still read once,
+    # front to back, whatever the axis order its header gave
+    a = _slowest_axis(raw)
+    raw, qv = np.moveaxis(raw, a, 0), np.moveaxis(q, a, 0)
+    padding = None if padding is None else np.moveaxis(padding, a, 0)
+    shape = qv.shape
     D = shape[0] * f
-    q = np.empty(shape, np.uint16)
     counts = np.zeros(LEVELS + 1, np.int64)
     exact = f == 1 and _exact_window(raw, low, high)
     fast = exact and padding is None  # (padding is zeroed after the levels: those are counted afterwards)
@@ -165,7 +174,7 @@ def build_store(raw: np.ndarray, low: float, high: float, padding: np.ndarray | 
             out = np.rint(t.astype(np.float64) * LEVELS).astype(np.uint16)
         if padding is not None and f == 1:
             out[np.asarray(padding[z0:z1], dtype=bool)] = 0
-        q[z0 // f : z1 // f] = out
+        qv[z0 // f : z1 // f] = out
         if not fast:
             counts += np.bincount(out.reshape(-1), minlength=LEVELS + 1)
         _release(raw)
@@ -180,6 +189,8 @@ def integer_percentiles(raw: np.ndarray, percentiles: tuple[float, float], keep:
         return None
     info = np.iinfo(raw.dtype)
     counts = np.zeros(int(info.max) - int(info.min) + 1, np.int64)
+    a = _slowest_axis(raw)  # (as build_store reads it: each page once)
+    raw, keep = np.moveaxis(raw, a, 0), None if keep is None else np.moveaxis(keep, a, 0)
     step = _slab_planes(raw.shape, raw.dtype.itemsize)
     for z0 in range(0, raw.shape[0], step):
         slab = np.asarray(raw[z0 : z0 + step])

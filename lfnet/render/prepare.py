@@ -237,18 +237,34 @@ def prepare_record(volume: Volume) -> dict:
     its store (``load``, from :func:`lfnet.volume.load_volume`), the brick ranges, the TF tables and occupancy, the
     shading tables (with a float32 volume's gradient volume; a compact volume computes it at the sample) — how the
     voxels are held, and ``peak_bytes``: the
-    process's peak resident memory so far (``ru_maxrss``; ``None`` where it cannot be read)."""
+    process's peak resident memory so far (``None`` where it cannot be read)."""
+    return {**_stages(volume), "peak_bytes": peak_rss()}
+
+
+def peak_rss() -> int | None:
+    """This process's peak resident memory in bytes: ``VmHWM`` (Linux; ``ru_maxrss`` would also count the peak of a
+    parent that forked it, carried over ``exec``), else ``ru_maxrss``, else ``None``."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     try:
         import resource
 
-        peak = int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024
+        return int(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) * 1024  # (kB on Linux)
     except (ImportError, OSError):
-        peak = None
+        return None
+
+
+def _stages(volume: Volume) -> dict:
     load = volume.meta.get("load_ms")
     stages = {**({"load": load} if load is not None else {}), **volume.__dict__.get("_prepare_ms", {})}
     held = "uint16 levels" if volume.compact else "float32"
     bytes_ = volume.store.nbytes if volume.compact else int(np.prod(volume.shape)) * 4
-    return {"stages_ms": stages, "voxels": held, "voxel_bytes": bytes_, "peak_bytes": peak}
+    return {"stages_ms": stages, "voxels": held, "voxel_bytes": bytes_}
 
 
 def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> MarchInputs:
