@@ -22,6 +22,7 @@ nav:
   - Real studies: real_data.md
   - Limits and warnings: stability.md
   - Live in the browser: serve.md
+  - Predicted error and planner: planner.md
   - Data sets: datasets.md
   - Training: training.md
   - Evaluation: evaluation.md

@@ -8,9 +8,10 @@ planner's probe, and the measured stage time with the probe's cost terms. The fi
 
 * per family (``single``, ``layers``, ``references``, and ``probe_*`` for the planner): the scale and the share
   the re-cast ranking misses (``missed``), with one floor, by least squares on the light fields' mean PSNR (dB);
-* the cost model's coefficients by non-negative least squares on the relative time error.
+* the cost model's coefficients by least squares on the log of the time (``--retime N`` first times the points of
+  N scenes again, median of 3 warm calls, on a quieter machine than the error measurement had).
 
-    python scripts/calibrate_prediction.py [--scenes 18] [--data runs/calibration_data.json] [--refit]
+    python scripts/calibrate_prediction.py [--scenes 20] [--data runs/calibration_data.json] [--refit [--retime N]]
 
 ``--refit`` fits again from the saved data without casting anything. The fit's residuals (and a leave-one-scene-out
 check) are written into the calibration's ``fit`` record.
@@ -27,12 +28,12 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.optimize import least_squares, nnls
+from scipy.optimize import least_squares
 
 from lfnet.config.hydra import compose
 from lfnet.config.scene import build_camera, build_settings, build_tf, build_volume
 from lfnet.render import render
-from lfnet.synthesis.pipeline import synthesise
+from lfnet.synthesis.pipeline import synthesise, time_synthesis
 from lfnet.synthesis.planner import COST_DEFAULTS, cost_terms, probe_features, probe_raw, probe_scene
 from lfnet.synthesis.predicted_error import CALIBRATION_FILE, ErrorCalibration, psnr_of
 from lfnet.synthesis.references import place_references
@@ -124,10 +125,31 @@ def fit_error(pts, prefix: str) -> np.ndarray:
 
 
 def fit_cost(pts) -> dict:
+    """The cost model's coefficients: least squares on the log of the time (every point weighs by its relative
+    error), positive through their logs."""
     names = list(COST_DEFAULTS)
-    A = np.array([[p["terms"][n] for n in names] for p in pts]) / np.array([p["ms"] for p in pts])[:, None]
-    coef, _ = nnls(A, np.ones(len(pts)))
-    return dict(zip(names, coef.tolist(), strict=True))
+    A = np.array([[p["terms"][n] for n in names] for p in pts])
+    y = np.array([p["ms"] for p in pts])
+    q = least_squares(lambda q: np.log(A @ np.exp(q) + 1e-6) - np.log(y), np.zeros(len(names))).x
+    return dict(zip(names, np.exp(q).tolist(), strict=True))
+
+
+def retime_scene(scene: dict, repeats: int, log=print) -> None:
+    """Time the scene's points again (median of ``repeats`` warm calls) with a fresh probe: the cost model's data
+    from a quieter machine than the one that measured the errors."""
+    cfg = compose("synth", scene["overrides"])
+    volume = build_volume(cfg.volume)
+    tf, camera, settings = build_tf(cfg.tf, volume), build_camera(cfg.camera), build_settings(cfg.render)
+    base = SynthesisSettings(render=settings)
+    probe_scene(volume, tf, camera, base, "cpu")
+    probe = probe_scene(volume, tf, camera, base, "cpu")
+    for p in scene["points"]:
+        s = base.replace(references=p["references"], layers=p["layers"], recast=p["recast"])
+        stages, _ = time_synthesis(volume, tf, camera, repeats, settings=s)
+        p["ms"] = stages["total"]
+        p["terms"] = cost_terms(probe.ray_ms, probe.warp_ms, camera, p["references"], p["layers"], p["recast"])
+        log(f"  refs {p['references']} layers {p['layers']} recast {p['recast']}: {p['ms']:.0f} ms")
+    scene["retimed"] = repeats
 
 
 def fit(data: dict) -> dict:
@@ -193,10 +215,21 @@ def main(argv=None) -> int:
     ap.add_argument("--data", type=Path, default=Path("runs/calibration_data.json"))
     ap.add_argument("--out", type=Path, default=CALIBRATION_FILE)
     ap.add_argument("--refit", action="store_true", help="fit again from --data without casting")
+    ap.add_argument(
+        "--retime",
+        type=int,
+        default=0,
+        metavar="N",
+        help="with --refit: time the first N scenes' points again (median of 3) before fitting",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(2)
     if args.refit:
         data = json.loads(args.data.read_text())
+        for i, sc in enumerate(data["scenes"][: args.retime]):
+            print(f"[retime {i + 1}/{args.retime}] {' '.join(sc['overrides'])}", flush=True)
+            retime_scene(sc, 3)
+            args.data.write_text(json.dumps(data))
     else:
         data = {"scenes": []}
         if args.data.is_file():  # resume: an interrupted run keeps the scenes it measured
