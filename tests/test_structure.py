@@ -5,6 +5,7 @@ still load, no forwarding modules, and a built wheel that runs ``lfnet-synth`` o
 from __future__ import annotations
 
 import ast
+import json
 import os
 import shutil
 import subprocess
@@ -276,3 +277,6 @@ def test_the_wheel_carries_the_configs_and_runs_lfnet_synth(tmp_path):
                           timeout=600)  # fmt: skip
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (out / "views.png").is_file() and (out / "timings.json").is_file()
+    # the predicted error's calibration came with the wheel (an uncalibrated prediction names itself so)
+    assert "lfnet/synthesis/calibration.json" in names
+    assert json.loads((out / "timings.json").read_text())["predicted"]["calibration"] != "uncalibrated"
