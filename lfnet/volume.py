@@ -486,10 +486,10 @@ def _from_raw(data: np.ndarray, spacing, name: str, meta: dict, *, hint: str | N
     if nonfinite:
         meta["nonfinite_voxels"] = nonfinite
     if _use_compact(compact, data, normalise, downsample):
-        from lfnet.stability.cost import check_volume
+        from lfnet.io.memory import check_store_fits
 
         t0 = time.perf_counter()
-        check_volume(data.shape, int(downsample), where)  # refused in one line before the work, naming the knob
+        check_store_fits(data.shape, int(downsample), where)  # refused in one line before the work, naming the knob
         modality, reason = detect_modality(data, hint=hint, keep=keep)
         mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
         store = build_store(data, mapping.low, mapping.high, None if keep is None else ~keep, int(downsample))

@@ -144,10 +144,11 @@ def test_compact_volume_renders_the_float32_picture(tmp_path, shading):
 
 
 def test_a_volume_that_does_not_fit_is_refused_before_reading_naming_the_knob(tmp_path, monkeypatch):
+    from lfnet.io import memory
     from lfnet.stability import cost
 
     np.save(tmp_path / "ct.npy", ct_like(24))
-    monkeypatch.setattr(cost, "available_memory", lambda: 20_000)  # 24³ levels are 27.6 kB: over 80 % of 20 kB
+    monkeypatch.setattr(memory, "available_memory", lambda: 20_000)  # 24³ levels are 27.6 kB: over 80 % of 20 kB
     with pytest.raises(cost.ResourceLimitError) as err:
         load_volume(tmp_path / "ct.npy", compact=True)
     line = str(err.value)

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import math
 
+from lfnet.io.memory import ResourceLimitError  # (defined on the ground floor: load_volume refuses with it too)
+
 from .prepare import default_step
 
 __all__ = ["ResourceLimitError", "check_marching", "check_samples", "grid_steps", "ray_length", "samples_per_ray"]
-
-
-class ResourceLimitError(ValueError):
-    """A run refused before the work because its estimate exceeds a limit; the message is one line."""
 
 
 def ray_length(volume, camera) -> float:

@@ -16,16 +16,15 @@ the constants below; ``docs/stability.md`` compares the estimate with a measured
 from __future__ import annotations
 
 import math
-import os
 import re
 from dataclasses import dataclass, field
 
-import numpy as np
-
 # the marching budget is the renderer's own check (every render makes it); the estimate counts and refuses samples
 # the same way, and its refusals are the same error
-from lfnet.render.budget import ResourceLimitError, samples_per_ray
+from lfnet.io.memory import DEFAULT_MEMORY_FRACTION, ResourceLimitError, available_memory, format_bytes
+from lfnet.io.memory import check_store_fits as check_volume
 from lfnet.render.budget import check_samples as _refuse_samples
+from lfnet.render.budget import samples_per_ray
 from lfnet.render.prepare import default_step
 
 __all__ = [
@@ -43,7 +42,6 @@ __all__ = [
     "out_of_memory_message",
 ]
 
-DEFAULT_MEMORY_FRACTION = 0.8
 
 #: bytes per ray of one cast: RGB and alpha (float32), the eye depth of every heuristic slot (float64, six slots),
 #: the Z-buffers handed back (float32, two heuristics) and the sample counter (float64)
@@ -65,30 +63,6 @@ PROCESS_BYTES = 750_000_000
 #: bytes per voxel a lit float32 volume adds at its peak: ``gradient_volume``'s three float32 components, their stacked
 #: copy and a padded copy and output per smoothing pass (measured 60 B/voxel at 512³, docs/benchmarks.md)
 DENSE_GRADIENT_BYTES_PER_VOXEL = 60
-
-
-def check_volume(shape, downsample: int = 1, where: str = "", memory_fraction: float = DEFAULT_MEMORY_FRACTION,
-                 available: int | None = None) -> None:  # fmt: skip
-    """Refuse, before any voxel is read, a volume whose compact store (2 bytes a voxel, :mod:`lfnet.io.store`) would
-    not fit in ``memory_fraction`` of the available memory, in one line naming ``volume.downsample``.
-
-    Raises:
-        ResourceLimitError: naming the size, the memory and the knob.
-    """
-    f = max(1, int(downsample))
-    voxels = int(np.prod([n // f for n in shape]))
-    need = 2 * voxels  # (the process itself is resident already: MemAvailable has counted it)
-    available = available_memory() if available is None else available
-    if available is None or need <= memory_fraction * available:
-        return
-    fits = next((k for k in (2, 3, 4, 6, 8) if k > f and 2 * int(np.prod([n // k for n in shape]))
-                 <= memory_fraction * available), None)  # fmt: skip
-    hint = f"volume.downsample={fits} ({fits**3}× fewer voxels)" if fits else "a smaller crop of the file"
-    raise ResourceLimitError(
-        f"{where}this {'×'.join(str(n) for n in shape)} volume needs about {format_bytes(need)} of memory held as "
-        f"16-bit levels{f' at volume.downsample={f}' if f > 1 else ''}, over {100 * memory_fraction:.0f} % of the "
-        f"{format_bytes(available)} available: lower it with {hint}"
-    )
 
 
 @dataclass(frozen=True)
@@ -137,33 +111,6 @@ class CostEstimate:
             "samples": self.samples,
             "rays": self.rays,
         }
-
-
-def format_bytes(n: float) -> str:
-    """Bytes in decimal units.
-
-    >>> format_bytes(8.4e12), format_bytes(2048), format_bytes(12)
-    ('8.4 TB', '2.0 kB', '12 B')
-    """
-    for unit, size in (("TB", 1e12), ("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
-        if n >= size:
-            return f"{n / size:.1f} {unit}"
-    return f"{int(n)} B"
-
-
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation now (``MemAvailable``), or ``None`` when unknown."""
-    try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):
-        return None
 
 
 def estimate_synthesis(
