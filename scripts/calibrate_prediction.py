@@ -6,8 +6,9 @@ field, the same render settings) and synthesised with a spread of configurations
 budget); each gives, per view, the measured PSNR and the prediction's raw errors at full resolution and from the
 planner's probe, and the measured stage time with the probe's cost terms. The fit:
 
-* per family (``single``, ``layers``, ``references``, and ``probe_*`` for the planner): the scale and the share
-  the re-cast ranking misses (``missed``), with one floor, by least squares on the light fields' mean PSNR (dB);
+* per family (``single``, ``layers``, ``references``, and ``probe_*`` for the planner) a scale, with one power, one
+  re-cast power and one floor (:func:`lfnet.synthesis.predicted_error.view_mse`), by least squares on the light
+  fields' mean PSNR (dB);
 * the cost model's coefficients by least squares on the log of the time (``--retime N`` first times the points of
   N scenes again, median of 3 warm calls, on a quieter machine than the error measurement had).
 
@@ -103,24 +104,24 @@ def _mean_psnr(mse: np.ndarray, free) -> float:
 
 
 def _model(params, pts, prefix: str):
-    """Predicted mean PSNR of each point from the params ``[log floor, (log k, missed) per family]``."""
-    floor = np.exp(params[0])
+    """Predicted mean PSNR of each point from the params ``[log floor, power, recast power, log scale per family]``
+    (:func:`lfnet.synthesis.predicted_error.view_mse`)."""
+    floor, power, rpower = np.exp(params[0]), params[1], params[2]
     out = []
     for p in pts:
-        i = FAMILIES.index(p["family"])
-        k, lam = np.exp(params[1 + 2 * i]), params[2 + 2 * i]
+        k = np.exp(params[3 + FAMILIES.index(p["family"])])
         t, r, s = (np.asarray(p[prefix + n]) for n in ("total", "remaining", "share"))
-        keep = 1.0 - s
-        mse = k * (lam * t * keep + (1 - lam) * r) + floor * keep
+        ratio = np.clip(r / np.maximum(t, 1e-12), 1e-6, 1.0)
+        mse = k * np.power(t + 1e-8, power) * np.power(ratio, rpower) + floor * (1.0 - s)
         out.append(_mean_psnr(mse, p["free"]))
     return np.array(out)
 
 
 def fit_error(pts, prefix: str) -> np.ndarray:
     measured = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in pts])
-    x0 = np.array([np.log(1e-5)] + [np.log(0.6), 0.3] * len(FAMILIES))
-    lo = [np.log(1e-8)] + [np.log(1e-3), 0.0] * len(FAMILIES)
-    hi = [np.log(1e-2)] + [np.log(1e2), 1.0] * len(FAMILIES)
+    x0 = np.array([np.log(1e-6), 1.0, 1.0] + [0.0] * len(FAMILIES))
+    lo = [np.log(1e-9), 0.2, 0.2] + [-15.0] * len(FAMILIES)
+    hi = [np.log(1e-2), 2.0, 4.0] + [15.0] * len(FAMILIES)
     return least_squares(lambda q: _model(q, pts, prefix) - measured, x0, bounds=(lo, hi)).x
 
 
@@ -166,10 +167,9 @@ def fit(data: dict) -> dict:
         meas = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in mine])
         loo += list(_model(fit_error(rest, ""), mine, "") - meas)
         loo_probe += list(_model(fit_error(rest, "probe_"), mine, "probe_") - meas)
-    scale, missed = {}, {}
+    scale = {}
     for i, f in enumerate(FAMILIES):
-        scale[f], missed[f] = float(np.exp(full[1 + 2 * i])), float(full[2 + 2 * i])
-        scale["probe_" + f], missed["probe_" + f] = float(np.exp(probe[1 + 2 * i])), float(probe[2 + 2 * i])
+        scale[f], scale["probe_" + f] = float(np.exp(full[3 + i])), float(np.exp(probe[3 + i]))
     res_full = _model(full, pts, "") - measured
     res_probe = _model(probe, pts, "probe_") - measured
     times = np.array([sum(cost[n] * p["terms"][n] for n in cost) for p in pts])
@@ -190,8 +190,11 @@ def fit(data: dict) -> dict:
         "floor": float(np.exp(full[0])),
         "scale": scale,
         "fit": {
-            "missed": missed,
+            "power": float(full[1]),
+            "recast_power": float(full[2]),
             "probe_floor": float(np.exp(probe[0])),
+            "probe_power": float(probe[1]),
+            "probe_recast_power": float(probe[2]),
             "cost": cost,
             "scenes": [sc["overrides"] for sc in scenes],
             "points": len(pts),

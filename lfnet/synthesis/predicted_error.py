@@ -8,8 +8,8 @@ error is about
     e(t) = ½ Σ± mean_c (I(s ± m·û) − I(s))²,
 
 with ``s`` the position the backward warp reads, ``û`` the unit view offset and ``I`` the reference view (bilinear,
-border clamped). Summed over a view and calibrated (``predicted = scale · mean(e) + floor``, fitted offline on
-``data_gen`` scenes by ``scripts/calibrate_prediction.py``; the shipped fit is ``calibration.json``), that is the
+border clamped). Summed over a view and calibrated (:func:`view_mse`: a power law in the view's mean ``e``, fitted
+offline on ``data_gen`` scenes by ``scripts/calibrate_prediction.py``; the shipped fit is ``calibration.json``), that is the
 view's predicted mean squared error, hence its predicted PSNR. Re-cast pixels and reference views are exact (0).
 With several references each target pixel takes its best candidate's prediction (the blend keeps the most
 reliable read); with layers, the transparency term sees what the layers leave (as the re-cast score does).
@@ -195,17 +195,23 @@ class PredictedError:
 def view_mse(total: np.ndarray, remaining: np.ndarray, recast_share: np.ndarray, family: str,
              calibration: ErrorCalibration) -> np.ndarray:  # fmt: skip
     """Per view, the predicted mean squared error from its mean raw error before (``total``) and after
-    (``remaining``) re-casting, and the share of its pixels re-cast: ``scale · (λ·total·(1 − share)
-    + (1 − λ)·remaining) + floor·(1 − share)``. ``λ`` (the calibration's ``trust`` complement) says how much of the
-    error the re-cast ranking misses although the raw error says it took it: the raw error is a noisy estimate,
-    and the pixels it calls worst are not all the worst."""
+    (``remaining``) re-casting, and the share of its pixels re-cast:
+
+        scale · total^power · (remaining / total)^recast_power + floor · (1 − share).
+
+    ``power`` < 1: the raw error grows faster with a view's distance than the true error does (measured: the
+    per-view slope of log error on log raw error is 0.3–1); ``recast_power`` > 1: re-casting removes more of the
+    true error than of the raw error, because the re-cast ranking and the raw error disagree on the worst pixels
+    less than their levels do."""
     k, floor = calibration.scale_of(family), calibration.floor
-    if family.startswith("probe_"):
-        floor = float(calibration.fit.get("probe_floor", floor))
-    missed = calibration.fit.get("missed", {})
-    lam = float(missed.get(family, missed.get(family.removeprefix("probe_"), 0.0)))
-    keep = 1.0 - recast_share
-    return k * (lam * total * keep + (1.0 - lam) * remaining) + floor * keep
+    fit = calibration.fit
+    probe = family.startswith("probe_")
+    if probe:
+        floor = float(fit.get("probe_floor", floor))
+    power = float(fit.get("probe_power" if probe else "power", 1.0))
+    recast_power = float(fit.get("probe_recast_power" if probe else "recast_power", 1.0))
+    ratio = np.clip(remaining / np.maximum(total, 1e-12), 1e-6, 1.0)
+    return k * np.power(total + 1e-8, power) * np.power(ratio, recast_power) + floor * (1.0 - recast_share)
 
 
 def summarise_prediction(raw: np.ndarray, exact_views, recast_mask: np.ndarray | None, family: str,
