@@ -9,8 +9,8 @@ error is about
 
 with ``s`` the position the backward warp reads, ``û`` the unit view offset and ``I`` the reference view (bilinear,
 border clamped). Summed over a view and calibrated (:func:`view_mse`: a power law in the view's mean ``e``, fitted
-offline on ``data_gen`` scenes by ``scripts/calibrate_prediction.py``; the shipped fit is ``calibration.json``), that is the
-view's predicted mean squared error, hence its predicted PSNR. Re-cast pixels and reference views are exact (0).
+offline on ``data_gen`` scenes by ``scripts/calibrate_prediction.py``; the shipped fit is ``calibration.json``), that
+is the view's predicted mean squared error, hence its predicted PSNR. Re-cast pixels and reference views are exact (0).
 With several references each target pixel takes its best candidate's prediction (the blend keeps the most
 reliable read); with layers, the transparency term sees what the layers leave (as the re-cast score does).
 
