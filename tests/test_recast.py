@@ -204,6 +204,7 @@ def test_sweep_draws_the_recast_and_oracle_curves(tmp_path):
     sweep.base.size, sweep.axes, sweep.raycast.step_voxels = 16, {"recast": [0.05, 1.0, "auto"]}, [0.5]
     sweep.extra = []  # only the points this test names
     sweep.oracle = [0.05]
+    sweep.planner = {}  # only the points this test names
     res = run_sweep(sweep, tmp_path, log=lambda *a: None)
     by = {p["label"]: p for p in res["points"]}
     assert set(by) == {"base", "re-cast 5 %", "re-cast 100 %", "re-cast auto", "oracle re-cast 5 %",

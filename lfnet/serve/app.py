@@ -77,7 +77,9 @@ def page_config(scene: LiveScene, limits: Limits, refine_after_ms: float) -> dic
 
 def intensity_histogram(volume, bins: int = 128, max_samples: int = 1 << 22) -> list[int]:
     """Counts of the volume's normalised intensities in ``bins`` equal bins of [0, 1] (the TF editor's backdrop),
-    from a strided subsample of at most ~``max_samples`` voxels."""
+    from a strided subsample of at most ~``max_samples`` voxels (a compact volume's level counts: no copy)."""
+    if volume.compact:
+        return [int(c) for c in volume.histogram(bins)]
     data = volume.data
     stride = max(1, round((data.numel() / max_samples) ** (1 / 3)))
     values = data[::stride, ::stride, ::stride].detach().cpu().numpy().reshape(-1)

@@ -224,7 +224,7 @@ class LiveScene:
                                                          "reliability": self.reliability,
                                                          "depth_path": self.depth_path})  # fmt: skip
             chosen, plan = plan_synthesis(self.volume, state.tf, self.camera(state.pose), synth,
-                                          self.volume.data.device)  # fmt: skip
+                                          self.volume.device)  # fmt: skip
             hit = self._plans[key] = (state.tf, chosen, plan)
         return hit[1], hit[2]
 
@@ -275,10 +275,10 @@ class LiveScene:
         if drag and s.drag_scale < 1:
             size = {k: max(8, round(getattr(cam, k) * s.drag_scale)) for k in ("width", "height")}
             cam = cam.with_(**size)
-        timer = StageTimer(self.volume.data.device)
+        timer = StageTimer(self.volume.device)
         layering = replace(self.layering, max_layers=int(s.layers)) if s.layers > 1 else None
         synth = resolve_settings(None, s.heuristic, {"references": s.references, "render": settings})
-        plan = plan_references(self.volume, state.tf, cam, synth, self.volume.data.device, timer)
+        plan = plan_references(self.volume, state.tf, cam, synth, self.volume.device, timer)
         views = list(plan.views)
         path = choose_depth_path(cam, torch.float32) if self.depth_path == "auto" else self.depth_path
         tracked = (s.heuristic,) if s.heuristic == FRONT_HEURISTIC else (s.heuristic, FRONT_HEURISTIC)

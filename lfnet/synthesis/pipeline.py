@@ -134,7 +134,7 @@ def synthesise(
             ``render_reference`` (interactive use).
     """
     s = resolve_settings(settings, heuristic, options)
-    device = torch.device(device) if device is not None else volume.data.device
+    device = torch.device(device) if device is not None else volume.device
     if s.target_psnr is not None or s.budget_ms is not None or s.layers == "auto":
         if reference is not None:
             raise ValueError("reusing a reference cast (reference=...) needs fixed layers and no plan")
