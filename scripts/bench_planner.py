@@ -130,6 +130,8 @@ def bench_scene(name, scene, repeats, quick, log=print) -> dict:
         planned.append(row)
         log(f"  [{name}] target {target:g} dB: {row['psnr']:.2f} dB in {row['time_ms']:.0f} ms (sweep fastest "
             f"{'-' if fastest is None else format(fastest['time_ms'], '.0f') + ' ms'})")  # fmt: skip
+    for row in sweep + planned:
+        row["speedup"] = full_ms / row["time_ms"]
     return {"full_render_ms": full_ms, "auto_layers": k_auto, "sweep": sweep, "planned": planned,
             "size": [cam.width, cam.height], "views": cam.n_views}  # fmt: skip
 

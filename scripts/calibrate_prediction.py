@@ -158,7 +158,8 @@ def fit(data: dict) -> dict:
     pts = [p for sc in scenes for p in sc["points"]]
     measured = np.array([_mean_psnr(np.asarray(p["measured_mse"]), p["free"]) for p in pts])
     full, probe = fit_error(pts, ""), fit_error(pts, "probe_")
-    cost = fit_cost(pts)
+    timed = [p for sc in scenes if sc.get("retimed") for p in sc["points"]]
+    cost = fit_cost(timed or pts)  # the re-timed scenes' medians, when there are, over the error run's single calls
     # leave one scene out: each scene predicted by the fit of the others
     loo, loo_probe = [], []
     for i in range(len(scenes)):
@@ -172,8 +173,8 @@ def fit(data: dict) -> dict:
         scale[f], scale["probe_" + f] = float(np.exp(full[3 + i])), float(np.exp(probe[3 + i]))
     res_full = _model(full, pts, "") - measured
     res_probe = _model(probe, pts, "probe_") - measured
-    times = np.array([sum(cost[n] * p["terms"][n] for n in cost) for p in pts])
-    rel = times / np.array([p["ms"] for p in pts]) - 1
+    times = np.array([sum(cost[n] * p["terms"][n] for n in cost) for p in timed or pts])
+    rel = times / np.array([p["ms"] for p in timed or pts]) - 1
 
     def stats(r):
         r = np.abs(np.asarray(r))
@@ -198,6 +199,7 @@ def fit(data: dict) -> dict:
             "cost": cost,
             "scenes": [sc["overrides"] for sc in scenes],
             "points": len(pts),
+            "timed_points": len(timed or pts),
             "residuals": {
                 "full": stats(res_full),
                 "probe": stats(res_probe),
