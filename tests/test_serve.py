@@ -448,3 +448,13 @@ def test_a_stage_budget_runs_the_planner_once_per_tf(client, scene, monkeypatch)
         ws.send_json({"type": "camera", "azimuth": 3.0})  # a new pose, the same TF and settings: no new plan
         frames_until(ws, "exact")
     assert n == 2 and len(calls) == 2
+
+
+def test_the_warm_up_runs_every_stage_small_and_leaves_the_scene_as_it_was(scene):
+    from lfnet.serve.run import WARMUP_SIZE, warm_up
+
+    cam = scene.base_camera
+    assert warm_up(scene) > 0
+    assert scene.base_camera is cam and (cam.width, cam.height) != (WARMUP_SIZE, WARMUP_SIZE)
+    res = scene.warp(scene.initial_state())
+    assert res.lightfield.shape[-2:] == (cam.height, cam.width)

@@ -83,15 +83,25 @@ def build_scene(cfg: Mapping) -> LiveScene:
     )
 
 
+#: the warm-up's views are this small: the kernels it loads do not depend on the size, the volume's preparation is
+#: shared, and a full-size warm-up would delay the address line by a whole light field's work
+WARMUP_SIZE = 16
+
+
 def warm_up(scene: LiveScene) -> float:
-    """One warp, one refinement and the reference view's exact cast, so that the first frame does not pay for
-    compiling the kernels; returns the ms it took."""
+    """One warp, one refinement and one exact view of the scene at :data:`WARMUP_SIZE`², so that the first frame
+    does not pay for loading the kernels or preparing the volume; returns the ms it took."""
     t0 = time.perf_counter()
-    state = scene.initial_state()
-    warped = scene.warp(state)
+    cam = scene.base_camera
+    small = LiveScene(scene.volume, scene.tf, cam.with_(width=WARMUP_SIZE, height=WARMUP_SIZE), scene.render_settings,
+                      layout=scene.layout, keep_cone=scene.keep_cone, settings=scene.settings,
+                      layering=scene.layering, reliability=scene.reliability, refine_steps=scene.refine_steps,
+                      depth_path=scene.depth_path, exact_chunk=scene.exact_chunk)  # fmt: skip
+    state = small.initial_state()
+    warped = small.warp(state)
     if state.settings.recast:
-        scene.refine(state, warped)
-    scene.exact(state, scene.exact_chunks(state)[0][:1])
+        small.refine(state, warped)
+    small.exact(state, small.exact_chunks(state)[0][:1])
     return 1e3 * (time.perf_counter() - t0)
 
 
