@@ -165,7 +165,7 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a smaller sweep (a smoke run)")
     args = ap.parse_args(argv)
     torch.set_num_threads(2)
-    out = {"environment": environment(), "args": vars(args) | {"out": str(args.out)}, "scenes": {}}
+    out = {"environment": environment(torch.device("cpu")), "args": vars(args) | {"out": str(args.out)}, "scenes": {}}
     if args.out.is_file():  # resume: an interrupted run keeps its scenes
         out["scenes"] = json.loads(args.out.read_text()).get("scenes", {})
     for name in args.scenes:
