@@ -9,7 +9,14 @@ import os
 
 import numpy as np
 
-__all__ = ["DEFAULT_MEMORY_FRACTION", "ResourceLimitError", "available_memory", "check_store_fits", "format_bytes"]
+__all__ = [
+    "DEFAULT_MEMORY_FRACTION",
+    "ResourceLimitError",
+    "available_memory",
+    "check_store_fits",
+    "format_bytes",
+    "proc_kib_field",
+]
 
 #: the share of the available memory a run may use (``render.memory_fraction``)
 DEFAULT_MEMORY_FRACTION = 0.8
@@ -31,15 +38,23 @@ def format_bytes(n: float) -> str:
     return f"{int(n)} B"
 
 
-def available_memory() -> int | None:
-    """Bytes of memory available to a new allocation now (``MemAvailable``), or ``None`` when unknown."""
+def proc_kib_field(path: str, key: str) -> int | None:
+    """Bytes of a ``key: N kB`` line of a ``/proc`` file (``/proc/meminfo``, ``/proc/self/status``), or ``None``."""
     try:
-        with open("/proc/meminfo") as f:
+        with open(path) as f:
             for line in f:
-                if line.startswith("MemAvailable:"):
+                if line.startswith(key + ":"):
                     return int(line.split()[1]) * 1024
     except OSError:
         pass
+    return None
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new allocation now (``MemAvailable``), or ``None`` when unknown."""
+    avail = proc_kib_field("/proc/meminfo", "MemAvailable")
+    if avail is not None:
+        return avail
     try:
         return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):

@@ -30,6 +30,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from lfnet.io.memory import proc_kib_field
 from lfnet.transfer import TransferFunction, correct_opacity
 from lfnet.volume import Volume
 
@@ -244,13 +245,9 @@ def prepare_record(volume: Volume) -> dict:
 def peak_rss() -> int | None:
     """This process's peak resident memory in bytes: ``VmHWM`` (Linux; ``ru_maxrss`` would also count the peak of a
     parent that forked it, carried over ``exec``), else ``ru_maxrss``, else ``None``."""
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
+    hwm = proc_kib_field("/proc/self/status", "VmHWM")
+    if hwm is not None:
+        return hwm
     try:
         import resource
 
