@@ -161,11 +161,10 @@ class SynthesisSettings:
         if isinstance(self.refine_steps, bool) or not isinstance(self.refine_steps, int) or self.refine_steps < 0:
             raise ValueError(f"refine_steps must be an integer >= 0; got {self.refine_steps!r}")
         object.__setattr__(self, "layers", parse_layers(self.layers))
-        parse_target(self.target_psnr, self.budget_ms)  # one line for both, a negative or a non-number
-        for name in ("target_psnr", "budget_ms"):
-            v = getattr(self, name)
-            if isinstance(v, str):
-                object.__setattr__(self, name, float(v.strip().lower().removesuffix("db").removesuffix("ms")))
+        # one line for both, a negative or a non-number; the fields keep the parsed numbers
+        kind, value = parse_target(self.target_psnr, self.budget_ms) or (None, None)
+        object.__setattr__(self, "target_psnr", value if kind == "psnr" else None)
+        object.__setattr__(self, "budget_ms", value if kind == "budget" else None)
         if not isinstance(self.predict, bool):
             raise ValueError(f"predict must be true or false; got {self.predict!r}")
         if self.render_backend not in _BACKENDS:
