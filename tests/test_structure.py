@@ -107,7 +107,7 @@ FLOORS = [
     ["lfnet.synthesis"],
     ["lfnet.config"],
     ["lfnet.learn", "lfnet.serve", "data_gen"],
-    ["lfnet.synth", "lfnet.evaluation"],
+    ["lfnet.synth", "lfnet.evaluation", "lfnet.bench"],
     ["lfnet.report"],
     ["lfnet.cli"],
 ]
