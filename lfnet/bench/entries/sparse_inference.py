@@ -1,4 +1,5 @@
-"""Sparse vs dense residual inference on a 256² 8×8 light field (docs/benchmarks.md, "Sparse residual inference").
+"""``sparse_inference``: sparse vs dense residual inference on a 256² 8×8 light field (docs/benchmarks.md,
+"Sparse residual inference").
 
 Times, in one run, medians over ``--repeats`` calls after a warm-up:
 
@@ -21,12 +22,12 @@ a smooth random reference view and a disparity map of a background plane and fou
 (|d| ≤ 1.5 px per view step).
 
     .venv/bin/python scripts/bench_sparse_inference.py --out runs/bench_sparse.json
+    lfnet-bench run sparse_inference
 """
 
 from __future__ import annotations  # noqa: I001  (lfnet before torch, below)
 
 import argparse
-import statistics
 import time
 from pathlib import Path
 
@@ -35,7 +36,10 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from lfnet.jsonio import write_json
+from lfnet.bench.record import figure, target
+from lfnet.bench.registry import Benchmark, Measured
+from lfnet.bench.run import run_to_file
+from lfnet.bench.timing import Timing, time_paired
 from lfnet.evaluation.provenance import run_info
 from lfnet.learn.models import AngularEDSR, GeometryAwareEDSR, use_channels_last
 from lfnet.learn.sparse import flagged_tiles, receptive_halo, sparse_residual
@@ -46,17 +50,10 @@ LAYOUTS = ("edges", "blobs", "scattered")
 TARGET_SHARE, TARGET_RATIO = 0.05, 2.0
 
 
-def _paired_ms(fn, ref, repeats: int) -> tuple[float, float]:
-    """Medians (ms) of ``fn()`` and of ``ref()`` timed alternately, after one warm-up call of each: on a shared
-    machine both see the same load, so their ratio is steadier than either time."""
-    fn(), ref()
-    a, b = [], []
-    for _ in range(repeats):
-        for f, times in ((fn, a), (ref, b)):
-            t0 = time.perf_counter()
-            f()
-            times.append(1e3 * (time.perf_counter() - t0))
-    return statistics.median(a), statistics.median(b)
+def _paired_ms(fn, ref, repeats: int) -> tuple[Timing, Timing]:
+    """``fn()`` and ``ref()`` timed alternately after one warm-up of each (:func:`lfnet.bench.timing.time_paired`):
+    on a shared machine both see the same load, so their ratio is steadier than either time."""
+    return time_paired(fn, ref, repeats)
 
 
 def scene(size: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,67 +94,70 @@ def flag_mask(layout: str, share: float, disparity: torch.Tensor, seed: int = 0)
     return flat.view(h, w)
 
 
-def main() -> None:
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--size", type=int, default=256)
-    p.add_argument("--tiles", type=int, nargs="+", default=[32, 16])
-    p.add_argument("--shares", type=float, nargs="+", default=list(SHARES))
-    p.add_argument("--layouts", nargs="+", default=list(LAYOUTS))
-    p.add_argument("--net", choices=["angular_edsr", "ours"], default="angular_edsr")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--out", type=Path, default=Path("bench_sparse.json"))
-    args = p.parse_args()
-
+def measure(params: dict, log=print) -> Measured:
     t_start = time.perf_counter()
+    size, repeats, tiles_, shares, layouts = (params[k] for k in ("size", "repeats", "tiles", "shares", "layouts"))
     grid = (8, 8)
-    ref, disparity = scene(args.size)
-    buf = torch.empty(1, 64, 3, args.size, args.size)
+    ref, disparity = scene(size)
+    buf = torch.empty(1, 64, 3, size, size)
     warp = lambda: warp_light_field(ref, disparity, grid, out=buf)  # noqa: E731
     warped = warp_light_field(ref, disparity, grid)
-    cls = AngularEDSR if args.net == "angular_edsr" else GeometryAwareEDSR
+    cls = AngularEDSR if params["net"] == "angular_edsr" else GeometryAwareEDSR
     net = use_channels_last(cls(grid=grid, n_resblocks=4, n_feats=8, act="elu").eval().requires_grad_(False))
     halo = receptive_halo(net)
+    figs = {}
     with torch.no_grad():
         dense = net(warped, disparity)
-        dense_ms, warp_ms = _paired_ms(lambda: net(warped, disparity), warp, args.repeats)
-        print(f"dense {dense_ms:.0f} ms, warp {warp_ms:.1f} ms ({dense_ms / warp_ms:.0f}×), halo {halo} px", flush=True)
+        dense_t, warp_t = _paired_ms(lambda: net(warped, disparity), warp, repeats)
+        dense_ms, warp_ms = dense_t.median, warp_t.median
+        figs["dense_ms"], figs["warp_ms"] = figure(dense_t, "ms"), figure(warp_t, "ms")
+        log(f"dense {dense_ms:.0f} ms, warp {warp_ms:.1f} ms ({dense_ms / warp_ms:.0f}×), halo {halo} px")
         rows, max_err, every = [], 0.0, {}
-        full = torch.ones(args.size, args.size, dtype=torch.bool)
-        for tile in args.tiles:
+        full = torch.ones(size, size, dtype=torch.bool)
+        for tile in tiles_:
             fn = lambda t=tile: sparse_residual(net, warped, disparity, full, tile=t)  # noqa: E731
-            every[tile] = dict(zip(("sparse_ms", "warp_ms"), _paired_ms(fn, warp, args.repeats), strict=True))
-            every[tile]["vs_dense"] = every[tile]["sparse_ms"] / dense_ms
-            print(f"tile {tile} every tile flagged: {every[tile]['sparse_ms']:.0f} ms "
-                  f"({every[tile]['vs_dense']:.3f} of dense)", flush=True)  # fmt: skip
-            for layout in args.layouts:
-                for share in args.shares:
+            s_t, w_t = _paired_ms(fn, warp, repeats)
+            every[tile] = {"sparse_ms": s_t.median, "warp_ms": w_t.median, "vs_dense": s_t.median / dense_ms}
+            figs[f"tile{tile}/every_tile_ms"] = figure(s_t, "ms")
+            log(f"tile {tile} every tile flagged: {every[tile]['sparse_ms']:.0f} ms "
+                f"({every[tile]['vs_dense']:.3f} of dense)")  # fmt: skip
+            for layout in layouts:
+                for share in shares:
                     mask = flag_mask(layout, share, disparity)
                     tiles = flagged_tiles(mask[None, None], tile)
                     res = sparse_residual(net, warped, disparity, mask, tile=tile)
                     max_err = max(max_err, float((res - dense)[..., mask].abs().max()))
                     fn = lambda m=mask, t=tile: sparse_residual(net, warped, disparity, m, tile=t)  # noqa: E731
-                    ms, w_ms = _paired_ms(fn, warp, args.repeats)
+                    s_t, w_t = _paired_ms(fn, warp, repeats)
+                    ms, w_ms = s_t.median, w_t.median
                     rows.append({
                         "tile": tile, "layout": layout, "share": share, "pixel_share": float(mask.float().mean()),
                         "tile_share": float(tiles.float().mean()), "tiles": int(tiles.sum()), "sparse_ms": ms,
                         "warp_ms": w_ms, "vs_dense": ms / dense_ms, "vs_warp": ms / w_ms,
                     })  # fmt: skip
-                    print(f"tile {tile} {layout:9s} {100 * share:4.0f} %: {int(tiles.sum()):3d} tiles, {ms:7.1f} ms "
-                          f"({ms / dense_ms:.3f} of dense, {ms / w_ms:.1f}× the warp)", flush=True)  # fmt: skip
+                    key = f"tile{tile}/{layout}/{100 * share:g}%"
+                    figs[f"{key}/sparse_ms"] = figure(s_t, "ms")
+                    figs[f"{key}/vs_warp"] = figure(ms / w_ms, "x")
+                    log(f"tile {tile} {layout:9s} {100 * share:4.0f} %: {int(tiles.sum()):3d} tiles, {ms:7.1f} ms "
+                        f"({ms / dense_ms:.3f} of dense, {ms / w_ms:.1f}× the warp)")  # fmt: skip
     met = {
         f"tile {r['tile']}, {r['layout']}": r["vs_warp"] <= TARGET_RATIO
         for r in rows
         if abs(r["share"] - TARGET_SHARE) < 1e-9
     }
+    figs["max_abs_diff_on_flagged"] = figure(max_err, "")
+    targets = [target(figs, k, "<=", TARGET_RATIO) for k in figs
+               if k.endswith(f"/{100 * TARGET_SHARE:g}%/vs_warp")]  # fmt: skip
+    targets.append(target(figs, "max_abs_diff_on_flagged", "<=", 1e-4))
     result = {
         "command": "scripts/bench_sparse_inference.py",
         "environment": run_info(torch.device("cpu")),
         "config": {
-            "size": args.size,
+            "size": size,
             "grid": list(grid),
             "net": f"{cls.__name__}(n_resblocks=4, n_feats=8, elu), untrained, channels-last",
-            "tiles": args.tiles,
-            "repeats": args.repeats,
+            "tiles": tiles_,
+            "repeats": repeats,
         },
         "halo": halo,
         "warp_ms": warp_ms,
@@ -171,11 +171,33 @@ def main() -> None:
         },
         "wall_s": time.perf_counter() - t_start,
     }
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    write_json(args.out, result, indent=2)
-    print(f"warp {warp_ms:.1f} ms, dense {dense_ms:.0f} ms, halo {halo} px, max |sparse - dense| on flagged "
-          f"{max_err:.1e}; target met: {met}; wrote {args.out}")  # fmt: skip
+    log(f"warp {warp_ms:.1f} ms, dense {dense_ms:.0f} ms, halo {halo} px, max |sparse - dense| on flagged "
+        f"{max_err:.1e}; target met: {met}")  # fmt: skip
+    return Measured(result, figs, targets)
 
 
-if __name__ == "__main__":
-    main()
+FULL = {"size": 256, "tiles": [32, 16], "shares": list(SHARES), "layouts": list(LAYOUTS), "net": "angular_edsr",
+        "repeats": 3}  # fmt: skip
+
+BENCHMARK = Benchmark(
+    name="sparse_inference",
+    purpose="sparse (flagged tiles only) against dense residual-network inference, and against the warp's time",
+    sweeps="256² 8×8 synthetic scene; tiles 32/16; flagged shares 1–20 %; edge, blob and scattered layouts",
+    measure=measure,
+    full=FULL,
+    smoke={"size": 32, "tiles": [16], "shares": [0.05], "layouts": ["edges"], "net": "angular_edsr", "repeats": 1},
+    script="scripts/bench_sparse_inference.py",
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--size", type=int, default=FULL["size"])
+    p.add_argument("--tiles", type=int, nargs="+", default=FULL["tiles"])
+    p.add_argument("--shares", type=float, nargs="+", default=FULL["shares"])
+    p.add_argument("--layouts", nargs="+", default=FULL["layouts"])
+    p.add_argument("--net", choices=["angular_edsr", "ours"], default=FULL["net"])
+    p.add_argument("--repeats", type=int, default=FULL["repeats"])
+    p.add_argument("--out", type=Path, default=Path("bench_sparse.json"))
+    args = vars(p.parse_args(argv))
+    run_to_file(BENCHMARK, {k: v for k, v in args.items() if k != "out"}, args["out"])
