@@ -55,7 +55,7 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.images import to_uint8
+from lfnet.images import PNG_LEVEL, to_uint8
 from lfnet.jsonio import dumps
 from lfnet.lightfield import check_lightfield, quilt, quilt_filename
 
@@ -260,6 +260,6 @@ def write_quilt(lightfield: torch.Tensor, display: str | LookingGlassDevice, out
     pil = Image.fromarray(np.ascontiguousarray(to_uint8(img[:3])), "RGB")
     exif = Image.Exif()
     exif.get_ifd(0x8769)[0x9286] = b"ASCII\0\0\0" + json.dumps(meta["exif_user_comment"]).encode("ascii")
-    pil.save(path, format="PNG", exif=exif.tobytes())
+    pil.save(path, format="PNG", exif=exif.tobytes(), compress_level=PNG_LEVEL)
     (path.parent / (path.name + ".json")).write_text(dumps(meta["sidecar"], indent=2) + "\n")
     return path

@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lfnet.images import quantise
+from lfnet.images import PNG_LEVEL, quantise
 from lfnet.lightfield import check_lightfield, reference_index
 
 __all__ = ["notebook_html", "shift_and_add", "view_picking_script", "viewer_html", "write_viewer"]
@@ -36,8 +36,18 @@ def _png_data_uri(img: np.ndarray) -> str:
     from PIL import Image
 
     buf = io.BytesIO()
-    Image.fromarray(img, "RGB").save(buf, format="PNG", optimize=False, compress_level=6)
+    Image.fromarray(img, "RGB").save(buf, format="PNG", compress_level=PNG_LEVEL)
     return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _png_data_uris(views: np.ndarray, workers: int = 2) -> list[str]:
+    """Every view's data URI, encoded on ``workers`` threads (zlib runs without the GIL)."""
+    if workers <= 1 or len(views) < 4:
+        return [_png_data_uri(img) for img in views]
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(workers) as pool:
+        return list(pool.map(_png_data_uri, views))
 
 
 def _to_uint8_views(lightfield) -> np.ndarray:
@@ -105,7 +115,8 @@ def write_viewer(
     """Write ``viewer.html`` (see the module docstring).
 
     Args:
-        lightfield: ``[V, 3, H, W]`` in [0, 1] (tensor or array), lfnet's view order.
+        lightfield: ``[V, 3, H, W]`` in [0, 1] (tensor or array; or uint8 pixels, :func:`lfnet.images.quantise`),
+            lfnet's view order.
         grid: ``(rows, cols)``; a Looking Glass sweep is ``(1, N)``.
         path: the HTML file to write (its folder is created).
         disparity: optional ``[1, H, W]`` / ``[H, W]`` reference disparity in pixels per grid step; enables
@@ -138,7 +149,7 @@ def viewer_html(
     lf = lightfield if isinstance(lightfield, torch.Tensor) else torch.as_tensor(np.asarray(lightfield))
     rows, cols = check_lightfield(lf, grid, batched=False)
     views = _to_uint8_views(lf)
-    v, h, w, _ = views.shape
+    h, w = views.shape[1:3]
     r0, c0 = reference_index(grid) if ref is None else (int(ref[0]), int(ref[1]))
     refocus = None
     if disparity is not None:
@@ -156,7 +167,7 @@ def viewer_html(
         "height": h,
         "ref": [r0, c0],
         "refocus": refocus,
-        "views": [_png_data_uri(views[i]) for i in range(v)],
+        "views": _png_data_uris(views),
     }
     style = "" if display_width is None else f"  #lf {{ width: {int(display_width)}px; }}\n"
     return (_TEMPLATE.replace("__TITLE__", html.escape(title)).replace("__STYLE__", style)

@@ -12,6 +12,7 @@ the result's ``save`` calls it).
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -19,18 +20,19 @@ import torch
 
 from lfnet.camera import LightFieldCamera
 from lfnet.display.tf_preview import tf_preview
-from lfnet.images import colour_map, save_gif, save_png, to_uint8
+from lfnet.images import colour_map, quantise, save_gif, save_png
 from lfnet.io.intensity import volume_record
 from lfnet.jsonio import write_json
 from lfnet.lightfield import quilt, quilt_filename, views_to_grid_image
 from lfnet.metrics import lightfield_scores
 from lfnet.synthesis.timing import with_total
 
-__all__ = ["layer_count", "recast_mask_image", "result_record", "save_synthesis", "truth_metrics", "write_outputs"]
+__all__ = ["WRITERS", "layer_count", "recast_mask_image", "result_record", "save_npz", "save_synthesis",
+           "truth_metrics", "write_outputs"]  # fmt: skip
 
 
 def _lightfield_u8(lf: torch.Tensor) -> np.ndarray:
-    return np.stack([to_uint8(v) for v in lf])  # [V, H, W, 3] uint8
+    return np.ascontiguousarray(quantise(lf).transpose(0, 2, 3, 1))  # [V, H, W, 3] uint8
 
 
 def save_synthesis(
@@ -69,8 +71,7 @@ def save_synthesis(
     if ground_truth is not None:
         truth = ground_truth.detach().cpu()
         files.append(save_png(views_to_grid_image(truth, camera.grid, pad=2), out / "groundtruth.png"))
-        np.savez_compressed(out / "groundtruth.npz", lightfield=_lightfield_u8(truth))
-        files.append(out / "groundtruth.npz")
+        files.append(save_npz(out / "groundtruth.npz", lightfield=_lightfield_u8(truth)))
         metrics = truth_metrics(res, truth, camera, record) if metrics is None else metrics
         files.append(write_json(out / "metrics.json", metrics))
     files.append(write_json(out / "timings.json", record, default=str))
@@ -122,38 +123,61 @@ def write_outputs(
 ) -> list[Path]:
     """Write the images, arrays and the viewer of one synthesis into ``out``; returns the files written.
 
-    ``display`` (a Looking Glass device name) writes that device's quilt instead of the grid-shaped one.
+    ``display`` (a Looking Glass device name) writes that device's quilt instead of the grid-shaped one. The files
+    are encoded side by side on :data:`WRITERS` threads (zlib and Pillow's encoders run without the GIL), each at a
+    fast level (:data:`lfnet.images.PNG_LEVEL`; the npz at zlib level 1): the same pixels and arrays as before.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from lfnet.display.looking_glass import write_quilt
     from lfnet.display.viewer import write_viewer
 
     lf, grid = res.lightfield.cpu(), camera.grid
-    files = [
-        save_png(views_to_grid_image(lf, grid, pad=2), out / "views.png"),
-        save_png(res.reference, out / "reference.png"),
-        save_png(colour_map(res.disparity[0]), out / "disparity.png"),
+    pix = torch.from_numpy(quantise(lf))  # [V, 3, H, W] uint8: the pixels the files below show, converted once
+    jobs = [
+        lambda: save_png(views_to_grid_image(pix, grid, pad=2), out / "views.png"),
+        lambda: save_png(res.reference, out / "reference.png"),
+        lambda: save_png(colour_map(res.disparity[0]), out / "disparity.png"),
     ]
     if display:
-        files.append(write_quilt(lf, display, out))
+        jobs.append(lambda: write_quilt(lf, display, out))
     else:
         aspect = float(quilt_aspect) if quilt_aspect else camera.width / camera.height
         q_cols, q_rows = camera.cols, camera.rows  # the quilt layout matches the grid: no resampling needed
-        files.append(save_png(quilt(lf, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)))
+        jobs.append(lambda: save_png(quilt(pix, grid, q_cols, q_rows), out / quilt_filename(q_cols, q_rows, aspect)))
     if gif:
-        files.append(save_gif(lf, grid, out / "views.gif"))
-    files.append(write_viewer(lf, grid, out / "viewer.html", disparity=res.disparity.cpu()))
+        jobs.append(lambda: save_gif(pix, grid, out / "views.gif"))
+    jobs.append(lambda: write_viewer(pix, grid, out / "viewer.html", disparity=res.disparity.cpu()))
     if res.recast_pixels.numel():
-        files.append(save_png(recast_mask_image(res, camera), out / "recast_mask.png"))
-    np.savez_compressed(
+        jobs.append(lambda: save_png(recast_mask_image(res, camera), out / "recast_mask.png"))
+    jobs.append(lambda: save_npz(
         out / "lightfield.npz",
-        lightfield=_lightfield_u8(lf),
+        lightfield=_lightfield_u8(pix),
         disparity=res.disparity.cpu().numpy().astype(np.float32),
         zbuffer=res.zbuffer.cpu().numpy().astype(np.float32),
         grid=np.array(grid),
         reference_index=np.array(camera.reference_index),
         camera=json.dumps(camera.to_dict()),
-    )
-    return [*files, out / "lightfield.npz"]
+    ))  # fmt: skip
+    with ThreadPoolExecutor(WRITERS) as pool:
+        futures = [pool.submit(job) for job in jobs]
+        return [f.result() for f in futures]
+
+
+#: threads that encode the files of one synthesis at once (:func:`write_outputs`)
+WRITERS = max(1, min(4, os.cpu_count() or 1))
+
+
+def save_npz(path: Path, level: int = 1, **arrays) -> Path:
+    """``np.savez_compressed(path, **arrays)`` at zlib level ``level`` (numpy's is 6: 2× slower for the same size
+    on a light field): the same zip of ``.npy`` members, which ``np.load`` reads back identically."""
+    import zipfile
+
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=level) as zf:
+        for name, value in arrays.items():
+            with zf.open(f"{name}.npy", "w", force_zip64=True) as fh:
+                np.lib.format.write_array(fh, np.asanyarray(value), allow_pickle=False)
+    return Path(path)
 
 
 def layer_count(res) -> dict:
