@@ -10,7 +10,8 @@ beside the benchmark's own fields (what its script wrote before the registry, ke
 readers keep working; one of those whose name is an envelope key moves to ``KEY_detail``).
 
 - ``value`` is the figure itself (a time: its median); ``median``/``min``/``max`` the spread over the repeats it was
-  measured in (one measurement: all three equal ``value``; a figure whose repeats were not kept: ``null``). A
+  measured in (one measurement: all three equal ``value``; a median whose repeats were not kept: ``min`` and
+  ``max`` ``null``). A
   figure that could not be measured has ``value: null`` and a ``"reason"``.
 - A target holds a figure to a bound: ``"target": ">= 35"`` (the figure's unit), ``passed`` true or false, or
   ``null`` with a ``"reason"`` when the figure was not measured.
@@ -36,7 +37,7 @@ import torch
 from lfnet.bench.timing import Timing
 from lfnet.evaluation.provenance import environment, git_commit
 
-__all__ = ["ENVELOPE_KEYS", "envelope", "figure", "figures_from", "merge", "target", "validate"]
+__all__ = ["ENVELOPE_KEYS", "envelope", "figure", "figures_from", "median_figure", "merge", "target", "validate"]
 
 #: the keys every record has, in this order
 ENVELOPE_KEYS = ("name", "commit", "date", "machine", "settings", "figures", "targets")
@@ -79,6 +80,15 @@ def figure(value, unit: str, spread: Timing | list | tuple | None = None, reason
     n = len(vals)
     med = vals[n // 2] if n % 2 else 0.5 * (vals[n // 2 - 1] + vals[n // 2])
     return {"value": v, "unit": unit, "median": med, "min": vals[0], "max": vals[-1]}
+
+
+def median_figure(value, unit: str, reason: str | None = None) -> dict:
+    """A figure that is a median whose repeats were not kept (e.g. :func:`lfnet.synthesis.pipeline.time_synthesis`'s
+    stage medians): ``min`` and ``max`` are ``null``."""
+    out = figure(value, unit, reason=reason)
+    if out["value"] is not None:
+        out["min"] = out["max"] = None
+    return out
 
 
 def figures_from(rows: Mapping[str, object], unit: str) -> dict:
@@ -166,8 +176,8 @@ def validate(record: Mapping) -> list[str]:
         if not _is_num(f["value"]):
             problems.append(f"{where}: value not a finite number")
         spread = [f[k] for k in ("min", "median", "max")]
-        if all(s is None for s in spread):
-            continue
+        if f["min"] is None and f["max"] is None and (f["median"] is None or _is_num(f["median"])):
+            continue  # repeats not kept (median_figure)
         if not all(_is_num(s) for s in spread):
             problems.append(f"{where}: median/min/max not all numbers (or all null)")
         elif not spread[0] <= spread[1] <= spread[2]:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import tempfile
 
-from lfnet.bench.record import figure, target
+from lfnet.bench.record import figure, median_figure, target
 from lfnet.bench.registry import Benchmark, Measured
 
 #: the stage figures kept from bench.json's ``stages_ms``
@@ -23,11 +23,11 @@ def measure(params: dict, log=print) -> Measured:
     with tempfile.TemporaryDirectory(prefix="lfnet-bench-stages-") as tmp:
         cfg = compose("bench", [*params["overrides"], f"out={tmp}"])
         result = run_benchmark(cfg)
-    figs = {f"{k}_ms": figure(result["stages_ms"][k], "ms") for k in STAGES}
-    figs["synthesis_ms"] = figure(result["synthesis_ms"], "ms")
+    figs = {f"{k}_ms": median_figure(result["stages_ms"][k], "ms") for k in STAGES}
+    figs["synthesis_ms"] = median_figure(result["synthesis_ms"], "ms")
     figs["speedup_no_cnn"] = figure(result["speedup_no_cnn"], "x")
     figs["speedup_with_cnn"] = figure(result["speedup_with_cnn"], "x", reason="no CNN timed")
-    figs["warp_ms"] = figure(result["warp_ms"], "ms")
+    figs["warp_ms"] = median_figure(result["warp_ms"], "ms")
     figs["marcher_effective_msamples_per_s"] = figure(result["marcher_effective_msamples_per_s"], "Msamples/s")
     vtk_why = result.get("vtk_error") or "vtk=false"
     for k, unit in (("vtk_view_ms", "ms"), ("vtk_lightfield_ms", "ms"), ("vtk_psnr", "dB"),
