@@ -20,8 +20,8 @@ import dataclasses
 from pathlib import Path
 
 import torch
-from bench_recast import SCENES, _scene
 
+from lfnet.bench.entries.recast import SCENES, _scene
 from lfnet.jsonio import write_json
 from lfnet.lightfield import view_offsets
 from lfnet.metrics import lightfield_scores
