@@ -152,11 +152,11 @@ def validate(record: Mapping) -> list[str]:
         datetime.datetime.fromisoformat(record["date"])
     except (TypeError, ValueError):
         problems.append(f"date: not an ISO date ({record['date']!r})")
-    for key in ("machine", "settings", "figures"):
-        if not isinstance(record[key], Mapping):
-            problems.append(f"{key}: not an object")
-    if problems:
-        return problems
+    shapes = [
+        f"{key}: not an object" for key in ("machine", "settings", "figures") if not isinstance(record[key], Mapping)
+    ]
+    if shapes:
+        return problems + shapes
     if not record["figures"]:
         problems.append("figures: none")
     for name, f in record["figures"].items():
