@@ -99,17 +99,7 @@ BENCHMARK = Benchmark(
     sweeps="lfnet-serve's default head (256², 8×8, lit) at two poses; 1/2/4 references, 2/4 layers",
     measure=measure,
     full=FULL,
-    smoke={
-        "overrides": [
-            "camera.width=24",
-            "camera.height=24",
-            "volume.shape=[24,24,24]",
-            "camera.rows=3",
-            "camera.cols=3",
-        ],
-        "poses": [40.0],
-        "cases": ["1 reference", "2 layers"],
-    },  # fmt: skip
+    smoke={"overrides": SMOKE, "poses": [40.0], "cases": ["1 reference", "2 layers"]},
     script="scripts/bench_client_warp.py",
     available=no_checkout,
 )
