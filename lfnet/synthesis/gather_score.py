@@ -57,7 +57,6 @@ import math
 
 import numba
 import numpy as np
-from scipy.ndimage import distance_transform_cdt, maximum_filter1d
 
 from lfnet.synthesis.warp import bilinear_at
 
@@ -241,6 +240,8 @@ def _tap_ranges(d: np.ndarray) -> np.ndarray:
 
 def _max_filter(d: np.ndarray, reach: int) -> np.ndarray:
     """The largest disparity within ``reach`` pixels (a square window), as a contiguous array."""
+    from scipy.ndimage import maximum_filter1d  # (imported here: 0.5 s that a run without re-casting never needs)
+
     k = 2 * reach + 1
     return np.ascontiguousarray(maximum_filter1d(maximum_filter1d(d, k, axis=0), k, axis=1))
 
@@ -255,6 +256,8 @@ def _flat_reach(weight: np.ndarray, has_colour: bool) -> np.ndarray:
     flat = weight == 0
     if flat.all():
         return np.full(weight.shape, sum(weight.shape), np.int32)
+    from scipy.ndimage import distance_transform_cdt
+
     return distance_transform_cdt(flat, metric="chessboard").astype(np.int32)
 
 

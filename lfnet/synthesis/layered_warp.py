@@ -37,8 +37,6 @@ import numba
 import numpy as np
 import torch
 import torch.nn.functional as F
-from kornia.geometry import create_meshgrid
-from kornia.geometry.transform import remap
 
 from lfnet.lightfield import view_offsets
 from lfnet.render.layers import Layers
@@ -100,6 +98,9 @@ def _numba_inputs(rgba, disp, count, shifts, refine_steps, background):
 
 def _warp_backward_torch(rgba, disp, count, shifts, refine_steps, background):
     """The backward method with kornia's ``remap`` (all layers and views in one call), sorted with torch."""
+    from kornia.geometry import create_meshgrid
+    from kornia.geometry.transform import remap
+
     K, _, H, W = rgba.shape
     V = shifts.shape[0]
     base = create_meshgrid(H, W, normalized_coordinates=False, device=rgba.device, dtype=rgba.dtype)  # [1, H, W, 2]

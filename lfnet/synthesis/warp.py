@@ -18,8 +18,6 @@ from __future__ import annotations
 import numba
 import numpy as np
 import torch
-from kornia.geometry import create_meshgrid
-from kornia.geometry.transform import remap
 
 from lfnet.lightfield import view_offsets
 
@@ -47,11 +45,15 @@ def _base_grid(H: int, W: int, device, dtype) -> torch.Tensor:
     if key not in _BASE_CACHE:
         if len(_BASE_CACHE) > 16:
             _BASE_CACHE.clear()
+        from kornia.geometry import create_meshgrid  # (kornia's import costs 0.5 s: only the kornia path loads it)
+
         _BASE_CACHE[key] = create_meshgrid(H, W, normalized_coordinates=False, device=device, dtype=dtype)
     return _BASE_CACHE[key]
 
 
 def _warp_kornia(ref, disparity, shifts, refine_steps):
+    from kornia.geometry.transform import remap
+
     B, C, H, W = ref.shape
     V = shifts.shape[0]
     base = _base_grid(H, W, ref.device, ref.dtype)  # [1, H, W, 2]
