@@ -1,4 +1,5 @@
-"""Lit pictures at coarse steps: shading on the surface vs today's, quality against a fine lit reference, and time.
+"""``shading``: lit pictures at coarse steps: shading on the surface vs today's, quality against a fine lit reference,
+and time.
 
 One run. Every scene is lit as ``lfnet-synth`` lights it (``Shading()``: headlight Blinn-Phong), one view (the
 reference view of ``conf/camera/default.yaml``: 1.9 from the centre, 30° vertical FOV), black background, the
@@ -44,6 +45,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -55,8 +57,27 @@ from lfnet.render import Shading, render
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume, load_volume
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_preintegration import mni_path
+if TYPE_CHECKING:
+    from lfnet.bench.registry import Measured
+
+
+def mni_path() -> Path | None:
+    """nimare's MNI152 T1 when installed (:func:`lfnet.bench.entries.preintegration.mni_path`); ``None`` in the
+    baseline worker, whose older tree has no ``lfnet.bench`` (this file runs there too: nothing of ``lfnet.bench``
+    is imported at module level)."""
+    try:
+        from lfnet.bench.entries.preintegration import mni_path as find
+    except ImportError:
+        return None
+    return find()
+
+
+def _head(shape: int) -> Volume:
+    """The head phantom through its Hydra target (as ``lfnet.bench.scenes.phantom``, which the baseline tree lacks)."""
+    from lfnet.config.scene import build_volume
+
+    return build_volume({"phantom": {"_target_": "data_gen.phantoms.head"}, "seed": 0, "shape": [shape] * 3})
+
 
 STEPS = (0.5, 1.0, 2.0)  # voxels
 REF_STEP = 1 / 32
@@ -116,15 +137,12 @@ def white_tf() -> TransferFunction:
 
 def scenes(shape: int, quick: bool):
     """``(name, volume factory, tf factory, sdf or None)``."""
-    from data_gen.phantoms import head
-
     out = [("sphere", lambda: analytic_volume(sphere_sdf, shape, "sphere"), white_tf, sphere_sdf)]
     if not quick:
         out.append(("torus", lambda: analytic_volume(torus_sdf, shape, "torus"), white_tf, torus_sdf))
     presets = ("head_skin",) if quick else ("head_skin", "head_bone")
     for p in presets:
-        out.append((f"head {p}", lambda: head(seed=0, shape=(shape,) * 3), lambda p=p: TransferFunction.preset(p),
-                    None))  # fmt: skip
+        out.append((f"head {p}", lambda: _head(shape), lambda p=p: TransferFunction.preset(p), None))
     path = mni_path()
     if path is not None and not quick:
         out.append(("MNI152 T1 head_skin", lambda: load_volume(path), lambda: TransferFunction.preset("head_skin"),
@@ -175,15 +193,32 @@ def normal_error(est: np.ndarray, truth: np.ndarray, hit: np.ndarray) -> dict:
 
 
 # ---------------------------------------------------------------------------------------------- rendering
-def lit_views(vol, tf, cam, step, kw, repeats):
-    """``(rgb [3, H, W], ms median, ms min)``: one warm-up, then ``repeats`` timed renders."""
-    r = render(vol, tf, cam, views="reference", step=step, **kw)
-    ms = []
-    for _ in range(max(1, repeats)):
-        t0 = time.perf_counter()
-        render(vol, tf, cam, views="reference", step=step, **kw)
-        ms.append(1e3 * (time.perf_counter() - t0))
-    return r.rgb[0].numpy(), ms
+def _timer():
+    """The suite's interleaved timer (:func:`lfnet.bench.timing.time_interleaved`); the baseline worker's older tree
+    has no ``lfnet.bench``, so there the same rounds are timed here."""
+    try:
+        from lfnet.bench.timing import time_interleaved
+    except ImportError:
+        time_interleaved = None
+    if time_interleaved is not None:
+
+        def suite(fns, repeats):
+            got = time_interleaved(fns, repeats, warmup=0, cpu=True)
+            return {k: (list(t.samples), list(t.cpu_samples)) for k, t in got.items()}
+
+        return suite
+
+    def rounds(fns, repeats):
+        out = {k: ([], []) for k in fns}
+        for _ in range(max(1, repeats)):
+            for k, f in fns.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                f()
+                out[k][0].append(1e3 * (time.perf_counter() - t0))
+                out[k][1].append(1e3 * (time.process_time() - c0))
+        return out
+
+    return rounds
 
 
 def scene_renders(i: int, shape: int, size: int, repeats: int, methods: dict) -> dict:
@@ -192,19 +227,15 @@ def scene_renders(i: int, shape: int, size: int, repeats: int, methods: dict) ->
     _, make_vol, make_tf, sdf = scenes(shape, False)[i]
     vol, tf, cam = make_vol(), make_tf(), camera(size)
     out = {}
+    timed = _timer()
     for sv in STEPS:
         step = sv * vol.unit_distance
-        imgs, times, cpu = {}, {m: [] for m in methods}, {m: [] for m in methods}
-        for m, kw in methods.items():
-            imgs[m] = lit_views(vol, tf, cam, step, kw, 0)[0]
-        for _ in range(max(1, repeats)):
-            for m, kw in methods.items():
-                t0, c0 = time.perf_counter(), time.process_time()
-                render(vol, tf, cam, views="reference", step=step, **kw)
-                times[m].append(1e3 * (time.perf_counter() - t0))
-                cpu[m].append(1e3 * (time.process_time() - c0))
+        imgs = {m: render(vol, tf, cam, views="reference", step=step, **kw).rgb[0].numpy() for m, kw in methods.items()}
+        fns = {m: (lambda kw=kw, step=step: render(vol, tf, cam, views="reference", step=step, **kw))
+               for m, kw in methods.items()}  # fmt: skip
+        times = timed(fns, repeats)
         for m in methods:
-            out[(m, sv)] = {"rgb": imgs[m], "ms": times[m], "cpu_ms": cpu[m]}
+            out[(m, sv)] = {"rgb": imgs[m], "ms": times[m][0], "cpu_ms": times[m][1]}
             if sdf is not None:
                 out[(m, sv)]["normals"] = normal_renders(vol, tf, cam, step, methods[m])
     return out
@@ -297,7 +328,7 @@ def after_warp(vol, tf, size: int, steps, views, st: StLpipsMetric) -> dict:
     return out
 
 
-def bench(args) -> dict:
+def bench(args, log=print) -> dict:
     st = StLpipsMetric.create()
     todo = scenes(args.shape, args.quick)
     base = Baseline(args.baseline, args.shape, args.size, args.repeats) if args.baseline else None
@@ -331,14 +362,14 @@ def bench(args) -> dict:
                     if grad != "central":
                         e["vs_central"] = scores(v["rgb"], refs["central"], st)
                     e["ms"] = statistics.median(v["ms"])
-                    e["ms_min"] = min(v["ms"])
+                    e["ms_min"], e["ms_max"] = min(v["ms"]), max(v["ms"])
                     e["cpu_ms"] = statistics.median(v["cpu_ms"])
                     if truth is not None and "normals" in v:
                         e["normal_error"] = normal_error(v["normals"], *truth)
                     entry[m] = e
                 row["steps"][str(sv)] = entry
-                print(f"  {name} {sv} voxel: " + ", ".join(f"{m} {e['psnr']:.1f} dB {e['ms']:.0f} ms"
-                                                           for m, e in entry.items()), flush=True)  # fmt: skip
+                log(f"  {name} {sv} voxel: " + ", ".join(f"{m} {e['psnr']:.1f} dB {e['ms']:.0f} ms"
+                                                         for m, e in entry.items()))  # fmt: skip
             if name.startswith("head") and ("today", 2.0) in res:
                 crops[name] = (res[("today", 2.0)]["rgb"], res[("surface", 2.0)]["rgb"], refs[_gradient_of("surface")])
             if name.startswith("head") and not args.no_warp:
@@ -402,6 +433,85 @@ def save_crop(crops: dict, path: Path) -> None:
     Image.fromarray(img).resize((img.shape[1] * 2, img.shape[0] * 2), Image.NEAREST).save(path)
 
 
+def measure(params: dict, log=print) -> Measured:
+    from lfnet.bench.registry import Measured
+
+    args = argparse.Namespace(**params)
+    if args.quick:
+        args.size, args.repeats = min(args.size, 128), min(args.repeats, 2)
+    t0 = time.perf_counter()
+    load_start = os.getloadavg()
+    res = bench(args, log)
+    crops = res.pop("_crops")
+    if args.crop and crops:
+        save_crop(crops, Path(args.crop))
+    result = {
+        "command": args.command or "lfnet-bench run shading",
+        "machine": {
+            "platform": platform.platform(),
+            "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "load_average_at_start": load_start,
+            "load_average_at_end": os.getloadavg(),
+        },
+        "size": args.size,
+        "repeats": args.repeats,
+        "steps_voxels": list(STEPS),
+        "reference_step_voxels": REF_STEP,
+        "real_volume": str(mni_path()) if mni_path() else "absent (nimare not installed)",
+        **res,
+        "targets": targets(res["scenes"]),
+        "wall_s": time.perf_counter() - t0,
+    }
+    return Measured(result, *_figures(result))
+
+
+def _figures(result: dict) -> tuple[dict, list]:
+    from lfnet.bench.record import figure, target
+
+    figs, tg = {}, []
+    for name, row in result["scenes"].items():
+        for sv, e in row["steps"].items():
+            for m, v in e.items():
+                key = f"{name}/{float(sv):g}vox/{m}"
+                figs[f"{key}/psnr"] = figure(v["psnr"], "dB")
+                figs[f"{key}/ms"] = figure(v["ms"], "ms", [v["ms_min"], v["ms"], v.get("ms_max", v["ms"])])
+                figs[f"{key}/cpu_ms"] = figure(v["cpu_ms"], "ms")
+                if "normal_error" in v:
+                    figs[f"{key}/normal_error_deg"] = figure(v["normal_error"]["mean_deg"], "deg")
+    for key, t in result["targets"].items():
+        scene, step = f"head {key.rsplit('_', 1)[0]}", key.rsplit("_", 1)[1]
+        name = f"{scene}/{float(step):g}vox/surface/psnr"
+        tg.append(target(figs, name, ">=", t["bound_db"]))
+        if "cpu_time_ratio" in t:
+            figs[f"{scene}/{float(step):g}vox/surface_over_today_cpu"] = figure(t["cpu_time_ratio"], "x")
+            tg.append(target(figs, f"{scene}/{float(step):g}vox/surface_over_today_cpu", "<=", 1.3))
+    return figs, tg
+
+
+def _benchmark():
+    from lfnet.bench.registry import Benchmark
+
+    full = {"shape": 128, "size": 256, "repeats": 5, "quick": False, "no_warp": False, "baseline": None,
+            "crop": None, "command": None}  # fmt: skip
+    return Benchmark(
+        name="shading",
+        purpose="lit pictures at coarse steps: shading on the surface against the slab's ends, quality and time",
+        sweeps="sphere, torus (analytic normals), head (head_skin, head_bone), MNI152 T1; ½, 1, 2 voxels; jitter",
+        measure=measure,
+        full=full,
+        smoke={**full, "shape": 24, "size": 24, "repeats": 1, "quick": True},
+        tables=lambda record: {"table": markdown(record)},
+        script="scripts/bench_shading.py",
+    )
+
+
+def __getattr__(name):  # BENCHMARK built on first use: the baseline worker (an older tree) never builds it
+    if name == "BENCHMARK":
+        return _benchmark()
+    raise AttributeError(name)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", help="JSON file to write")
@@ -423,35 +533,11 @@ def main(argv=None) -> int:
         return 0
     if not args.out:
         ap.error("--out is required (or --table)")
-    if args.quick:
-        args.size, args.repeats = min(args.size, 128), min(args.repeats, 2)
-    t0 = time.perf_counter()
-    load_start = os.getloadavg()
-    res = bench(args)
-    crops = res.pop("_crops")
-    if args.crop and crops:
-        save_crop(crops, Path(args.crop))
-    result = {
-        "command": "python scripts/bench_shading.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-        "machine": {
-            "platform": platform.platform(),
-            "cpu_count": os.cpu_count(),
-            "torch_threads": torch.get_num_threads(),
-            "load_average_at_start": load_start,
-            "load_average_at_end": os.getloadavg(),
-        },
-        "size": args.size,
-        "repeats": args.repeats,
-        "steps_voxels": list(STEPS),
-        "reference_step_voxels": REF_STEP,
-        "real_volume": str(mni_path()) if mni_path() else "absent (nimare not installed)",
-        **res,
-        "targets": targets(res["scenes"]),
-        "wall_s": time.perf_counter() - t0,
-    }
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(json.dumps(result, indent=1, allow_nan=False))
-    print(f"wrote {args.out} ({result['wall_s']:.0f} s)")
+    from lfnet.bench.run import run_to_file
+
+    params = {k: getattr(args, k) for k in ("baseline", "shape", "size", "repeats", "quick", "no_warp", "crop")}
+    params["command"] = "python scripts/bench_shading.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    run_to_file(_benchmark(), params, args.out)
     return 0
 
 
