@@ -1,0 +1,317 @@
+"""``serve``: ``lfnet-serve`` as a user sees it (issues #18, #29): the server on the default head, Debian's headless
+Chromium on its page, an orbit of ``--poses`` inputs at ``--rate`` Hz, in both modes side by side in one run:
+
+- ``client``: the page warps (WebGL2; in headless Chromium that is SwiftShader, software on the same 2 cores as
+  the server); interactive frames are reference frames, and every input is painted at once by re-projecting the
+  last reference (the preview);
+- ``server``: today's quilts (the page opened with ``?warp=server``), the server warps every view.
+
+For each run (the default 256² 8×8 grid, then ``display=lkg_portrait``) and mode it starts ``lfnet-serve port=0``,
+opens the page, waits for the first exact frame, then moves the camera through the orbit by calling the page's own
+input function (``lfServe.setPose``, what the drag handler calls: it records the input time and sends the message).
+The page records every paint. Recorded (DESIGN §7's ``runs``):
+
+- ``fps_paint``: paints per second from the first input to the last orbit paint (client: previews and fresh
+  references; server: warp quilts), ``fps_fresh``: fresh server frames painted per second over the same span;
+- ``latency_ms``: ``preview`` and ``fresh`` ``p50``/``p95``, input → painted (client: the preview paint of that
+  input, and the reference frame answering it; server: ``fresh`` is the warp frame, ``p95`` kept at the top
+  level as before);
+- ``bytes_per_frame``: the mean size of the interactive frames painted during the orbit;
+- ``refined_ms``, ``exact_ms``: from the last input to those frames of the last pose painted;
+- ``agreement_db``: client mode, once the last pose is still: the page's views (``readPixels``) against
+  ``warp_light_field`` (or the layered warp) of the very reference the page holds (``tests/page_warp.py``);
+- ``renderer``: WebGL's ``RENDERER`` string; ``stages_ms`` and ``encode_send_share`` from ``GET /stats``;
+- ``psnr_warp``, ``psnr_refined`` (server mode): the warp and refined frames of a pose against its exact frame,
+  losslessly (``format=png``) through a second client.
+
+    python scripts/bench_serve.py --out runs/bench_serve.json [--poses 60] [--rate 20] [--no-lkg]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from lfnet.bench.record import figure, target
+from lfnet.bench.registry import Benchmark, Measured
+from lfnet.bench.run import run_to_file
+from lfnet.bench.scenes import checkout_helper, no_checkout
+from lfnet.evaluation.provenance import environment
+from lfnet.metrics import lightfield_scores
+from lfnet.serve.encode import decode_quilt
+from lfnet.serve.run import launch
+
+#: issue #29's targets (client mode; server mode keeps issue #18's)
+TARGETS = {"preview_p95_ms": 50.0, "fps_fresh_256": 15.0, "fps_fresh_lkg": 8.0, "bytes_share": 0.15,
+           "agreement_db": 45.0, "refined_ms": 1000.0, "exact_ms": 4500.0}  # fmt: skip
+
+
+ORBIT_JS = """
+const [poses, rate, done] = arguments;
+const t0 = performance.now();
+let i = 0;
+const timer = setInterval(function () {
+  i += 1;
+  let az = 360 * i / poses;
+  if (az > 180) az -= 360;
+  lfServe.setPose({azimuth: az, elevation: 15 * Math.sin(2 * Math.PI * i / poses)});
+  if (i >= poses) { clearInterval(timer); done([t0, performance.now()]); }
+}, 1000 / rate);
+"""
+
+
+def start_server(overrides: list[str]):
+    return launch(["hydra.run.dir=/tmp/lfnet-bench-serve", *overrides])
+
+
+def _pct(values, q):
+    return float(np.percentile(values, q)) if values else None
+
+
+def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | None, window=(1400, 1000)) -> dict:
+    chromium, wait_for = checkout_helper("browser").chromium, checkout_helper("browser").wait_for
+    pw = checkout_helper("page_warp")
+    agreement_db, page_inputs, page_views, python_views = (
+        pw.agreement_db,
+        pw.page_inputs,
+        pw.page_views,
+        pw.python_views,
+    )
+    page = url if mode == "client" else url + "?warp=server"
+    with chromium(window) as drv:
+        drv.get(page)
+        wait_for(drv, "return document.body.dataset.stage === 'exact'", 600)
+        got = drv.execute_script("return lfServe.mode")
+        if got != mode:
+            raise RuntimeError(f"the page runs in {got} mode, not {mode} (no WebGL2?)")
+        renderer = drv.execute_script("return lfServe.renderer || null")
+        # the orbit runs in the page (a timer at `rate` Hz calling the drag handler's setPose), as pointer events
+        # would: inputs driven from here, one WebDriver round trip each, slow down when the page is busy
+        drv.set_script_timeout(600)
+        t_first, t_last = drv.execute_async_script(ORBIT_JS, poses, rate)
+        wait_for(drv, "const f = lfServe.frames; return f.length && f[f.length - 1].stage === 'exact' && "
+                      "f[f.length - 1].seq === Math.max(...f.map(x => x.seq || 0))", 600)  # fmt: skip
+        frames = drv.execute_script("return lfServe.frames")
+        agreement = None
+        if mode == "client":
+            ref, inputs = page_inputs(drv)
+            views = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1])
+            want = python_views(ref, inputs)[views["index"]]
+            refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
+            skip = [i for i, v in enumerate(views["index"]) if v in refs]
+            db, worst = agreement_db(views["pixels"], want, skip=skip)
+            agreement = {"db": db, "max_diff_255": worst, "views": len(views["index"])}
+    last = max(f["seq"] or 0 for f in frames)
+    fresh_stage = "reference" if mode == "client" else "warp"
+    fresh = [f for f in frames if f["stage"] == fresh_stage and f["seq"] and f["painted"] >= t_first]
+    previews = [f for f in frames if f["stage"] == "preview" and f["seq"] and f["painted"] >= t_first]
+    paints = fresh + previews
+    t_end = max(f["painted"] for f in paints)
+    span = max((t_end - t_first) / 1e3, 1e-9)
+    t_last_input = next(f["painted"] - f["latency"] for f in frames if f["seq"] == last and f["latency"] is not None)
+    lat_fresh = [f["latency"] for f in fresh if f["latency"] is not None]
+    lat_prev = [f["latency"] for f in previews if f["latency"] is not None]
+    sizes = [f["bytes"] for f in fresh if f.get("bytes")]
+
+    def after_last(stage):
+        hit = [f for f in frames if f["seq"] == last and f["stage"] == stage]
+        return hit[0]["painted"] - t_last_input if hit else None
+
+    out = {
+        "mode": mode,
+        "poses": poses,
+        "input_rate_hz": rate,
+        "orbit_s": (t_last - t_first) / 1e3,
+        "frames_painted": len(paints),
+        "fps_paint": len(paints) / span,
+        "fps_fresh": len(fresh) / span,
+        "latency_ms": {
+            "preview": {"p50": _pct(lat_prev, 50), "p95": _pct(lat_prev, 95), "n": len(lat_prev)},
+            "fresh": {"p50": _pct(lat_fresh, 50), "p95": _pct(lat_fresh, 95), "n": len(lat_fresh)},
+        },
+        "bytes_per_frame": float(np.mean(sizes)) if sizes else None,
+        "agreement_db": None if agreement is None else agreement["db"],
+        "agreement": agreement,
+        "refined_ms": after_last("refined"),
+        "exact_ms": after_last("exact"),
+        "renderer": renderer,
+    }
+    if mode == "server":  # issue #18's names
+        out["fps_warp"] = out["fps_fresh"]
+        out["latency_ms"] |= {"p50": _pct(lat_fresh, 50), "p95": _pct(lat_fresh, 95), "n": len(lat_fresh)}
+    return out
+
+
+def stages(url: str) -> dict:
+    import httpx2 as httpx
+
+    stats = httpx.get(url + "stats", timeout=30).json()
+    med = stats["median"]
+    warp = med.get("warp", {})
+    share = None
+    if warp:
+        share = (warp["encode"] + warp["send"]) / (warp["total"] + warp["encode"] + warp["send"])
+    return {"stages_ms": med, "encode_send_share": share, "frames": stats["frames"]}
+
+
+def quality(url: str, pose: dict) -> dict:
+    """Warp and refined frames of ``pose`` against its exact frame, lossless, through a second client."""
+    from websockets.sync.client import connect
+
+    ws_url = url.replace("http://", "ws://") + "ws"
+    got = {}
+    with connect(ws_url, max_size=1 << 28, open_timeout=60) as ws:
+        ws.send(json.dumps({"type": "settings", "format": "png", "seq": 1}))
+        ws.send(json.dumps({"type": "camera", **pose, "seq": 2}))
+        while "exact" not in got:
+            header = json.loads(ws.recv(timeout=600))
+            if header["type"] != "frame":
+                raise RuntimeError(header)
+            data = ws.recv(timeout=600)
+            if header["seq"] == 2:
+                q = header["quilt"]
+                views = decode_quilt(data, (q["cols"], q["rows"]), (header["width"], header["height"]))
+                got[header["stage"]] = torch.from_numpy(views).permute(0, 3, 1, 2).float() / 255.0
+                ref = (header["rows"] // 2) * header["cols"] + header["cols"] // 2
+    out = {}
+    for stage in ("warp", "refined"):
+        if stage in got:
+            psnr = lightfield_scores(got[stage], got["exact"], ref)["psnr"]["mean"]
+            out[f"psnr_{stage}"] = psnr if math.isfinite(psnr) else None
+    return out
+
+
+def run(name: str, overrides: list[str], mode: str, args) -> dict:
+    print(f"[{name}, {mode}] starting lfnet-serve {' '.join(overrides)} ...", flush=True)
+    proc, url = start_server(overrides)
+    try:
+        views = None if "display=lkg_portrait" not in overrides else args.lkg_agreement_views
+        result = {"name": name, "overrides": overrides, **orbit(url, mode, args.poses, args.rate, views)}
+        result |= stages(url)
+        if mode == "server":
+            result |= quality(url, {"azimuth": 40.0, "elevation": 10.0})
+    finally:
+        proc.terminate()
+        proc.wait(timeout=60)
+    keys = ("fps_paint", "fps_fresh", "latency_ms", "bytes_per_frame", "agreement_db", "refined_ms", "exact_ms")
+    print(json.dumps({k: result.get(k) for k in keys}, indent=1), flush=True)
+    return result
+
+
+def compare(runs: list[dict]) -> dict:
+    """Client against server mode per scene (same run): the targets of issue #29, met or not."""
+    out = {}
+    for name in dict.fromkeys(r["name"] for r in runs):
+        by = {r["mode"]: r for r in runs if r["name"] == name}
+        if set(by) != {"client", "server"}:
+            continue
+        c, s = by["client"], by["server"]
+        share = c["bytes_per_frame"] / s["bytes_per_frame"] if c["bytes_per_frame"] and s["bytes_per_frame"] else None
+        fps_target = TARGETS["fps_fresh_lkg"] if "lkg" in name else TARGETS["fps_fresh_256"]
+        p95 = c["latency_ms"]["preview"]["p95"]
+        out[name] = {
+            "bytes_share": share,
+            "fps_fresh": {"client": c["fps_fresh"], "server": s["fps_fresh"]},
+            "fps_paint": {"client": c["fps_paint"], "server": s["fps_paint"]},
+            "latency_p95_ms": {"client_preview": p95, "client_fresh": c["latency_ms"]["fresh"]["p95"],
+                               "server": s["latency_ms"]["fresh"]["p95"]},
+            "met": {
+                "preview_p95_ms": p95 is not None and p95 <= TARGETS["preview_p95_ms"],
+                "fps_fresh": c["fps_fresh"] >= fps_target,
+                "bytes_share": share is not None and share <= TARGETS["bytes_share"],
+                "agreement_db": c["agreement_db"] is not None and c["agreement_db"] >= TARGETS["agreement_db"],
+                "refined_ms": c["refined_ms"] is not None and c["refined_ms"] <= TARGETS["refined_ms"],
+                "exact_ms": c["exact_ms"] is not None and c["exact_ms"] <= TARGETS["exact_ms"],
+            },
+        }  # fmt: skip
+    return out
+
+
+def unavailable() -> str | None:
+    """Why this benchmark cannot run here (no checkout, no Chromium), or ``None``."""
+    return no_checkout() or checkout_helper("browser").missing_browser()
+
+
+def _figures(out: dict) -> tuple[dict, list]:
+    figs, tg = {}, []
+    for r in out["runs"]:
+        key = f"{r['name']}/{r['mode']}"
+        figs[f"{key}/fps_paint"] = figure(r["fps_paint"], "1/s")
+        figs[f"{key}/fps_fresh"] = figure(r["fps_fresh"], "1/s")
+        lat = r["latency_ms"]
+        for kind in ("preview", "fresh"):
+            figs[f"{key}/latency_{kind}_p50_ms"] = figure(lat[kind]["p50"], "ms", reason="no such frames")
+            figs[f"{key}/latency_{kind}_p95_ms"] = figure(lat[kind]["p95"], "ms", reason="no such frames")
+        figs[f"{key}/bytes_per_frame"] = figure(r["bytes_per_frame"], "bytes", reason="no frames")
+        figs[f"{key}/refined_ms"] = figure(r["refined_ms"], "ms", reason="not painted")
+        figs[f"{key}/exact_ms"] = figure(r["exact_ms"], "ms", reason="not painted")
+        if r["mode"] == "client":
+            figs[f"{key}/agreement_db"] = figure(r["agreement_db"], "dB", reason="not read back")
+            fps = TARGETS["fps_fresh_lkg"] if "lkg" in r["name"] else TARGETS["fps_fresh_256"]
+            tg += [target(figs, f"{key}/latency_preview_p95_ms", "<=", TARGETS["preview_p95_ms"]),
+                   target(figs, f"{key}/fps_fresh", ">=", fps),
+                   target(figs, f"{key}/agreement_db", ">=", TARGETS["agreement_db"]),
+                   target(figs, f"{key}/refined_ms", "<=", TARGETS["refined_ms"]),
+                   target(figs, f"{key}/exact_ms", "<=", TARGETS["exact_ms"])]  # fmt: skip
+    for name, c in out["comparison"].items():
+        figs[f"{name}/bytes_share"] = figure(c["bytes_share"], "x", reason="no frames")
+        tg.append(target(figs, f"{name}/bytes_share", "<=", TARGETS["bytes_share"]))
+    return figs, tg
+
+
+def measure(params: dict, log=print) -> Measured:
+    why = unavailable()
+    if why:
+        raise RuntimeError(why)
+    args = SimpleNamespace(**params)
+    scenes = [("head_256_8x8", [])] + ([("head_lkg_portrait", ["display=lkg_portrait"])] if params["lkg"] else [])
+    runs = [run(name, [*overrides, *params["overrides"]], mode, args) for name, overrides in scenes
+            for mode in params["modes"]]  # fmt: skip
+    out = {"environment": environment(torch.device("cpu")), "targets": TARGETS, "runs": runs,
+           "comparison": compare(runs)}  # fmt: skip
+    log(json.dumps(out["comparison"], indent=1))
+    return Measured(out, *_figures(out))
+
+
+FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "lkg_agreement_views": 12,
+        "overrides": []}  # fmt: skip
+SMOKE = ["camera.width=32", "camera.height=32", "camera.rows=3", "camera.cols=3", "volume.shape=[32,32,32]"]
+
+BENCHMARK = Benchmark(
+    name="serve",
+    purpose="lfnet-serve as a user sees it: paints/s, input-to-paint latency, bytes, agreement, client vs server",
+    sweeps="the default head (256² 8×8) and lkg_portrait; client (WebGL2 warp) and server mode; a 60-pose orbit",
+    measure=measure,
+    full=FULL,
+    smoke={**FULL, "poses": 4, "lkg": False, "overrides": SMOKE},
+    script="scripts/bench_serve.py",
+    available=unavailable,
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("bench_serve.json"))
+    ap.add_argument("--poses", type=int, default=60)
+    ap.add_argument("--rate", type=float, default=20.0, help="orbit inputs per second")
+    ap.add_argument("--no-lkg", action="store_true", help="skip the display=lkg_portrait runs")
+    ap.add_argument("--modes", nargs="+", default=["client", "server"], choices=["client", "server"])
+    ap.add_argument("--lkg-agreement-views", type=int, default=12, help="views read back for the lkg agreement")
+    args = ap.parse_args(argv)
+    reason = unavailable()
+    if reason:
+        sys.exit(f"error: {reason}")
+    params = {"poses": args.poses, "rate": args.rate, "lkg": not args.no_lkg, "modes": args.modes,
+              "lkg_agreement_views": args.lkg_agreement_views}  # fmt: skip
+    run_to_file(BENCHMARK, params, args.out)
+
+
+if __name__ == "__main__":
+    main()
