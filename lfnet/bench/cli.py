@@ -71,12 +71,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"unknown benchmark(s) {', '.join(unknown)}; known: {', '.join(known)}", file=sys.stderr)
         return 2
     overrides = dict(kv.split("=", 1) for kv in args.overrides)
-    failed, t0 = [], time.perf_counter()
+    failed, skipped, t0 = [], [], time.perf_counter()
     for name in names:
         b = known[name]
         why = b.unavailable()
         if why:
             print(f"[{name}] skipped: {why}")
+            skipped.append(name)
             continue
         print(f"[{name}] {'smoke' if args.smoke else 'full'} run ...", flush=True)
         try:
@@ -89,7 +90,10 @@ def main(argv: list[str] | None = None) -> int:
         missed = [t["figure"] for t in rec["targets"] if t["passed"] is False]
         print(f"[{name}] {len(rec['figures'])} figures, {len(rec['targets'])} targets"
               + (f" (missed: {', '.join(missed)})" if missed else ""), flush=True)  # fmt: skip
-    print(f"{len(names) - len(failed)} of {len(names)} ran in {time.perf_counter() - t0:.0f} s")
+    ran = len(names) - len(failed) - len(skipped)
+    print(f"{ran} of {len(names)} ran in {time.perf_counter() - t0:.0f} s"
+          + (f"; skipped (unavailable here): {', '.join(skipped)}" if skipped else "")
+          + (f"; FAILED: {', '.join(failed)}" if failed else ""))  # fmt: skip
     return 1 if failed else 0
 
 
