@@ -1,5 +1,7 @@
 """Readers for real studies and the files users bring along.
 
+- :mod:`lfnet.io.readers` — the volume files (NumPy, NIfTI, NRRD, MetaImage; DICOM and ``.inv3`` through the modules
+  below) as raw voxels in world axes (:func:`~lfnet.io.readers.read_raw`);
 - :mod:`lfnet.io.intensity` — modality detection (CT vs MR) and the raw → [0, 1] intensity mapping;
 - :mod:`lfnet.io.dicom` — DICOM series (a folder of slices) and multi-frame files;
 - :mod:`lfnet.io.invesalius` — InVesalius ``.inv3`` projects (Debian ``invesalius-examples``);
