@@ -133,10 +133,10 @@ def run_synthesis(cfg: Mapping) -> dict:
     out = output_dir(cfg)
     device = torch.device(cfg.get("device", "cpu"))
     print(f"building the scene ({describe_volume(cfg['volume'])}) ...", flush=True)
-    volume = build_volume(cfg["volume"]).to(device)
-    tf = build_tf(cfg.get("tf") or {}, volume)
     display = cfg.get("display")
     camera = display_camera(display, cfg) if display else build_camera(cfg["camera"])
+    volume = build_volume(cfg["volume"], camera=camera).to(device)  # (a pyramid: the level and region it needs)
+    tf = build_tf(cfg.get("tf") or {}, volume)
     settings = build_settings(cfg.get("render"))
     warned = check_run(cfg, volume, camera, settings)  # refused here, in one line, when beyond the limits
     model = _load_model(cfg.get("checkpoint"), device)

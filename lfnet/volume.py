@@ -144,8 +144,10 @@ class Volume:
 
     @property
     def world_scale(self) -> float:
-        """World units per physical unit: the longest side becomes 1."""
-        return 1.0 / max(self.physical_size)
+        """World units per physical unit: the longest side becomes 1 (a level or region of an OME-Zarr pyramid: the
+        pyramid's finest level's longest side, ``meta["frame"]``)."""
+        frame = self.meta.get("frame")
+        return float(frame["world_scale"]) if frame else 1.0 / max(self.physical_size)
 
     @property
     def extent(self) -> tuple[float, float, float]:
@@ -154,8 +156,26 @@ class Volume:
         return tuple(round(p * s, 12) for p in self.physical_size)  # type: ignore[return-value]
 
     @property
+    def centre(self) -> tuple[float, float, float]:
+        """World position ``(z, y, x)`` of the box's centre: the origin, except for a region of an OME-Zarr pyramid,
+        which sits where it sits in the whole volume (:mod:`lfnet.io.lod`)."""
+        frame = self.meta.get("frame")
+        return tuple(float(c) for c in frame["centre"]) if frame else (0.0, 0.0, 0.0)  # type: ignore[return-value]
+
+    @property
     def unit_distance(self) -> float:
-        """The transfer function's opacity unit in world units: one voxel spacing along the longest axis."""
+        """The transfer function's opacity unit in world units: one voxel spacing along the longest axis (of a
+        pyramid's finest level, whichever level is held: the picture's opacity does not change with the level)."""
+        frame = self.meta.get("frame")
+        if frame:
+            return float(frame["unit_distance"])
+        longest = int(np.argmax(self.physical_size))
+        return self.spacing[longest] * self.world_scale
+
+    @property
+    def sample_unit(self) -> float:
+        """One voxel spacing of the voxels held, along the longest axis, in world units: the default step is half of
+        it (equal to :attr:`unit_distance` but for a coarser level of a pyramid)."""
         longest = int(np.argmax(self.physical_size))
         return self.spacing[longest] * self.world_scale
 
@@ -363,6 +383,9 @@ def load_volume(
     intensity="auto",
     compact="auto",
     downsample: int = 1,
+    level="auto",
+    memory_budget=None,
+    camera=None,
 ) -> Volume:
     """Read a volume file or a DICOM folder into a :class:`Volume` in the project's world orientation.
 
@@ -392,6 +415,13 @@ def load_volume(
             :data:`COMPACT_MIN_VOXELS` voxels; ``True``/``False``: always/never (``volume.compact``).
         downsample: store the mean of every ``f × f × f`` block (``volume.downsample``; compact only): ``f³`` times
             less memory, for a volume that does not fit.
+        level: an OME-Zarr pyramid's level (``volume.level``): ``N`` (0 = the finest), or ``"auto"``: with a
+            ``camera``, the coarsest whose voxel projects to at most one pixel of its views (:mod:`lfnet.io.lod`);
+            without one, the finest whose whole fits ``memory_budget``.
+        memory_budget: bytes (or ``"2GB"``) the pyramid's voxels may take, the held level and the cache of decoded
+            chunks (``volume.memory_budget``; default: a quarter of the available memory, at most 2 GB).
+        camera: a :class:`~lfnet.camera.LightFieldCamera`: an OME-Zarr pyramid is read at the level its views need
+            and only within their frusta (a region, placed where it sits in the whole volume).
 
     Raises:
         FileNotFoundError: when the file or folder does not exist.
@@ -403,6 +433,17 @@ def load_volume(
     (:func:`replace_nonfinite`; ``lfnet-synth`` warns).
     """
     path = Path(path)
+    from lfnet.io.ome_zarr import is_ome_zarr
+
+    if is_ome_zarr(path):
+        if series is not None or int(downsample) != 1:
+            raise ValueError(f"{path}: volume.series and volume.downsample do not apply to an OME-Zarr pyramid: "
+                             "choose its level with volume.level")  # fmt: skip
+        return _load_pyramid(path, level=level, memory_budget=memory_budget, camera=camera, name=name,
+                             normalise=normalise, percentiles=percentiles, intensity=intensity,
+                             compact=compact)  # fmt: skip
+    if level not in ("auto", None, 0):
+        raise ValueError(f"volume.level={level} applies to OME-Zarr pyramids only, not to {path}")
     raw = read_raw(path, series=series)  # (lfnet.io.readers: every format, raw voxels in world axes)
     data, spacing, keep, extra = raw.data, raw.spacing, raw.keep, raw.meta
     suffix = "" if path.is_dir() else _suffix(path)
@@ -416,6 +457,82 @@ def load_volume(
     return _from_raw(data, spacing, label, {"path": str(path), **extra}, hint=hint, keep=keep, normalise=normalise,
                      percentiles=percentiles, intensity=intensity, where=f"{path}: ", compact=compact,
                      downsample=downsample)  # fmt: skip
+
+
+def default_memory_budget() -> int:
+    """``volume.memory_budget``'s default: a quarter of the available memory, at most 2 GB (1 GB when unknown)."""
+    from lfnet.io.memory import available_memory
+
+    avail = available_memory()
+    return int(min(2e9, 0.25 * avail)) if avail else int(1e9)
+
+
+def _load_pyramid(path: Path, *, level, memory_budget, camera, name, normalise, percentiles, intensity,
+                  compact) -> Volume:  # fmt: skip
+    """An OME-Zarr pyramid's level (and, with a camera, the region of it the views see) as a :class:`Volume`."""
+    import warnings
+
+    from lfnet.io.intensity import choose_mapping, detect_modality
+    from lfnet.io.lod import choose_level, region_frame, view_region
+    from lfnet.io.memory import ResourceLimitError, format_bytes
+    from lfnet.io.ome_zarr import describe, open_pyramid, parse_bytes
+
+    t0 = time.perf_counter()
+    budget = parse_bytes(memory_budget) or default_memory_budget()
+    pyr = open_pyramid(path, cache_bytes=budget // 4)
+    top = len(pyr.levels) - 1
+    coarsest = pyr.levels[top]
+    need = 4 * int(np.prod(coarsest.shape))  # its 16-bit levels and the decoded chunks they were read from
+    if need > budget:
+        raise ResourceLimitError(f"{path}: volume.memory_budget={format_bytes(budget)} is smaller than the coarsest "
+                                 f"level needs ({'×'.join(map(str, coarsest.shape))} voxels: {format_bytes(need)}); "
+                                 "raise the budget")  # fmt: skip
+    for note in pyr.notes:
+        warnings.warn(f"{path}: {note}", stacklevel=3)
+    pinned = level not in ("auto", None)
+    if pinned:
+        try:
+            k = int(level)
+        except (TypeError, ValueError):
+            raise ValueError(f"volume.level must be auto or a level number; got {level!r}") from None
+        if not 0 <= k <= top:
+            raise ValueError(f"{path}: volume.level={k}, but the pyramid has levels 0-{top} ({describe(pyr)})")
+
+    def region_of(k):
+        return view_region(pyr, k, camera) if camera is not None else [[0, n] for n in pyr.levels[k].shape]
+
+    def fits(k):  # the held levels (2 bytes a voxel) and the decoded chunks read for them (the cache's half)
+        return 2 * int(np.prod([b - a for a, b in region_of(k)])) <= budget // 2
+
+    if not pinned:
+        k = choose_level(pyr, camera, fits) if camera is not None else next((j for j in range(top + 1) if fits(j)), top)
+    region = region_of(k)
+    if pinned and not fits(k):
+        need = 4 * int(np.prod([b - a for a, b in region]))
+        size = "×".join(str(b - a) for a, b in region)
+        raise ResourceLimitError(f"{path}: level {k} ({size} voxels, {format_bytes(need)} with its decoded chunks) "
+                                 f"exceeds volume.memory_budget={format_bytes(budget)}: choose a coarser volume.level "
+                                 "or raise the budget")  # fmt: skip
+    # the intensity mapping from the coarsest level (always read, the same mapping whatever level is shown)
+    low = pyr.read(top)
+    raw = pyr.read(k, region)
+    hint = None
+    mapping = intensity
+    if normalise and isinstance(intensity, str):
+        modality, _reason = detect_modality(low, hint=None)
+        mapping = choose_mapping(low, modality, percentiles, intensity=intensity)
+        hint = modality if modality in MODALITIES else None
+    meta = {"path": str(path), "frame": region_frame(pyr, k, region),
+            "pyramid": {"version": pyr.version, "level": k, "levels": len(pyr.levels), "region": region,
+                        "level_shapes": [list(lv.shape) for lv in pyr.levels], "bytes_read": pyr.cache.bytes_read,
+                        "cache_hits": pyr.cache.hits, "budget": budget, "notes": list(pyr.notes),
+                        "pinned": pinned}}  # fmt: skip
+    label = name if name is not None else path.name.removesuffix(".zarr").removesuffix(".ome")
+    vol = _from_raw(raw, pyr.levels[k].spacing, label, meta, hint=hint, keep=None, normalise=normalise,
+                    percentiles=percentiles, intensity=mapping, where=f"{path}: ", compact=compact)  # fmt: skip
+    vol.meta["load_ms"] = 1e3 * (time.perf_counter() - t0)
+    vol.__dict__["_pyramid"] = pyr  # (the open levels and their cache of decoded chunks, for a later view)
+    return vol
 
 
 def _use_compact(compact, data: np.ndarray, normalise: bool, downsample: int) -> bool:

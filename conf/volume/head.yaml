@@ -9,3 +9,5 @@ intensity: auto      # auto (CT in HU through a fixed window, else robust percen
 percentiles: [0.5, 99.5]
 compact: auto        # a file held as 16-bit levels, marched as they are: auto (over 161³ = 4.2 M voxels) | true | false
 downsample: 1        # f: store the mean of each f×f×f block (f³ times less memory; for a volume that does not fit)
+level: auto          # an OME-Zarr pyramid's level: auto (what the views need, within their frusta) | N (0 = finest)
+memory_budget: null  # bytes or 2GB: a pyramid's held level and decoded chunks (null: 1/4 of the free memory, <= 2 GB)

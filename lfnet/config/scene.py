@@ -39,18 +39,22 @@ def _get(cfg: Mapping, key: str, default=None):
     return default if v is None else v
 
 
-def build_volume(cfg: Mapping) -> Volume:
+def build_volume(cfg: Mapping, camera=None) -> Volume:
     """``path`` (any format :func:`lfnet.volume.load_volume` reads) or a built-in ``phantom`` (a Hydra node with
-    a ``_target_``, e.g. ``data_gen.phantoms.head``) called with ``seed`` and ``shape``."""
+    a ``_target_``, e.g. ``data_gen.phantoms.head``) called with ``seed`` and ``shape``. An OME-Zarr ``path`` is read
+    at ``level`` (``auto``: what ``camera``'s views need, within their frusta) within ``memory_budget``."""
     path = cfg.get("path")
     if path:
         pct = cfg.get("percentiles")
         compact = cfg.get("compact", "auto")
         compact = compact if isinstance(compact, bool) else str(compact if compact is not None else "auto")
+        level = cfg.get("level", "auto")
         return load_volume(Path(str(path)).expanduser(), percentiles=tuple(pct) if pct is not None else None,
                            series=cfg.get("series"), intensity=str(cfg.get("intensity") or "auto"),
                            compact={"true": True, "false": False}.get(compact, compact),
-                           downsample=int(cfg.get("downsample") or 1))  # fmt: skip
+                           downsample=int(cfg.get("downsample") or 1),
+                           level="auto" if level is None else level, memory_budget=cfg.get("memory_budget"),
+                           camera=camera)  # fmt: skip
     node = cfg.get("phantom")
     if not isinstance(node, Mapping) or "_target_" not in node:
         raise ValueError(

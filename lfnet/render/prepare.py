@@ -107,8 +107,8 @@ class MarchInputs:
 
 
 def default_step(volume: Volume) -> float:
-    """Half a voxel along the longest axis, in world units."""
-    return 0.5 * volume.unit_distance
+    """Half a voxel along the longest axis, in world units (of the level held, for an OME-Zarr pyramid)."""
+    return 0.5 * volume.sample_unit
 
 
 def brick_ranges(data: torch.Tensor, brick: int, reach: tuple[int, int, int] = (0, 0, 0)):
@@ -238,8 +238,12 @@ def prepare_record(volume: Volume) -> dict:
     its store (``load``, from :func:`lfnet.volume.load_volume`), the brick ranges, the TF tables and occupancy, the
     shading tables (with a float32 volume's gradient volume; a compact volume computes it at the sample) — how the
     voxels are held, and ``peak_bytes``: the
-    process's peak resident memory so far (``None`` where it cannot be read)."""
-    return {**_stages(volume), "peak_bytes": peak_rss()}
+    process's peak resident memory so far (``None`` where it cannot be read). An OME-Zarr pyramid adds (DESIGN §8)
+    ``level``, ``region`` (``[[z0, z1], [y0, y1], [x0, x1]]`` voxels of that level), ``bytes_read`` (decoded bytes
+    read from the store) and ``cache_hits`` (chunks served from the cache of decoded chunks), and ``levels``."""
+    pyramid = volume.meta.get("pyramid")
+    extra = {} if not pyramid else {k: pyramid[k] for k in ("level", "region", "bytes_read", "cache_hits", "levels")}
+    return {**_stages(volume), "peak_bytes": peak_rss(), **extra}
 
 
 def peak_rss() -> int | None:
@@ -270,8 +274,9 @@ def _prepare(volume: Volume, tf: TransferFunction, settings: RenderSettings) -> 
     data = None if store is not None else volume.data.detach().to("cpu", torch.float32).contiguous()
     D, H, W = volume.shape
     ez, ey, ex = volume.extent
-    box_min = np.array([-ex / 2, -ey / 2, -ez / 2])
-    box_max = -box_min
+    cz, cy, cx = volume.centre  # (the origin, but for a region of an OME-Zarr pyramid: lfnet.io.lod)
+    box_min = np.array([cx - ex / 2, cy - ey / 2, cz - ez / 2])
+    box_max = np.array([cx + ex / 2, cy + ey / 2, cz + ez / 2])
     voxel_per_world = np.array([(W - 1) / ex, (H - 1) / ey, (D - 1) / ez])
     step = float(settings.step) if settings.step is not None else default_step(volume)
     unit = volume.unit_distance
