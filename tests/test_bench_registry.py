@@ -31,6 +31,7 @@ def test_figures_carry_value_unit_and_spread():
                                                        "max": 4.0}  # fmt: skip
     gone = {"value": None, "unit": "dB", "median": None, "min": None, "max": None, "reason": "identical"}
     assert figure(float("inf"), "dB", reason="identical") == gone
+    assert figure(2.0, "ms", bounds=(1.0, 5.0)) == {"value": 2.0, "unit": "ms", "median": 2.0, "min": 1.0, "max": 5.0}
     assert median_figure(7.0, "ms") == {"value": 7.0, "unit": "ms", "median": 7.0, "min": None, "max": None}
 
 

@@ -52,7 +52,13 @@ def _num(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def figure(value, unit: str, spread: Timing | list | tuple | None = None, reason: str | None = None) -> dict:
+def figure(
+    value,
+    unit: str,
+    spread: Timing | list | tuple | None = None,
+    reason: str | None = None,
+    bounds: tuple[float, float] | list | None = None,
+) -> dict:
     """One figure: ``value`` in ``unit``, with the spread of its repeats.
 
     Args:
@@ -62,6 +68,7 @@ def figure(value, unit: str, spread: Timing | list | tuple | None = None, reason
         spread: the repeats (a ``Timing`` or the raw values); ``None``: a single measurement (median, min and max
             equal ``value``).
         reason: why ``value`` is missing.
+        bounds: ``(min, max)`` of the repeats behind ``value`` (a median) when only those were kept.
     """
     if isinstance(value, Timing):
         spread, value = value, value.median
@@ -69,6 +76,9 @@ def figure(value, unit: str, spread: Timing | list | tuple | None = None, reason
     if v is None:
         return {"value": None, "unit": unit, "median": None, "min": None, "max": None,
                 "reason": reason or ("not finite" if value is not None else "not measured")}  # fmt: skip
+    if bounds is not None:
+        lo, hi = (_num(b) for b in bounds)
+        return {"value": v, "unit": unit, "median": v, "min": lo, "max": hi}
     if spread is None:
         return {"value": v, "unit": unit, "median": v, "min": v, "max": v}
     if isinstance(spread, Timing):

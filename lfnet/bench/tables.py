@@ -1,4 +1,5 @@
-"""The tables of ``docs/benchmarks.md``, made from the runs of record in ``docs/results/bench/NAME.json``.
+"""The tables of ``docs/benchmarks.md`` (and ``docs/conventions.md``), made from the runs of record in
+``docs/results/bench/NAME.json``.
 
 The page marks each generated table with a pair of comments; everything between them is rewritten from the record,
 the prose around them is written by hand::
@@ -23,7 +24,8 @@ from pathlib import Path
 __all__ = ["MARKER", "figure_table", "render_page", "target_table", "update_page"]
 
 ROOT = Path(__file__).resolve().parents[2]
-PAGE = ROOT / "docs" / "benchmarks.md"
+#: the pages whose marked tables are generated (docs/conventions.md holds the precision table)
+PAGES = (ROOT / "docs" / "benchmarks.md", ROOT / "docs" / "conventions.md")
 RECORDS = ROOT / "docs" / "results" / "bench"
 MARKER = re.compile(r"<!-- bench-table (?P<name>\w+) (?P<table>[\w-]+) -->\n(?P<body>.*?)<!-- /bench-table -->",
                     re.S)  # fmt: skip
@@ -105,14 +107,16 @@ def render_page(text: str, records: Path = RECORDS) -> str:
 
 
 def update_page(page: Path | None = None, records: Path | None = None, check: bool = False) -> bool:
-    """Regenerate the marked tables of ``page`` (default ``docs/benchmarks.md``); ``True`` when they changed
+    """Regenerate the marked tables of ``page`` (default: every page of :data:`PAGES`); ``True`` when any changed
     (``check``: nothing is written)."""
-    page, records = page or PAGE, records or RECORDS
-    old = page.read_text()
-    new = render_page(old, records)
-    if new != old and not check:
-        page.write_text(new)
-    return new != old
+    changed = False
+    for path in [page] if page is not None else PAGES:
+        old = path.read_text()
+        new = render_page(old, records or RECORDS)
+        if new != old and not check:
+            path.write_text(new)
+        changed |= new != old
+    return changed
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Side-by-side timing of every stage, and of VTK's CPU ray caster on the same scene (``lfnet-bench``).
 
 All numbers of one ``bench.json`` come from one run on one machine: medians over ``repeats`` calls after a
-warm-up (the first call compiles the CPU kernels). VTK runs in a separate process so that neither library's
-idle worker threads steal the cores from the other while it is being timed.
+warm-up (the first call compiles the CPU kernels; :mod:`lfnet.bench.timing`, ``spread_ms`` their ``[min, max]``;
+the synthesis stages are :func:`lfnet.synthesis.pipeline.time_synthesis`'s medians). VTK runs in a separate
+process so that neither library's idle worker threads steal the cores from the other while it is being timed.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from omegaconf import DictConfig, OmegaConf
 
+from lfnet.bench.timing import time_call
 from lfnet.camera import LightFieldCamera
 from lfnet.config.scene import build_camera, build_settings, build_synthesis, build_tf, build_volume
 from lfnet.jsonio import write_json
@@ -26,7 +28,7 @@ from lfnet.metrics import psnr, summarise
 from lfnet.render import HEURISTICS, default_step, render
 from lfnet.synthesis.pipeline import time_synthesis
 from lfnet.synthesis.settings import SynthesisSettings
-from lfnet.synthesis.timing import TIMING_KEYS, median_ms, paired_difference_ms
+from lfnet.synthesis.timing import TIMING_KEYS, paired_difference_ms
 from lfnet.synthesis.warp import warp_light_field
 
 __all__ = ["benchmark_scene", "nominal_samples_per_ray", "plain_grid_sample_warp", "run_benchmark"]
@@ -112,20 +114,22 @@ def _scene(scene_cfg: dict, camera_cfg: dict, render_cfg: dict, step_voxels: flo
     return volume, tf, camera, settings
 
 
-def _warp_variants(ref_rgb, disparity, camera, repeats: int, device) -> dict:
-    """The warp with a reused buffer (what synthesis does), allocating, through kornia, and the plain baseline."""
+def _warp_variants(ref_rgb, disparity, camera, repeats: int, device, spread: dict) -> dict:
+    """The warp with a reused buffer (what synthesis does), allocating, through kornia, and the plain baseline
+    (medians; ``spread`` gets each one's ``[min, max]``)."""
     buf = torch.empty(1, camera.n_views, 3, camera.height, camera.width) if device.type == "cpu" else None
     grid = camera.grid
-    return {
-        "warp_ms": median_ms(lambda: warp_light_field(ref_rgb, disparity, grid, out=buf), repeats, device),
-        "warp_alloc_ms": median_ms(lambda: warp_light_field(ref_rgb, disparity, grid), repeats, device),
-        "warp_kornia_ms": median_ms(
-            lambda: warp_light_field(ref_rgb, disparity, grid, backend="kornia"), repeats, device
-        ),
-        "warp_plain_grid_sample_ms": median_ms(
-            lambda: plain_grid_sample_warp(ref_rgb, disparity, grid), repeats, device
-        ),
+    calls = {
+        "warp_ms": lambda: warp_light_field(ref_rgb, disparity, grid, out=buf),
+        "warp_alloc_ms": lambda: warp_light_field(ref_rgb, disparity, grid),
+        "warp_kornia_ms": lambda: warp_light_field(ref_rgb, disparity, grid, backend="kornia"),
+        "warp_plain_grid_sample_ms": lambda: plain_grid_sample_warp(ref_rgb, disparity, grid),
     }
+    out = {}
+    for key, fn in calls.items():
+        t = time_call(fn, repeats, device=device)
+        out[key], spread[key] = t.median, [t.min, t.max]
+    return out
 
 
 def _vtk_comparison(scene_cfg, camera_cfg, step, repeats, full_rgb, ms_view, ms_lightfield, ms_synth) -> dict:
@@ -190,10 +194,12 @@ def benchmark_scene(
                for h in HEURISTICS}  # fmt: skip
     ref = ref_render(("two_layer",))
     log(f"[{volume.name}] full light field ({camera.n_views} views) ...")
-    full_ms = median_ms(
+    full_t = time_call(
         lambda: render(volume, tf, camera, views="all", heuristics=(), settings=settings, device=device),
-        max(1, repeats // 2), device,
+        max(1, repeats // 2), device=device,
     )  # fmt: skip
+    full_ms = full_t.median
+    spread = {"full_render": [full_t.min, full_t.max]}  # [min, max] of the repeats behind a median
     full = render(volume, tf, camera, views="all", heuristics=(), settings=settings, device=device)
     n_rays_view = camera.width * camera.height
     nominal = nominal_samples_per_ray(volume, camera, settings.step)
@@ -207,14 +213,15 @@ def benchmark_scene(
         samples_per_ray_evaluated=ref.samples,
         marcher_effective_msamples_per_s=n_rays_view * nominal / (stages["render_reference"] * 1e3),
         lightfield_effective_msamples_per_s=camera.n_views * n_rays_view * nominal / (full_ms * 1e3),
-        **_warp_variants(res.reference[None], res.disparity[None], camera, repeats, device),
+        **_warp_variants(res.reference[None], res.disparity[None], camera, repeats, device, spread),
         step_world=settings.step,
         step_voxels=settings.step / volume.unit_distance,
     )
+    out["spread_ms"] = spread
     if device.type == "cpu":
-        out["torch_marcher_view_ms"] = median_ms(
+        out["torch_marcher_view_ms"] = time_call(
             lambda: render(volume, tf, camera, views="reference", heuristics=(), settings=settings, backend="torch"), 1
-        )
+        ).median
     if vtk:
         log(f"[{volume.name}] VTK (separate process) ...")
         out.update(_vtk_comparison(scene_cfg, camera_cfg, settings.step, repeats, full.rgb,

@@ -90,6 +90,18 @@ def measure(params: dict, log=print) -> Measured:
     return Measured({"scene": label, "rows": rows}, figs, targets)
 
 
+def table(record: dict) -> str:
+    """Server and page PSNR per case and pose (the table of docs/benchmarks.md, "The warp in the browser")."""
+    poses = list(dict.fromkeys(r["azimuth"] for r in record["rows"]))
+    lines = ["| case | " + " | ".join(f"azimuth {a:g}°: server / page (dB)" for a in poses) + " |",
+             "|---|" + "---:|" * len(poses)]  # fmt: skip
+    for case in dict.fromkeys(r["case"] for r in record["rows"]):
+        cells = {r["azimuth"]: f"{r['server_psnr']:.2f} / {r['page_psnr']:.2f}" for r in record["rows"]
+                 if r["case"] == case}  # fmt: skip
+        lines.append(f"| {case} | " + " | ".join(cells.get(a, "–") for a in poses) + " |")
+    return "\n".join(lines)
+
+
 FULL = {"overrides": [], "poses": [0.0, 40.0], "cases": list(CASES)}
 SMOKE = ["camera.width=24", "camera.height=24", "volume.shape=[24,24,24]", "camera.rows=3", "camera.cols=3"]
 
@@ -100,6 +112,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={"overrides": SMOKE, "poses": [40.0], "cases": ["1 reference", "2 layers"]},
+    tables=lambda record: {"cases": table(record)},
     script="scripts/bench_client_warp.py",
     available=no_checkout,
 )

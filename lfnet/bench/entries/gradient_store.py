@@ -94,6 +94,18 @@ def measure(params: dict, log=print) -> Measured:
     return Measured({"side": side, "variants": rows}, figs, [])
 
 
+def table(record: dict) -> str:
+    """Per gradient store: bytes, time to build, the lit cast (median, min–max) and PSNR against float32."""
+    lines = ["| gradient | bytes | to build (ms) | lit reference cast, ms (min–max) | PSNR vs stored float32 |",
+             "|---|---:|---:|---:|---:|"]  # fmt: skip
+    for name, v in record["variants"].items():
+        p = v["psnr_vs_stored_float32"]
+        psnr = "—" if name == "stored_float32" else ("identical" if p is None else f"{p:.1f} dB")
+        lines.append(f"| {name} | {v['gradient_bytes']:,} | {v['prepare_ms']:.0f} | {v['cast_ms_median']:.0f} "
+                     f"({min(v['cast_ms']):.0f}–{max(v['cast_ms']):.0f}) | {psnr} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 FULL = {"side": 512, "size": 256, "repeats": 5}
 
 BENCHMARK = Benchmark(
@@ -103,6 +115,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={"side": 48, "size": 32, "repeats": 2},
+    tables=lambda record: {"variants": table(record)},
     script="scripts/bench_gradient_store.py",
 )
 

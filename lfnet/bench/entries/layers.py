@@ -163,7 +163,7 @@ def _figures(result: dict) -> tuple[dict, list]:
     """The record's figures (every point's PSNR, SSIM and time) and the issue's targets as envelope targets."""
     figs = {}
     for name, sc in result["scenes"].items():
-        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", sc["full_render_spread_ms"])
+        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", bounds=sc["full_render_spread_ms"])
         for p in sc["points"]:
             key = f"{name}/K{p['layers']}/recast{100 * p['recast']:g}%" + (f"/{p['variant']}" if "variant" in p else "")
             figs[f"{key}/psnr"] = figure(p["psnr"], "dB")

@@ -375,7 +375,7 @@ def _figures(result: dict) -> tuple[dict, list]:
                     continue
                 key = f"{name}/{float(sv):g}vox/{m}"
                 figs[f"{key}/psnr"] = figure(v["psnr"], "dB")
-                figs[f"{key}/ms"] = figure(v["ms"], "ms", [v["ms_min"], v["ms"], v.get("ms_max", v["ms"])])
+                figs[f"{key}/ms"] = figure(v["ms"], "ms", bounds=[v["ms_min"], v.get("ms_max", v["ms"])])
         gain = row["steps"]["2.0"]["preint"]["psnr"] - row["steps"]["0.5"]["plain"]["psnr"]
         figs[f"{name}/preint_2vox_minus_plain_half_vox"] = figure(gain, "dB")
         tg.append(target(figs, f"{name}/preint_2vox_minus_plain_half_vox", ">=", 0.0))

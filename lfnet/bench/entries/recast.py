@@ -239,7 +239,7 @@ OPAQUE = ("head", "heart", "head_4x_baseline")
 def _figures(result: dict) -> tuple[dict, list]:
     figs, targets = {}, []
     for name, sc in result["scenes"].items():
-        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", sc["full_render_spread_ms"])
+        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", bounds=sc["full_render_spread_ms"])
         for p in sc["points"]:
             b = p["budget"] if p["budget"] == "auto" else f"{100 * p['budget']:g}%"
             key = f"{name}/{p['method']}/{b}"

@@ -186,7 +186,7 @@ def _figures(result: dict) -> tuple[dict, list]:
         if "points" not in sc:
             figs[f"{name}/full_render_ms"] = figure(None, "ms", reason=sc.get("skipped"))
             continue
-        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", sc["full_render_spread_ms"])
+        figs[f"{name}/full_render_ms"] = figure(sc["full_render_ms"], "ms", bounds=sc["full_render_spread_ms"])
         for p in sc["points"]:
             key = (f"{name}/refs{p.get('references', 1)}/recast{p.get('recast', 0)}/layers{p.get('layers', 1)}"
                    + ("/equal_time" if p.get("equal_time") else ""))  # fmt: skip

@@ -475,7 +475,7 @@ def _figures(result: dict) -> tuple[dict, list]:
             for m, v in e.items():
                 key = f"{name}/{float(sv):g}vox/{m}"
                 figs[f"{key}/psnr"] = figure(v["psnr"], "dB")
-                figs[f"{key}/ms"] = figure(v["ms"], "ms", [v["ms_min"], v["ms"], v.get("ms_max", v["ms"])])
+                figs[f"{key}/ms"] = figure(v["ms"], "ms", bounds=[v["ms_min"], v.get("ms_max", v["ms"])])
                 figs[f"{key}/cpu_ms"] = figure(v["cpu_ms"], "ms")
                 if "normal_error" in v:
                     figs[f"{key}/normal_error_deg"] = figure(v["normal_error"]["mean_deg"], "deg")

@@ -176,6 +176,21 @@ def measure(params: dict, log=print) -> Measured:
     return Measured(result, figs, targets)
 
 
+def table(record: dict) -> str:
+    """Per tile size, layout and flagged share: tiles, sparse ms, its share of dense and its ratio to the warp."""
+    lines = [f"Dense network {record['dense_ms']:.0f} ms, warp {record['warp_ms']:.1f} ms, halo {record['halo']} px, "
+             f"max |sparse − dense| on flagged pixels {record['max_abs_diff_on_flagged']:.1e}.", "",
+             "| tile | layout | flagged | tiles | sparse ms | of dense | × the warp |",
+             "|---:|---|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in record["rows"]:
+        lines.append(f"| {r['tile']} | {r['layout']} | {100 * r['share']:g} % | {r['tiles']} | {r['sparse_ms']:.1f} | "
+                     f"{r['vs_dense']:.3f} | {r['vs_warp']:.1f} |")  # fmt: skip
+    for tile, e in record["every_tile_flagged"].items():
+        lines.append(f"| {tile} | every tile | 100 % | all | {e['sparse_ms']:.1f} | {e['vs_dense']:.3f} | "
+                     f"{e['sparse_ms'] / e['warp_ms']:.1f} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 FULL = {"size": 256, "tiles": [32, 16], "shares": list(SHARES), "layouts": list(LAYOUTS), "net": "angular_edsr",
         "repeats": 3}  # fmt: skip
 
@@ -186,6 +201,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={"size": 32, "tiles": [16], "shares": [0.05], "layouts": ["edges"], "net": "angular_edsr", "repeats": 1},
+    tables=lambda record: {"rows": table(record)},
     script="scripts/bench_sparse_inference.py",
 )
 

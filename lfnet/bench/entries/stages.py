@@ -23,11 +23,13 @@ def measure(params: dict, log=print) -> Measured:
     with tempfile.TemporaryDirectory(prefix="lfnet-bench-stages-") as tmp:
         cfg = compose("bench", [*params["overrides"], f"out={tmp}"])
         result = run_benchmark(cfg)
+    spread = result.get("spread_ms", {})
     figs = {f"{k}_ms": median_figure(result["stages_ms"][k], "ms") for k in STAGES}
+    figs["full_render_ms"] = figure(result["stages_ms"]["full_render"], "ms", bounds=spread.get("full_render"))
     figs["synthesis_ms"] = median_figure(result["synthesis_ms"], "ms")
     figs["speedup_no_cnn"] = figure(result["speedup_no_cnn"], "x")
     figs["speedup_with_cnn"] = figure(result["speedup_with_cnn"], "x", reason="no CNN timed")
-    figs["warp_ms"] = median_figure(result["warp_ms"], "ms")
+    figs["warp_ms"] = figure(result["warp_ms"], "ms", bounds=spread.get("warp_ms"))
     figs["marcher_effective_msamples_per_s"] = figure(result["marcher_effective_msamples_per_s"], "Msamples/s")
     vtk_why = result.get("vtk_error") or "vtk=false"
     for k, unit in (("vtk_view_ms", "ms"), ("vtk_lightfield_ms", "ms"), ("vtk_psnr", "dB"),

@@ -142,6 +142,19 @@ def measure(params: dict, log=print) -> Measured:
     return Measured({"runs": runs}, figs, [])
 
 
+def table(record: dict) -> str:
+    """Per stage and side: ms / peak GB (the table of docs/benchmarks.md, "Clinical-size volumes")."""
+    runs = record["runs"]
+    lines = ["| stage | " + " | ".join(f"{r['side']}³ ({r['file_bytes'] / 1e6:.0f} MB) ms / peak GB" for r in runs)
+             + " |", "|---|" + "---:|" * len(runs)]  # fmt: skip
+    for stage in (s for s in runs[0]["stages"] if s != "start"):
+        cells = [f"{r['stages'][stage]['ms']:,.0f} / {r['stages'][stage]['peak_bytes'] / 1e9:.2f}" for r in runs]
+        lines.append(f"| {stage} | " + " | ".join(cells) + " |")
+    lines.append("| process peak (ru_maxrss), GB | " + " | ".join(f"{r['ru_maxrss_bytes'] / 1e9:.2f}" for r in runs)
+                 + " |")  # fmt: skip
+    return "\n".join(lines)
+
+
 FULL = {"sizes": [128, 256, 512]}
 
 BENCHMARK = Benchmark(
@@ -151,6 +164,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={"sizes": [32]},
+    tables=lambda record: {"stages": table(record)},
     script="scripts/profile_volume_prep.py",
 )
 
