@@ -230,3 +230,15 @@ def test_docs_benchmarks_tables_match_the_runs_of_record():
         rec = json.loads(path.read_text())
         assert validate(rec) == [], (path.name, validate(rec))
         assert rec["name"] == path.stem and rec["name"] in ENTRIES
+
+
+def test_lfnet_bench_run_and_tables_from_the_command_line(tmp_path, capsys):
+    from lfnet.bench.cli import main
+
+    assert main(["run", "precision", "--smoke", "--out", str(tmp_path), "--set", "far_ratios=[10.0]"]) == 0
+    rec = json.loads((tmp_path / "precision.json").read_text())
+    assert validate(rec) == [] and rec["settings"]["far_ratios"] == [10.0]
+    assert {c["far_ratio"] for c in rec["cells"]} == {10.0}
+    assert main(["run", "no_such_benchmark"]) == 2
+    assert "unknown benchmark(s) no_such_benchmark" in capsys.readouterr().err
+    assert main(["tables", "--check"]) == 0
