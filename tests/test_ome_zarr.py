@@ -345,3 +345,27 @@ def test_lfnet_synth_on_files_of_both_writers(tmp_path, writer):
     rec = json.loads((tmp_path / "o" / "timings.json").read_text())
     assert rec["volume"]["modality"] == "CT" and rec["prepare"]["level"] in (0, 1, 2)
     assert (tmp_path / "o" / "views.png").is_file()
+
+
+def test_serve_frames_name_the_pyramid_level(tmp_path):
+    """lfnet-serve on a pyramid (without a camera: the finest level whose whole fits the budget, so every orbit sees
+    the whole volume): each frame header carries ``level`` (DESIGN §8)."""
+    from starlette.testclient import TestClient
+
+    from lfnet.camera import LightFieldCamera
+    from lfnet.render import RenderSettings
+    from lfnet.serve.app import create_app
+    from lfnet.serve.protocol import Settings
+    from lfnet.serve.scene import LiveScene
+    from lfnet.transfer import TransferFunction
+
+    path = write_ome_zarr(_ct((24, 24, 24)), tmp_path / "s.ome.zarr", chunk=8)
+    vol = load_volume(path, memory_budget=4 * 12**3 + 1)  # level 0 (24³) over the budget, level 1 (12³) within it
+    assert vol.meta["pyramid"]["level"] == 1 and vol.shape == (12, 12, 12)
+    cam = LightFieldCamera.looking_at_volume(distance=1.9, rows=3, cols=3, width=16, height=16, baseline=0.02)
+    scene = LiveScene(vol, TransferFunction.preset("ct_bone"), cam, RenderSettings(), settings=Settings(format="png"))
+    with TestClient(create_app(scene, refine_after_ms=20)) as client, client.websocket_connect("/ws") as ws:
+        for _ in range(3):
+            header = ws.receive_json()
+            ws.receive_bytes()
+            assert header["type"] == "frame" and header["level"] == 1, header

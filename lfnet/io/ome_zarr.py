@@ -99,6 +99,13 @@ class ChunkCache:
         self.bytes_read = 0
         self._items: OrderedDict = OrderedDict()
 
+    def read(self, load):
+        """``load()`` counted as a read, not kept."""
+        value = load()
+        self.misses += 1
+        self.bytes_read += value.nbytes
+        return value
+
     def get(self, key, load):
         if key in self._items:
             self._items.move_to_end(key)
@@ -171,12 +178,15 @@ class Pyramid:
         lv = self.levels[level]
         region = [(0, n) for n in lv.shape] if region is None else [(int(a), int(b)) for a, b in region]
         out = np.empty(tuple(b - a for a, b in region), lv.dtype)
+        # a read larger than the cache would only churn it (and double its memory): its chunks pass through
+        through = out.nbytes > self.cache.limit
         ranges = [range(a // c, -(-b // c)) for (a, b), c in zip(region, lv.chunks)]
         for iz in ranges[0]:
             for iy in ranges[1]:
                 for ix in ranges[2]:
                     idx = (iz, iy, ix)
-                    block = self.cache.get((level, idx), lambda idx=idx: self._chunk(lv, idx))
+                    load = lambda idx=idx: self._chunk(lv, idx)  # noqa: E731
+                    block = self.cache.read(load) if through else self.cache.get((level, idx), load)
                     lo = [i * c for i, c in zip(idx, lv.chunks)]
                     src, dst = [], []
                     for (a, b), c0, n in zip(region, lo, block.shape):

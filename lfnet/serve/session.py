@@ -37,6 +37,12 @@ from .scene import LiveScene, Pose, ReferenceCast, ViewState
 __all__ = ["ServeStats", "Session", "apply_message"]
 
 
+def _pyramid_level(volume) -> dict:
+    """``{"level": N}`` when the volume is a level of an OME-Zarr pyramid (DESIGN §8), else nothing."""
+    pyramid = getattr(volume, "meta", {}).get("pyramid")
+    return {"level": int(pyramid["level"])} if pyramid else {}
+
+
 class ServeStats:
     """What ``GET /stats`` reports: frames by stage, warp frames per second over the last 10 s, the last frame's
     stage times, and per-stage medians over the last 100 frames (``median``)."""
@@ -248,6 +254,7 @@ class Session:
                   "width": cam.width, "height": cam.height, "format": s.format, "ms": ms,
                   "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]},
                   "seq": seq, "camera": state.pose.to_dict(), "bytes": len(data), **(extra or {})}  # fmt: skip
+        header |= _pyramid_level(self.scene.volume)
         return _Frame(stage, header, [data])
 
     def _reference_frame(self, state: ViewState, seq: int | None, lod: str) -> tuple[ReferenceCast, _Frame]:
@@ -262,6 +269,7 @@ class Session:
         header["ms"]["total"] = header["ms"]["render_reference"] + header["ms"]["disparity"]
         header["bytes"] = sum(len(b) for b in blobs)
         header["predicted"] = self.scene.predict(cast)
+        header |= _pyramid_level(self.scene.volume)
         return cast, _Frame("reference", header, blobs)
 
     def _warp_frame(self, state: ViewState, seq: int | None):
