@@ -242,7 +242,7 @@ def test_write_refuses_an_existing_folder_and_leaves_nothing_half_written(tmp_pa
             return data[key]
 
     with pytest.raises(OSError, match="disk gone"):
-        write_ome_zarr(Failing(), tmp_path / "f.ome.zarr", slab_bytes=1)
+        write_ome_zarr(Failing(), tmp_path / "f.ome.zarr", chunk=8, slab_bytes=1)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o.ome.zarr"]
 
 

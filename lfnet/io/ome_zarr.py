@@ -8,10 +8,10 @@ spatial axes ``z, y, x`` are lfnet's world ``z, y, x`` (as for ``.npy``, DESIGN 
 first time point and channel (:attr:`Pyramid.notes` says so). Levels are read chunk-aligned through a cache of
 decoded chunks (:class:`ChunkCache`, bounded in bytes), so a region read twice is decoded once.
 
-**Out** (:func:`write_ome_zarr`): OME-NGFF 0.5, Zarr v3 sharded arrays (64³ chunks in shards of up to 4³ chunks,
-zstd), levels of 2× block means until the coarsest fits in 64³ voxels, written slab by slab (each slab of
-``2^L`` planes of level 0 feeds every level: memory stays a few slabs whatever the size), into a temporary folder
-renamed into place at the end (nothing half-written on error).
+**Out** (:func:`write_ome_zarr`): OME-NGFF 0.5, Zarr v3 sharded arrays (64³ chunks in shards of 1 × 4 × 4 chunks,
+zstd), levels of 2× block means until the coarsest fits in 64³ voxels, written slab by slab (each slab, a multiple
+of ``2^L`` planes and of a shard's depth, feeds every level: memory stays a few slabs whatever the size), into a
+temporary folder renamed into place at the end (nothing half-written on error).
 
 Every refusal is one line: a folder that is not OME-Zarr, a missing level, a non-monotone pyramid, an unsupported
 data type or codec.
@@ -339,7 +339,7 @@ def write_ome_zarr(volume_or_path, out, *, overwrite: bool = False, chunk: int =
             sliced along ``z`` with ``shape``, ``ndim`` and ``dtype``: a zarr or h5py array, read slab by slab).
         out: the ``.ome.zarr`` folder to write.
         overwrite: replace an existing ``out`` (else refused).
-        chunk: the chunk edge (voxels); shards hold up to ``shard_chunks³`` chunks.
+        chunk: the chunk edge (voxels); shards hold one chunk along z and up to ``shard_chunks²`` across.
         progress: a progress bar on stderr (default: when stderr is a terminal).
 
     Returns:
@@ -371,12 +371,15 @@ def write_ome_zarr(volume_or_path, out, *, overwrite: bool = False, chunk: int =
         arrays = []
         for k, shp in enumerate(shapes):
             ch = tuple(min(chunk, n) for n in shp)
-            sh = tuple(min(n, c * shard_chunks) for n, c in zip(shp, ch))
+            # one chunk deep along z, shard_chunks² chunks across: a slab of whole chunk planes fills whole shards
+            # (a deeper shard would be read, decoded and rewritten by every slab that reaches into it)
+            sh = (ch[0], *(min(n, c * shard_chunks) for n, c in zip(shp[1:], ch[1:])))
             sh = tuple(-(-s // c) * c for s, c in zip(sh, ch))  # a whole number of chunks per shard
             arrays.append(root.create_array(f"s{k}", shape=shp, dtype=dtype, chunks=ch, shards=sh,
                                             compressors=ZstdCodec(level=3), dimension_names=list(_SPATIAL),
                                             fill_value=0))  # fmt: skip
-        _stream_levels(raw, dtype, shapes, arrays, slab_bytes, _progress(progress, raw.shape[0], out.name))
+        _stream_levels(raw, dtype, shapes, arrays, slab_bytes, _progress(progress, raw.shape[0], out.name),
+                       min(chunk, shapes[0][0]))  # fmt: skip
         sp = np.asarray(spacing, np.float64)
         datasets = []
         for k in range(L + 1):
@@ -445,11 +448,12 @@ class _PyramidSource:
         return self.pyr.read(0, [(z.start, min(z.stop, self.shape[0])), (0, self.shape[1]), (0, self.shape[2])])
 
 
-def _stream_levels(raw, dtype, shapes, arrays, slab_bytes: int, tick) -> None:
+def _stream_levels(raw, dtype, shapes, arrays, slab_bytes: int, tick, depth: int = 1) -> None:
     """Level 0 slab by slab; each coarser level from the 2×2×2 means of the one below, a slab at a time (``2^L``
-    planes of level 0 make one plane of level ``L``): every array is written once, in order."""
+    planes of level 0 make one plane of level ``L``; a slab is also a whole number of level 0's ``depth``-plane
+    shards): every array is written in order, level 0's shards once each."""
     L = len(shapes) - 1
-    unit = 2**L
+    unit = math.lcm(2**L, int(depth))
     plane = int(np.prod(raw.shape[1:])) * max(4, np.dtype(raw.dtype).itemsize)
     step = max(unit, (max(1, slab_bytes // plane) // unit) * unit)
     D = raw.shape[0]
@@ -460,7 +464,9 @@ def _stream_levels(raw, dtype, shapes, arrays, slab_bytes: int, tick) -> None:
         slab = np.asarray(raw[z0:z1])
         _put(arrays[0], written, 0, _cast(slab, dtype))
         tick(z1 - z0)
-        cur = slab.astype(np.float64) if slab.dtype != np.float64 else slab
+        # 16-bit integers: the first means in float32 (a sum of 8 is exact), half the memory of the largest slab
+        small_int = slab.dtype.kind in "iu" and slab.dtype.itemsize <= 2
+        cur = slab.astype(np.float32 if small_int else np.float64)
         for k in range(1, L + 1):
             if carry[k] is not None:
                 cur = np.concatenate([carry[k], cur], axis=0)
@@ -471,13 +477,23 @@ def _stream_levels(raw, dtype, shapes, arrays, slab_bytes: int, tick) -> None:
             if n == 0:
                 break
             h, w = shapes[k][1], shapes[k][2]
-            block = cur[: 2 * n, : 2 * h, : 2 * w].reshape(n, 2, h, 2, w, 2).mean(axis=(1, 3, 5))
+            block = _mean2(cur, n, h, w)
             n = min(n, shapes[k][0] - written[k])
             if n <= 0:
                 break
             _put(arrays[k], written, k, _cast(block[:n], dtype))
             cur = block[:n]
     tick(None)
+
+
+def _mean2(cur: np.ndarray, n: int, h: int, w: int) -> np.ndarray:
+    """The means of the ``n × h × w`` whole 2×2×2 blocks of ``cur`` as float64, by pairwise sums along each axis (a
+    reduction over three strided axes is 5× slower); float32 input (16-bit integers) sums exactly."""
+    b = cur[0 : 2 * n : 2] + cur[1 : 2 * n : 2]
+    b = b[:, 0 : 2 * h : 2] + b[:, 1 : 2 * h : 2]
+    b = b[:, :, 0 : 2 * w : 2].astype(np.float64) + b[:, :, 1 : 2 * w : 2]
+    b *= 0.125
+    return b
 
 
 def _put(array, written: list[int], k: int, data: np.ndarray) -> None:
