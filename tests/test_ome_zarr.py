@@ -146,6 +146,9 @@ def test_the_cache_serves_a_region_read_twice(tmp_path):
     again = pyr.read(0, [(0, 9), (0, 9), (0, 9)])
     np.testing.assert_array_equal(first, again)
     assert pyr.cache.bytes_read == read and pyr.cache.hits == 8  # 2×2×2 chunks of 8³, each decoded once
+    small = open_pyramid(tmp_path / "c.zarr", cache_bytes=1024)  # a read over a quarter of the cache: one call
+    np.testing.assert_array_equal(small.read(0, [(1, 15), (0, 16), (3, 9)]), a[1:15, :, 3:9])
+    assert small.cache.bytes_read == 16**3 * 2 and small.cache.used == 0  # the chunks it spans, none kept
 
 
 def test_parse_bytes():

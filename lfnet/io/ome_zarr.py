@@ -99,13 +99,6 @@ class ChunkCache:
         self.bytes_read = 0
         self._items: OrderedDict = OrderedDict()
 
-    def read(self, load):
-        """``load()`` counted as a read, not kept."""
-        value = load()
-        self.misses += 1
-        self.bytes_read += value.nbytes
-        return value
-
     def get(self, key, load):
         if key in self._items:
             self._items.move_to_end(key)
@@ -177,16 +170,20 @@ class Pyramid:
         file's type, read chunk by chunk through :attr:`cache`."""
         lv = self.levels[level]
         region = [(0, n) for n in lv.shape] if region is None else [(int(a), int(b)) for a, b in region]
+        nbytes = int(np.prod([b - a for a, b in region])) * lv.dtype.itemsize
+        if nbytes > self.cache.limit // 4:  # a large read would churn the cache (and double its memory): one call,
+            # which zarr decodes chunk by chunk on its own threads (3x faster than a call a chunk), nothing kept
+            self.cache.misses += 1
+            self.cache.bytes_read += int(np.prod([min(n, -(-b // c) * c) - a // c * c for (a, b), c, n in
+                                                  zip(region, lv.chunks, lv.shape)])) * lv.dtype.itemsize  # fmt: skip
+            return self._block(lv, [slice(a, b) for a, b in region])
         out = np.empty(tuple(b - a for a, b in region), lv.dtype)
-        # a read larger than the cache would only churn it (and double its memory): its chunks pass through
-        through = out.nbytes > self.cache.limit
         ranges = [range(a // c, -(-b // c)) for (a, b), c in zip(region, lv.chunks)]
         for iz in ranges[0]:
             for iy in ranges[1]:
                 for ix in ranges[2]:
                     idx = (iz, iy, ix)
-                    load = lambda idx=idx: self._chunk(lv, idx)  # noqa: E731
-                    block = self.cache.read(load) if through else self.cache.get((level, idx), load)
+                    block = self.cache.get((level, idx), lambda idx=idx: self._chunk(lv, idx))
                     lo = [i * c for i, c in zip(idx, lv.chunks)]
                     src, dst = [], []
                     for (a, b), c0, n in zip(region, lo, block.shape):
@@ -197,7 +194,13 @@ class Pyramid:
         return out
 
     def _chunk(self, lv: Level, idx) -> np.ndarray:
-        sl = [slice(i * c, min((i + 1) * c, n)) for i, c, n in zip(idx, lv.chunks, lv.shape)]
+        return self._block(lv, [slice(i * c, min((i + 1) * c, n)) for i, c, n in zip(idx, lv.chunks, lv.shape)],
+                           f"chunk {idx}")  # fmt: skip
+
+    def _block(self, lv: Level, sl: list[slice], what: str = "") -> np.ndarray:
+        """Voxels ``sl`` (slices along ``z, y, x``, whatever the file's axis order) of ``lv`` as ``[z, y, x]``."""
+        names = [a for a in self.axes if a in _SPATIAL]
+        sl = [sl[_SPATIAL.index(a)] for a in names]  # z, y, x → the file's order
         key = []
         spatial = iter(sl)
         for name in self.axes:
@@ -205,7 +208,8 @@ class Pyramid:
         try:
             block = np.asarray(lv.array[tuple(key)])
         except Exception as exc:  # a codec that cannot decode, a missing or truncated chunk file
-            raise ValueError(f"{self.path}/{lv.path}: cannot read chunk {idx}: {type(exc).__name__}: {exc}") from exc
+            raise ValueError(f"{self.path}/{lv.path}: cannot read {what or 'the region'}: {type(exc).__name__}: "
+                             f"{exc}") from exc  # fmt: skip
         return self._to_zyx(block)
 
     def _to_zyx(self, block: np.ndarray) -> np.ndarray:
