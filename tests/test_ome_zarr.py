@@ -372,3 +372,13 @@ def test_serve_frames_name_the_pyramid_level(tmp_path):
             header = ws.receive_json()
             ws.receive_bytes()
             assert header["type"] == "frame" and header["level"] == 1, header
+
+
+def test_spatial_axes_in_another_order_are_read_as_z_y_x(tmp_path):
+    a = _ct((10, 12, 14))  # [z, y, x]
+    path = _plain(tmp_path / "xyz.zarr", [a.transpose(2, 1, 0).copy()], axes=("x", "y", "z"), scales=[[3.0, 2.0, 1.0]])
+    pyr = open_pyramid(path)
+    assert pyr.levels[0].shape == (10, 12, 14) and pyr.levels[0].spacing == (1.0, 2.0, 3.0)
+    np.testing.assert_array_equal(pyr.read(0, [(1, 9), (2, 12), (0, 5)]), a[1:9, 2:12, 0:5])  # chunk by chunk
+    pyr.cache = type(pyr.cache)(0)  # (no cache: one call)
+    np.testing.assert_array_equal(pyr.read(0), a)
