@@ -170,6 +170,8 @@ def run_synthesis(cfg: Mapping) -> dict:
     }
     if res.predicted is not None:
         timings["predicted"] = res.predicted.to_dict()
+    if res.check is not None:
+        timings["check"] = res.check.to_dict()
     if res.plan is not None:
         timings["plan"] = res.plan
     summary = {"out": str(out), "timings": timings, "depth_path": res.depth_path, "tf": tf.name}
@@ -195,9 +197,18 @@ def run_synthesis(cfg: Mapping) -> dict:
         c = res.plan["chosen"]
         print(f"plan: references={c['references']} layers={c['layers']} recast={c['recast']:g} "
               f"(predicted {c['predicted_psnr']:.1f} dB in {c['predicted_ms']:.0f} ms): {res.plan['why']}")  # fmt: skip
+        for i, r in enumerate(res.plan.get("rounds", [])):
+            ck = r["check"] or {}
+            got = "exact" if ck.get("psnr") is None else f"checked {ck['psnr']:.1f} dB"
+            print(f"  round {i + 1}: references={r['references']} layers={r['layers']} "
+                  f"re-cast {100 * r['recast']:.2f} %, {got}, {r['ms']:.0f} ms")  # fmt: skip
     if res.predicted is not None:
         print(f"predicted: PSNR {res.predicted.psnr:.2f} dB against the exact light field "
               f"(calibration {res.predicted.calibration})")  # fmt: skip
+    if res.check is not None:
+        print(res.check.text())
+    if res.plan is not None and res.plan.get("reached") is False:
+        print(f"plan: the target was not reached: {res.plan['warnings'][-1]}")
     if "metrics" in summary:
         m = summary["scores"]
         print(f"vs ray-cast: PSNR {score_text(m['psnr'], ' dB')}, SSIM {score_text(m['ssim'], fmt='.4f')}, "

@@ -96,8 +96,8 @@ def test_reference_frame_carries_what_the_python_warp_needs(scene):
         assert header["stage"] == "reference" and header["layers"] == 1 and header["reference_views"] == [4]
         assert [p["kind"] for p in header["payloads"]] == ["color", "disparity"]
         assert header["lod"]["level"] == "full" and header["bytes"] == sum(map(len, blobs))
-        # the page's warp says how far it is from the exact light field (DESIGN §7)
-        assert header["predicted"]["per_view"][4] is None and 0 < header["predicted"]["psnr"] <= 60
+        # nothing optional between an input and its reference frame: no prediction, no check (DESIGN §8)
+        assert "predicted" not in header and "check" not in header
         assert header["warp"]["nearest"] == [0] * 9 and header["warp"]["positions"] == [[1, 1]]
         rgba, disp = decode_payloads(header, blobs)
         state = scene.initial_state()

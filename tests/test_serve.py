@@ -297,11 +297,13 @@ def test_a_tf_edit_reuses_the_volumes_brick_ranges(client, monkeypatch):
 
 def test_synthesis_reuses_a_reference_cast_only_when_it_holds_what_is_needed(scene):
     cam, kw = scene.base_camera, {"settings": scene.render_settings}
-    plain = synthesise(scene.volume, scene.tf, cam, predict=False, **kw)  # no front tracked (the prediction tracks it)
+    # no front tracked (the prediction and the check track it)
+    plain = synthesise(scene.volume, scene.tf, cam, predict=False, check_rays=0, **kw)
     with pytest.raises(ValueError, match=r"lacks the depth of \['first_hit'\]"):
         synthesise(scene.volume, scene.tf, cam, recast="auto", reference=plain.reference_render, **kw)
     with pytest.raises(ValueError, match="has no layers"):
-        synthesise(scene.volume, scene.tf, cam, layers=2, reference=plain.reference_render, predict=False, **kw)
+        synthesise(scene.volume, scene.tf, cam, layers=2, reference=plain.reference_render, predict=False,
+                   check_rays=0, **kw)
     tracked = synthesise(scene.volume, scene.tf, cam, track_front=True, split_timing=False, **kw)
     torch.testing.assert_close(tracked.lightfield, plain.lightfield, rtol=0, atol=0)  # tracking changes no pixel
     reused = synthesise(scene.volume, scene.tf, cam, recast="auto", reference=tracked.reference_render, **kw)
@@ -420,15 +422,20 @@ def test_several_references_serve_every_stage():
     assert len(refined.reference_views) == 2 and refined.recast_fraction > 0
 
 
-def test_every_frame_header_carries_the_predicted_error(client):
+def test_the_refined_frame_carries_the_check_and_the_drag_path_nothing_optional(client):
+    """The refined frame carries the prediction and the check (its interval around its estimate); the warp frame,
+    on the drag path, neither (DESIGN §8); the exact frame says it is exact."""
     with client.websocket_connect("/ws") as ws:
         frames = [h for h, _ in frames_until(ws, "exact")]
     by_stage = {h["stage"]: h for h in frames}
-    for stage in ("warp", "refined"):
-        p = by_stage[stage]["predicted"]
-        assert 0 < p["psnr"] <= 60 and p["calibration"] and len(p["per_view"]) == 9
-    assert by_stage["refined"]["predicted"]["psnr"] >= by_stage["warp"]["predicted"]["psnr"]  # re-cast is exact
+    p = by_stage["refined"]["predicted"]
+    assert 0 < p["psnr"] <= 60 and p["calibration"] and len(p["per_view"]) == 9
+    c = by_stage["refined"]["check"]
+    assert c["method"] == "sampled" and c["low"] <= c["psnr"] <= c["high"] and 0 < c["rays"] <= 4096
+    assert "per_view" not in c
+    assert "predicted" not in by_stage["warp"] and "check" not in by_stage["warp"]
     assert by_stage["exact"]["predicted"] == {"psnr": None, "exact": True}
+    assert by_stage["exact"]["check"]["method"] == "exact"
 
 
 def test_a_stage_budget_runs_the_planner_once_per_tf(client, scene, monkeypatch):

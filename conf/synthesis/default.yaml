@@ -18,3 +18,4 @@ warp_backend: auto    # auto | numba | kornia
 predict: true         # predict the light field's PSNR against the exact one (timings.json "predicted")
 target_psnr: null     # plan: the fastest light field predicted to reach this PSNR in dB (lfnet.synthesis.planner)
 budget_ms: null       # plan: the best predicted light field within this many ms (not with target_psnr)
+check_rays: 4096      # the check: estimate the PSNR from at most this many exact rays, with a 95 % interval (0 = off)

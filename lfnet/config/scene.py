@@ -183,13 +183,13 @@ def memory_fraction(cfg: Mapping | None) -> float:
 
 #: the top-level keys of ``conf/synthesis/default.yaml`` that :func:`build_synthesis` reads
 SYNTHESIS_KEYS = ("heuristic", "refine_steps", "recast", "layers", "references", "depth_path", "render_backend",
-                  "warp_backend", "predict", "target_psnr", "budget_ms")  # fmt: skip
+                  "warp_backend", "predict", "target_psnr", "budget_ms", "check_rays")  # fmt: skip
 
 
 def build_synthesis(cfg: Mapping, mask=None):
     """The :class:`lfnet.synthesis.settings.SynthesisSettings` of a command's config: the keys of the ``synthesis``
     group (``conf/synthesis/default.yaml``: heuristic, refine_steps, recast, layers, references, depth_path,
-    backends, predict, target_psnr, budget_ms), its ``reliability`` and ``layering`` groups and ``render``
+    backends, predict, target_psnr, budget_ms, check_rays), its ``reliability`` and ``layering`` groups and ``render``
     (:func:`build_settings`); ``mask`` is the learned mask already loaded (``mask=learned``), or ``None``. Missing
     keys take the dataclass defaults."""
     from lfnet.synthesis.settings import SynthesisSettings, parse_layers

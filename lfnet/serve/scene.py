@@ -34,11 +34,11 @@ import torch
 
 from lfnet.camera import LightFieldCamera
 from lfnet.render import LayerSettings, RenderResult, RenderSettings, render
+from lfnet.synthesis.check import DEFAULT_CHECK_RAYS
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities
 from lfnet.synthesis.pipeline import SynthesisResult, plan_references, resolve_settings, synthesise
 from lfnet.synthesis.planner import plan_synthesis
-from lfnet.synthesis.predicted_error import predict_references, predict_single
 from lfnet.synthesis.references import nearest_references
 from lfnet.synthesis.reliability import ReliabilitySettings
 from lfnet.synthesis.result import FRONT_HEURISTIC
@@ -200,7 +200,10 @@ class LiveScene:
     def camera(self, pose: Pose) -> LightFieldCamera:
         return orbit_camera(self.base_camera, pose, self.keep_cone)
 
-    def _synthesise(self, state: ViewState, layers: int | None = None, **kwargs) -> SynthesisResult:
+    def _synthesise(self, state: ViewState, layers: int | None = None, checked: bool = False,
+                    **kwargs) -> SynthesisResult:  # fmt: skip
+        """One synthesis of ``state``; ``checked``: with its prediction and check (the refined frame), else
+        neither (nothing optional between an input and its frame)."""
         s = state.settings
         layers = int(s.layers if layers is None else layers)
         layering = replace(self.layering, max_layers=layers)
@@ -209,7 +212,8 @@ class LiveScene:
                           heuristic=s.heuristic, settings=self.render_settings, refine_steps=self.refine_steps,
                           depth_path=self.depth_path, reliability=self.reliability, layers=layers,
                           layering=layering, warp_out=warp_out, split_timing=False,
-                          **{"references": s.references, **kwargs})  # fmt: skip
+                          **{"references": s.references, "predict": checked,
+                             "check_rays": DEFAULT_CHECK_RAYS if checked else 0, **kwargs})  # fmt: skip
 
     def plan(self, state: ViewState, stage: str, budget_ms: float):
         """The planner's choice (:mod:`lfnet.synthesis.planner`) for ``stage`` at ``budget_ms``: ``(settings,
@@ -247,12 +251,12 @@ class LiveScene:
         :meth:`reference`) is unreliable, reusing its reference cast (with one reference; several are cast
         again). With ``refined_budget_ms``: the planner's choice for that budget, synthesised anew."""
         if state.settings.refined_budget_ms is not None:
-            return self._planned(state, "refined", state.settings.refined_budget_ms)
+            return self._planned(state, "refined", state.settings.refined_budget_ms, checked=True)
         views = warped.views if isinstance(warped, ReferenceCast) else warped.reference_views
         cast = warped.render if isinstance(warped, ReferenceCast) else warped.reference_render
         if len(views) > 1 or (isinstance(warped, ReferenceCast) and warped.lod["level"] != "full"):
-            return self._synthesise(state, recast=state.settings.recast)
-        return self._synthesise(state, recast=state.settings.recast, reference=cast, references=1)
+            return self._synthesise(state, recast=state.settings.recast, checked=True)
+        return self._synthesise(state, recast=state.settings.recast, reference=cast, references=1, checked=True)
 
     def drag_render_settings(self, drag_step: float) -> RenderSettings:
         """The marcher's settings for a cast at ``drag_step`` voxels (never finer than the configured step)."""
@@ -312,25 +316,6 @@ class LiveScene:
                              {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels,
                               "scale": scale, "width": cam.width, "height": cam.height},
                              {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")})  # fmt: skip
-
-    def predict(self, cast: ReferenceCast) -> dict:
-        """The predicted error of the page's warp of ``cast`` (each view from its nearest reference, the
-        layers' front with layers; :mod:`lfnet.synthesis.predicted_error`), at the cast's own resolution."""
-        cam, ref = cast.camera, cast.render
-        refs = []
-        for k, view in enumerate(cast.views):
-            front = zbuffer_to_disparity(ref.depth[FRONT_HEURISTIC][k], cam).to("cpu", torch.float32)
-            if cast.layers > 1:  # what the layers leave misplaced is behind the front-most layer
-                front = torch.maximum(front, cast.disparity[k].amax(dim=0, keepdim=True))
-            refs.append((view, ref.rgb[k].to("cpu", torch.float32), cast.disparity[k, :1], front,
-                         ref.alpha[k].to("cpu", torch.float32)))  # fmt: skip
-        if len(refs) == 1:
-            view, colour, d, front, alpha = refs[0]
-            p = predict_single(colour, d, front, alpha, cam.grid, layers=cast.layers > 1, reliability=self.reliability)
-        else:
-            pairs = [[(cast.nearest[v], 0.0)] if v not in cast.views else [] for v in range(cam.n_views)]
-            p = predict_references(refs, cam.grid, pairs, reliability=self.reliability)
-        return p.to_dict()
 
     def exact_chunks(self, state: ViewState) -> list[list[int]]:
         """The view chunks of the exact stage, the reference view first (it is already known exactly)."""

@@ -235,7 +235,8 @@ class Session:
             if state.settings.warp == "client":  # the page shows the exact stage's progress
                 await self._send_json({"type": "progress", "stage": "exact", "done": done, "total": cam.n_views,
                                        "seq": seq})  # fmt: skip
-        exact = {"predicted": {"psnr": None, "exact": True}}  # every view ray-cast: nothing to predict
+        # every view ray-cast: nothing to predict or check
+        exact = {"predicted": {"psnr": None, "exact": True}, "check": {"psnr": None, "method": "exact"}}
         frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
                                                                              "total": render_ms}, exact))  # fmt: skip
         if not self._stale(version):
@@ -268,7 +269,6 @@ class Session:
                    "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]}}  # fmt: skip
         header["ms"]["total"] = header["ms"]["render_reference"] + header["ms"]["disparity"]
         header["bytes"] = sum(len(b) for b in blobs)
-        header["predicted"] = self.scene.predict(cast)
         header |= _pyramid_level(self.scene.volume)
         return cast, _Frame("reference", header, blobs)
 
@@ -285,6 +285,8 @@ class Session:
 def _prediction(res) -> dict:
     """A frame header's ``predicted`` (and, when planned, the plan's choice and why) from a synthesis."""
     out = {} if res.predicted is None else {"predicted": res.predicted.to_dict()}
+    if res.check is not None:  # the check's number and interval (DESIGN §8), without its per-view lists
+        out["check"] = {k: v for k, v in res.check.to_dict().items() if not k.startswith("per_view")}
     if res.plan is not None:
         out["plan"] = {"chosen": res.plan["chosen"], "why": res.plan["why"], "target": res.plan["target"]}
     return out

@@ -81,8 +81,10 @@ def save_synthesis(
 def result_record(res, volume=None) -> dict:
     """The ``timings.json`` entries of one synthesis: the stage times and ``total``, ``recast_fraction``,
     ``layer_count``, ``references``, ``recast_cost``, ``device``, ``depth_path``, ``volume``
-    (:func:`lfnet.io.intensity.volume_record`) and, when there are, ``predicted`` and ``plan``."""
+    (:func:`lfnet.io.intensity.volume_record`) and, when there are, ``predicted``, ``check`` and ``plan``."""
     extra = {"predicted": res.predicted.to_dict()} if getattr(res, "predicted", None) is not None else {}
+    if getattr(res, "check", None) is not None:
+        extra["check"] = res.check.to_dict()
     if getattr(res, "plan", None) is not None:
         extra["plan"] = res.plan
     return {
@@ -110,6 +112,14 @@ def truth_metrics(res, truth: torch.Tensor, camera: LightFieldCamera, timings: d
         measured = scores["psnr"]["mean"]
         out["predicted"] = {"psnr": pred.psnr, "measured_psnr": measured, "calibration": pred.calibration,
                             "error_db": None if measured is None else pred.psnr - measured}  # fmt: skip
+    check = getattr(res, "check", None)
+    if check is not None:  # the check beside the measurement (DESIGN §8)
+        measured = scores["psnr"]["mean"]
+        c = check.to_dict()
+        known = measured is not None and c["psnr"] is not None
+        out["check"] = {**c, "measured_psnr": measured, "exact": True,
+                        "covered": c["low"] <= measured <= c["high"] if known else None,
+                        "error_db": c["psnr"] - measured if known else None}  # fmt: skip
     return out
 
 

@@ -15,9 +15,11 @@ import torch
 from lfnet.camera import LightFieldCamera
 from lfnet.render import LayerSettings, RenderSettings, render
 from lfnet.render.layers import grid_reach
+from lfnet.synthesis.check import check_light_field
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.multi_reference import synthesise_references
+from lfnet.synthesis.plan_rounds import checked_plan
 from lfnet.synthesis.planner import plan_synthesis, probe_scene
 from lfnet.synthesis.predicted_error import predict_single
 from lfnet.synthesis.recast import cast_pixels, select_pixels
@@ -139,6 +141,22 @@ def synthesise(
         if reference is not None:
             raise ValueError("reusing a reference cast (reference=...) needs fixed layers and no plan")
         return _planned(volume, tf, camera, s, model, device, warp_out, track_front, split_timing)
+    res = _synthesise_fixed(volume, tf, camera, s, model, device, warp_out, reference, track_front, split_timing)
+    return attach_check(res, volume, tf, camera, s, device)
+
+
+def attach_check(res: SynthesisResult, volume, tf, camera, s: SynthesisSettings, device, seed: int = 0):
+    """Record the settings on ``res`` and, with ``check_rays``, its check (:mod:`lfnet.synthesis.check`: not a
+    stage, its time is its own)."""
+    res.settings = s
+    if s.check_rays:
+        res.check = check_light_field(res, volume, tf, camera, s.check_rays, seed=seed, render=s.render,
+                                      backend=s.render_backend, device=device)  # fmt: skip
+    return res
+
+
+def _synthesise_fixed(volume, tf, camera, s, model, device, warp_out, reference, track_front, split_timing):
+    """One synthesis with fixed settings (no plan): :func:`synthesise`'s body."""
     timer = StageTimer(device)
     path = choose_depth_path(camera, torch.float32) if s.depth_path == "auto" else s.depth_path
     plan = plan_references(volume, tf, camera, s, device, timer)
@@ -151,7 +169,7 @@ def synthesise(
     render_backend, warp_backend, reliability, mask_model = s.render_backend, s.warp_backend, s.reliability, s.mask
     layering = s.layer_settings()
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
-    front = bool(recast) or track_front or s.predict
+    front = bool(recast) or track_front or s.predict or bool(s.check_rays)
     tracked = (heuristic,) if not front or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
     def cast(heuristics, split=None):
@@ -241,20 +259,18 @@ def synthesise(
 
 
 def _planned(volume, tf, camera, s, model, device, warp_out, track_front, split_timing) -> SynthesisResult:
-    """``layers=auto`` alone, or a plan (:mod:`lfnet.synthesis.planner`): probe, choose, synthesise; the probe's
-    time (cast, warp and predictions) joins ``render_reference``, as ``references=auto``'s probe does."""
-    t0 = time.perf_counter()
+    """``layers=auto`` alone, or a plan (:mod:`lfnet.synthesis.planner`) checked by its rounds
+    (:mod:`lfnet.synthesis.plan_rounds`): probe, choose, synthesise, check; the probe's time (cast, warp and
+    predictions) joins ``render_reference``, as ``references=auto``'s probe does."""
+    call = {"model": model, "warp_out": warp_out, "track_front": track_front, "split_timing": split_timing}
     if s.target_psnr is None and s.budget_ms is None:
+        t0 = time.perf_counter()
         probe = probe_scene(volume, tf, camera, s, device)
-        chosen = s.replace(layers=probe.layers)
-        plan = None
+        probe_ms = 1e3 * (time.perf_counter() - t0)
+        res = synthesise(volume, tf, camera, settings=s.replace(layers=probe.layers), device=device, **call)
     else:
-        chosen, plan = plan_synthesis(volume, tf, camera, s, device)
-    probe_ms = 1e3 * (time.perf_counter() - t0)
-    res = synthesise(volume, tf, camera, model=model, settings=chosen, device=device, warp_out=warp_out,
-                     track_front=track_front, split_timing=split_timing)  # fmt: skip
+        res, probe_ms = checked_plan(synthesise, plan_synthesis, volume, tf, camera, s, device, **call)
     res.timings["render_reference"] = res.timings.get("render_reference", 0.0) + probe_ms
-    res.plan = plan
     return res
 
 

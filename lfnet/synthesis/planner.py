@@ -249,8 +249,11 @@ def candidate_settings(grid: tuple[int, int], auto_layers: int, fixed: dict | No
     return out
 
 
-def plan_synthesis(volume, tf, camera, s, device, calibration: ErrorCalibration | None = None):
-    """Plan one synthesis for ``s.target_psnr`` or ``s.budget_ms``: ``(settings to run, plan dict)``."""
+def plan_synthesis(volume, tf, camera, s, device, calibration: ErrorCalibration | None = None,
+                   offset_db: float = 0.0, reserve_ms: float = 0.0):  # fmt: skip
+    """Plan one synthesis for ``s.target_psnr`` or ``s.budget_ms``: ``(settings to run, plan dict)``;
+    ``offset_db`` shifts every candidate's predicted PSNR (what a check of this scene measured against the
+    prediction, :mod:`lfnet.synthesis.plan_rounds`); ``reserve_ms`` of a budget is kept for the check."""
     cal = calibration or load_calibration()
     target = parse_target(s.target_psnr, s.budget_ms)
     probe = probe_scene(volume, tf, camera, s, device)
@@ -276,7 +279,7 @@ def plan_synthesis(volume, tf, camera, s, device, calibration: ErrorCalibration 
             psnrs[key] = _predict_recasts(raws[c["layers"]], c["views"], camera.grid, budgets, family, cal)
         ms = predict_ms(probe, camera, c["references"], c["layers"], c["recast"], cost)
         rows.append({"references": c["references"], "layers": c["layers"], "recast": c["recast"],
-                     "predicted_ms": ms, "predicted_psnr": psnrs[key][c["recast"]]})  # fmt: skip
+                     "predicted_ms": ms, "predicted_psnr": psnrs[key][c["recast"]] + offset_db})  # fmt: skip
     kind, value = target
     warn = None
     if kind == "psnr":
@@ -290,7 +293,7 @@ def plan_synthesis(volume, tf, camera, s, device, calibration: ErrorCalibration 
                     f"{chosen['predicted_psnr']:.1f} dB")  # fmt: skip
             why = warn
     else:
-        ok = [r for r in rows if r["predicted_ms"] <= value]
+        ok = [r for r in rows if r["predicted_ms"] + reserve_ms <= value]
         if ok:
             chosen = max(ok, key=lambda r: (r["predicted_psnr"], -r["predicted_ms"]))
             why = f"the best predicted of {len(ok)} candidates predicted within {value:g} ms"
@@ -317,6 +320,7 @@ def plan_synthesis(volume, tf, camera, s, device, calibration: ErrorCalibration 
             "size": [probe.camera.width, probe.camera.height],
         },
         "calibration": cal.name,
+        "reserve_ms": reserve_ms,
     }
     settings = s.replace(references=chosen["references"], layers=chosen["layers"], recast=chosen["recast"],
                          target_psnr=None, budget_ms=None)  # fmt: skip

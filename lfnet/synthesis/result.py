@@ -51,6 +51,11 @@ class SynthesisResult:
     predicted: the predicted error (:class:`lfnet.synthesis.predicted_error.PredictedError`; its ``to_dict()`` is
         ``timings.json["predicted"]``): the predicted PSNR per view and its mean over the non-reference views;
         ``None`` with ``predict=False``.
+    check: the check (:class:`lfnet.synthesis.check.ErrorCheck`; its ``to_dict()`` is ``timings.json["check"]``):
+        the PSNR against the exact light field estimated from sampled exact rays, with its 95 % interval; ``None``
+        with ``check_rays=0``.
+    settings: the :class:`lfnet.synthesis.settings.SynthesisSettings` this light field was synthesised with (after
+        a plan: the chosen ones).
     plan: with ``target_psnr`` or ``budget_ms``, the planner's candidates, choice and why
         (``timings.json["plan"]``, :mod:`lfnet.synthesis.planner`); else ``None``.
     camera: the :class:`lfnet.camera.LightFieldCamera` synthesised (its grid and reference view), ``tf`` the
@@ -76,6 +81,8 @@ class SynthesisResult:
     blend_score: torch.Tensor | None = None
     recast_cost: dict = field(default_factory=dict)
     predicted: object | None = None
+    check: object | None = None
+    settings: object | None = None
     plan: dict | None = None
     camera: object | None = None
     tf: object | None = None

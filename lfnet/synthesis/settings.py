@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass
 
 from lfnet.render import HEURISTICS, LayerSettings, RenderSettings
+from lfnet.synthesis.check import DEFAULT_CHECK_RAYS, parse_check_rays
 from lfnet.synthesis.recast import parse_recast
 from lfnet.synthesis.reliability import ReliabilitySettings
 
@@ -132,6 +133,9 @@ class SynthesisSettings:
             ``target_psnr``).
         predict: predict the light field's error against the exact one (:mod:`lfnet.synthesis.predicted_error`;
             ``SynthesisResult.predicted``); it tracks the front in the reference cast, and is not a timed stage.
+        check_rays: the check's ray budget (:mod:`lfnet.synthesis.check`: the PSNR against the exact light field
+            estimated from sampled exact rays, with a 95 % interval; ``SynthesisResult.check``); ``0``: no check.
+            Not a timed stage either.
 
     >>> SynthesisSettings(recast="0.05", references="2").recast, SynthesisSettings(references="2").references
     (0.05, 2)
@@ -152,6 +156,7 @@ class SynthesisSettings:
     predict: bool = True
     target_psnr: float | None = None
     budget_ms: float | None = None
+    check_rays: int = DEFAULT_CHECK_RAYS
 
     def __post_init__(self) -> None:
         if self.heuristic not in HEURISTICS:
@@ -177,6 +182,7 @@ class SynthesisSettings:
             if v is not None and not isinstance(v, kind):
                 raise TypeError(f"SynthesisSettings.{name} must be a {kind.__name__} or None; got {type(v).__name__}")
         object.__setattr__(self, "recast", parse_recast(self.recast))
+        object.__setattr__(self, "check_rays", parse_check_rays(self.check_rays))
         object.__setattr__(self, "references", parse_references(self.references))
 
     def replace(self, **changes) -> SynthesisSettings:

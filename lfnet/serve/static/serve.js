@@ -172,7 +172,12 @@
       " (row " + r + ", col " + c + ")";
     if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
     if (h.bytes) text += " · " + (h.bytes / 1024).toFixed(0) + " KiB";
-    if (h.predicted) {  // how far from the exact light field, predicted by the server (DESIGN §7)
+    if (h.check && h.check.psnr !== null && h.check.psnr !== undefined) {
+      // how far from the exact light field, checked against sampled exact rays (DESIGN §8)
+      text += " · checked " + h.check.psnr.toFixed(1) + " dB (95 %: " + h.check.low.toFixed(1) + "–" +
+        h.check.high.toFixed(1) + ", " + h.check.rays + " rays)";
+      document.body.dataset.check = h.check.psnr.toFixed(2);
+    } else if (h.predicted) {  // predicted by the server (DESIGN §7)
       const p = h.predicted.exact ? "exact" : "predicted " + h.predicted.psnr.toFixed(1) + " dB";
       text += " · " + p;
       document.body.dataset.predicted = h.predicted.exact ? "exact" : h.predicted.psnr.toFixed(2);
