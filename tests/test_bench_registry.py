@@ -137,7 +137,7 @@ def test_every_benchmark_script_runs_a_registered_entry():
 
     scripted = {b.script for b in ENTRIES.values() if b.script}
     assert all((ROOT / s).is_file() for s in scripted)
-    unported = {"scripts/bench_planner.py"}  # owned by another change; registered there (docs/benchmarks.md)
+    unported: set[str] = set()
     for path in sorted((ROOT / "scripts").glob("bench*.py")):
         rel = f"scripts/{path.name}"
         if rel in unported:
