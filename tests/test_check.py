@@ -64,7 +64,7 @@ def _q_map(prop, cam, view: int, mask=None) -> np.ndarray:
 
 
 def test_the_proposal_is_a_distribution_over_the_warped_pixels(blob):
-    vol, tf, cam, res, truth = blob
+    _vol, _tf, cam, res, _truth = blob
     V, H, W = cam.n_views, cam.height, cam.width
     mask = np.zeros((V, H * W), bool)
     mask[:, ::3] = True  # a third of every view re-cast
@@ -124,7 +124,7 @@ def test_the_check_stops_once_its_interval_is_narrow_or_the_budget_is_spent(blob
 
 
 def test_the_synthesis_carries_its_check_beside_its_prediction(blob):
-    vol, tf, cam, _, truth = blob
+    vol, tf, cam, _, _truth = blob
     res = synthesise(vol, tf, cam)
     d = res.check.to_dict()
     assert {"psnr", "low", "high", "confidence", "rays", "ms", "method", "per_view", "proposal"} <= set(d)
@@ -146,7 +146,7 @@ def test_bad_check_rays_are_refused_in_one_line(value):
 def test_estimate_views_and_allocation_are_plain_sums():
     view = np.array([0, 0, 2, 2, 2])
     terms = np.array([1.0, 3.0, 2.0, 2.0, 2.0])
-    mu, var, n = estimate_views(view, terms, 3)
+    mu, var, _n = estimate_views(view, terms, 3)
     assert mu[0] == 2.0 and mu[2] == 2.0 and np.isnan(mu[1]) and var[2] == 0.0 and var[0] == pytest.approx(1.0)
     assert _allocate(10, np.array([1.0, 0.0, 3.0])).tolist() == [3, 0, 7]  # ties to the lowest view
 

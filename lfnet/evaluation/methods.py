@@ -333,7 +333,7 @@ def _synthesise_from_scene(camera, m: Method, scene) -> dict[str, torch.Tensor]:
                                  render_backend=kw.get("backend", "auto"), target_psnr=m.target_psnr,
                                  budget_ms=m.budget_ms)  # fmt: skip
     res = synthesise(volume, tf, camera, settings=settings)
-    return {"out": res.lightfield, "warped": res.warped}
+    return {"out": res.lightfield, "warped": res.warped, "check": res.check}
 
 
 @functools.lru_cache(maxsize=4)

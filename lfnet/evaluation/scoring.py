@@ -101,6 +101,11 @@ def evaluate_split(
             for key in ("psnr", "ssim"):
                 if s[key]["mean"] is None:
                     row[f"{key}_reason"] = s[key]["reason"]
+            check = preds[m.name].get("check")
+            if check is not None and check.psnr is not None:  # the check beside the measurement (DESIGN §8)
+                row |= {"check_psnr": check.psnr, "check_low": check.low, "check_high": check.high}
+                if row["psnr"] is not None:
+                    row["check_covered"] = bool(check.low <= row["psnr"] <= check.high)
             for key, metric in scorers.items():
                 if reasons[key] is not None:
                     continue
@@ -139,12 +144,22 @@ def evaluate_split(
             k: _finite_or_none(np.mean(np.asarray(v, dtype=np.float64), axis=0)) for k, v in per_view[m.name].items()
         }
         entry["reference_view"] = ref_view
+        checked = [r for r in mine if r.get("check_psnr") is not None]
+        if checked:  # the check's estimate over the light fields, and how often its interval held the measurement
+            entry["check"] = {
+                **summarise([r["check_psnr"] for r in checked]).to_dict(),
+                "covered": _mean_or_none([r["check_covered"] for r in checked if "check_covered" in r]),
+            }
         metrics[m.name] = entry
     for key, reason in reasons.items():
         if reason is not None:
             for r in rows:
                 r.pop(key, None)
     return {"rows": rows, "metrics": metrics, **{f"{key}_reason": reason for key, reason in reasons.items()}}
+
+
+def _mean_or_none(values) -> float | None:
+    return float(np.mean(values)) if values else None
 
 
 def _finite_or_none(a: np.ndarray) -> list:
@@ -287,7 +302,7 @@ def evaluate(cfg: Mapping, out: Path, log=print) -> dict:
         )
         write_json(out / "metrics.json", metrics)  # nothing lost if interrupted
     write_csv(out / "metrics.csv", metrics_rows(metrics), ("split", "method", "metric", "mean", "std", "n"))
-    cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim"]
+    cols = ["split", "method", "index", "volume_id", "tf_id", "psnr", "ssim", "check_psnr", "check_low", "check_high"]
     cols += [key for key, metric in (("lpips", lp), ("st_lpips", st)) if metric.available]
     write_csv(out / "per_lightfield.csv", rows, cols)
 

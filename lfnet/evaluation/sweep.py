@@ -21,7 +21,9 @@ SSIM are reported as n/a (``None``). CNN points are timed on the first scene onl
 the content).
 
 The planner (``planner: {budgets_ms: [...], targets_db: [...]}``) adds its picks as points of family ``plan``,
-marked on the figure; every synthesis point carries its predicted PSNR (``predicted_psnr``) beside the measured one.
+marked on the figure; every synthesis point carries its predicted PSNR (``predicted_psnr``) and its check
+(``check_psnr`` with its 95 % interval ``check_low``–``check_high``, drawn as a bar on the figure;
+:mod:`lfnet.synthesis.check`) beside the measured one.
 
 The Pareto front: points not dominated in (lower time, higher PSNR). The recommended default: among the synthesis
 points, the fastest one within ``rule_db`` dB of the best synthesis PSNR (the rule is written into the output).
@@ -317,6 +319,10 @@ def _measure(p: Mapping, sc: Mapping, cam, model, timing: Mapping, device, truth
            "recast_fraction": res.recast_fraction if p["family"] != "oracle" else float(p["recast"])}  # fmt: skip
     if res.predicted is not None:
         row["predicted_psnr"] = res.predicted.psnr
+    if res.check is not None and p["family"] != "oracle":  # the check: sampled exact rays, a 95 % interval
+        c = res.check
+        row |= {"check_psnr": c.psnr, "check_low": c.low, "check_high": c.high, "check_rays": c.rays,
+                "check_ms": c.ms}  # fmt: skip
     if res.plan is not None:  # what the planner chose, and why
         row["plan"] = {k: res.plan[k] for k in ("chosen", "why", "warnings")}
     return row, lf
@@ -412,6 +418,8 @@ def run_sweep(cfg: Mapping, out: str | Path | None = None, device: str | torch.d
         p["psnr"], p["ssim"] = _mean([r["psnr"] for r in per_scene]), _mean([r["ssim"] for r in per_scene])
         p["st_lpips"] = _mean([r["st_lpips"] for r in per_scene])
         p["predicted_psnr"] = _mean([r.get("predicted_psnr") for r in per_scene])
+        for key in ("check_psnr", "check_low", "check_high", "check_ms"):
+            p[key] = _mean([r.get(key) for r in per_scene])
         if per_scene and "plan" in per_scene[0]:  # the first scene's choice (every scene's is in its row)
             p["plan"] = per_scene[0]["plan"]
         p["st_lpips_note"] = next((r["st_lpips_note"] for r in per_scene if r.get("st_lpips_note")), "")

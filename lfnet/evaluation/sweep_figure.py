@@ -61,6 +61,22 @@ def speed_accuracy_plot(result: Mapping, path: Path) -> Path:
         ax.scatter(
             [p["time_ms"] for p in front], [p["psnr"] for p in front], facecolors="none", edgecolors="k", s=90, zorder=4
         )
+    checked = [p for p in scored if p.get("check_psnr") is not None and p.get("check_low") is not None]
+    if checked:  # each point's check: its estimate and 95 % interval, beside the measured PSNR
+        ax.errorbar(
+            [p["time_ms"] for p in checked],
+            [p["check_psnr"] for p in checked],
+            yerr=[
+                [p["check_psnr"] - p["check_low"] for p in checked],
+                [p["check_high"] - p["check_psnr"] for p in checked],
+            ],
+            fmt="_",
+            color="0.45",
+            lw=0.8,
+            capsize=2,
+            zorder=2,
+            label="checked (95 %)",
+        )
     rec = result.get("recommendation") or {}
     if rec.get("index") is not None:
         p = pts[rec["index"]]
