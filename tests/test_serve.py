@@ -302,8 +302,9 @@ def test_synthesis_reuses_a_reference_cast_only_when_it_holds_what_is_needed(sce
     with pytest.raises(ValueError, match=r"lacks the depth of \['first_hit'\]"):
         synthesise(scene.volume, scene.tf, cam, recast="auto", reference=plain.reference_render, **kw)
     with pytest.raises(ValueError, match="has no layers"):
-        synthesise(scene.volume, scene.tf, cam, layers=2, reference=plain.reference_render, predict=False,
-                   check_rays=0, **kw)
+        synthesise(
+            scene.volume, scene.tf, cam, layers=2, reference=plain.reference_render, predict=False, check_rays=0, **kw
+        )
     tracked = synthesise(scene.volume, scene.tf, cam, track_front=True, split_timing=False, **kw)
     torch.testing.assert_close(tracked.lightfield, plain.lightfield, rtol=0, atol=0)  # tracking changes no pixel
     reused = synthesise(scene.volume, scene.tf, cam, recast="auto", reference=tracked.reference_render, **kw)

@@ -213,7 +213,7 @@ def summarise(scenes: dict) -> dict:
             for r in targets
             if r.get("sweep_fastest") and r["reached"] and "plan_ms" in r
         ],
-        "budget_call_over": [r["plan_ms"] / r["budget"] for r in budgets if "plan_ms" in r],
+        "budget_call_over": [r["plan_ms"] / r["budget"] for r in budgets if "plan_ms" in r and "budget" in r],
     }
 
 
@@ -240,6 +240,61 @@ def measure(params: dict, log=print) -> Measured:
     return Measured(out, figs, targets)
 
 
+def _f(x, fmt=".2f") -> str:
+    return "–" if x is None else format(x, fmt)
+
+
+def check_table(record: dict) -> str:
+    """Per scene: the check against the measured PSNR over every point, its coverage and cost."""
+    lines = ["| scene | points | check − measured: median abs dB | within ±1 / ±0.5 dB | interval covers | "
+             "rays (median) | check ms (median) | check / synthesis time: median, max | per view within 1.5 dB |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for name, sc in record["scenes"].items():
+        if "sweep" not in sc:
+            lines.append(f"| {name} | skipped: {sc.get('skipped', '')} | | | | | | | |")
+            continue
+        pts = [r for r in sc["sweep"] + sc["planned"] if r.get("check_error_db") is not None]
+        if not pts:
+            continue
+        err = sorted(abs(r["check_error_db"]) for r in pts)
+        cost = sorted(r["check_ms"] / r["time_ms"] for r in pts)
+        pv = [sum(x) for x in zip(*[r["per_view_within"] for r in pts], strict=True)]
+        n = len(pts)
+        lines.append(f"| {name} | {n} | {err[n // 2]:.2f} | {sum(e <= 1 for e in err)}/{n} / "
+                     f"{sum(e <= 0.5 for e in err)}/{n} | {sum(r['check_covered'] for r in pts)}/{n} | "
+                     f"{sorted(r['check_rays'] for r in pts)[n // 2]} | "
+                     f"{sorted(r['check_ms'] for r in pts)[n // 2]:.0f} | {cost[n // 2]:.2f}, {cost[-1]:.2f} | "
+                     f"{pv[0]}/{pv[1]} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def plan_table(record: dict) -> str:
+    """The planner at each budget and target against the sweep, with its rounds and the checked PSNR."""
+    lines = ["| scene | planner | rounds: re-cast % | checked / measured PSNR | stage ms | whole call ms | "
+             "sweep reference | result |", "|---|---|---|---:|---:|---:|---|---|"]  # fmt: skip
+    for name, sc in record["scenes"].items():
+        default = next((r for r in sc.get("sweep", []) if (r["references"], r["layers"], r["recast"]) == (1, 1, 0.0)),
+                       None)  # fmt: skip
+        for r in sc.get("planned", []):
+            if "budget_factor" in r and "budget" not in r:
+                r = {**r, "budget": r["budget_factor"] * default["time_ms"]}
+            rounds = r.get("plan", {}).get("rounds", [])
+            rc = ", ".join(f"{100 * x['recast']:.1f}" for x in rounds)
+            what = f"budget {r['budget']:.0f} ms" if "budget_factor" in r else f"target {r['target']:g} dB"
+            if "budget_factor" in r:
+                best = r["sweep_best"]
+                ref = "–" if best is None else f"best within: {best['psnr']:.2f} dB"
+                res = "–" if r["gap_db"] is None else f"{r['gap_db']:+.2f} dB"
+            else:
+                fast = r["sweep_fastest"]
+                ref = "–" if fast is None else f"fastest reaching: {fast['time_ms']:.0f} ms"
+                ratio = "" if r["time_ratio"] is None else f", {r['time_ratio']:.2f}× its time"
+                res = ("reached" if r["reached"] else "missed") + ratio
+            lines.append(f"| {name} | {what} | {len(rounds)}: {rc} | {_f(r.get('check_psnr'))} / {_f(r['psnr'])} | "
+                         f"{r['time_ms']:.0f} | {_f(r.get('plan_ms'), '.0f')} | {ref} | {res} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 FULL = {"size": 256, "repeats": 3, "lkg_scale": 0.5, "scenes": list(SCENES), "quick": False}
 BENCHMARK = Benchmark(
     name="planner",
@@ -250,6 +305,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={**FULL, "size": 24, "repeats": 1, "scenes": ["head"], "quick": True},
+    tables=lambda record: {"check": check_table(record), "plan": plan_table(record)},
     script="scripts/bench_planner.py",
 )
 
