@@ -70,6 +70,8 @@ FIRST_BATCH = 1024
 NEXT_BATCH = 1024
 #: the pooled bootstrap's resamples (the log's bias and spread per view)
 BOOTSTRAP = 400
+#: a pooled draw over its view's other draws is capped at this many times its view's draw count
+LOO_CAP = 4.0
 #: the share of the mean log-bias correction added to the interval's half-width
 CORRECTION_SHARE = 0.5
 #: never stop before this many rays (the estimate's log-bias falls as the draws per view grow)
@@ -537,6 +539,9 @@ def _pooled_log_bias(view: np.ndarray, terms: np.ndarray, mu: np.ndarray, n: np.
     bias, var = np.zeros(V), np.zeros(V)
     if z.size < 8 or not np.isfinite(z).all():
         return bias, var
+    # at most LOO_CAP times its view's draw count: one view's single freak draw (over a mean of nearly nothing)
+    # must not set every view's correction (its own view's estimate keeps it, unbiased)
+    z = np.minimum(z, LOO_CAP * nv[ok])
     level = np.log(z.mean())
     for m in np.unique(n[n >= 1]).astype(np.int64):
         draws = z[rng.integers(z.size, size=(rounds, m))].mean(axis=1)
