@@ -17,16 +17,8 @@ import torch
 
 from lfnet.metrics import lightfield_scores
 from lfnet.render import render
-from lfnet.synthesis.check import (
-    MIN_RAYS,
-    _allocate,
-    _block_ids,
-    _fine_pick,
-    build_proposal,
-    check_light_field,
-    estimate_views,
-    parse_check_rays,
-)
+from lfnet.synthesis.check import MIN_RAYS, _allocate, check_light_field, estimate_views, parse_check_rays
+from lfnet.synthesis.check_proposal import UNIFORM_SHARE, _block_ids, _fine_pick, build_proposal
 from lfnet.synthesis.pipeline import synthesise
 from lfnet.synthesis.settings import SynthesisSettings
 
@@ -49,8 +41,6 @@ def _per_view_mse(res, truth) -> np.ndarray:
 
 def _q_map(prop, cam, view: int, mask=None) -> np.ndarray:
     """The proposal's probability of every pixel of ``view`` (the mixture the draws follow)."""
-    from lfnet.synthesis.check import UNIFORM_SHARE
-
     H, W = cam.height, cam.width
     pix = np.arange(H * W)
     block = _block_ids(H, W, prop.factor)

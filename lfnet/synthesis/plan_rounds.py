@@ -22,7 +22,7 @@ import warnings
 
 import numpy as np
 
-__all__ = ["MAX_ROUNDS", "SURPLUS_DB", "checked_plan", "extra_recast", "scene_key", "scene_offset"]
+__all__ = ["MAX_ROUNDS", "SURPLUS_DB", "check_ms_guess", "checked_plan", "extra_recast", "scene_key", "scene_offset"]
 
 #: the most rounds (the first included) a target may take
 MAX_ROUNDS = 3
