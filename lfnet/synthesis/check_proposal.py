@@ -2,12 +2,12 @@
 
 Per view, a share :data:`UNIFORM_SHARE` of the draws is uniform over the view's warped pixels (so that no weight can
 blow up); the others pick a block of ``F × F`` pixels (``F`` such that a view has about :data:`PROPOSAL_SIDE` blocks
-on its short side) ∝ the block's summed weight (every :data:`BLOCK_STRIDE`-th pixel), then a pixel in it ∝ its
-weight. A pixel's weight (``_weight``) is the warp's residual there (``_residual``: the colour misplaced by a
-disocclusion, a nearer surface that lands on the pixel, a read clamped at the border, the resampling error at the
-read), :data:`EDGE_WEIGHT` times the synthesised view's own squared colour step, and a floor. The probability of a
-drawn pixel is the mixture's, exactly (what the Horvitz–Thompson weights need). Re-cast pixels and the reference
-views are never drawn.
+on its short side) ∝ the block's summed residual (every :data:`BLOCK_STRIDE`-th pixel, from the references' maps
+alone: no pass over the light field), then a pixel in it ∝ its weight. A pixel's weight (``_weight``) is the
+warp's residual there (``_residual``: the colour misplaced by a disocclusion, a nearer surface that lands on the
+pixel, a read clamped at the border, the resampling error at the read), :data:`EDGE_WEIGHT` times the synthesised
+view's own squared colour step, and a floor. The probability of a drawn pixel is the mixture's, exactly (what the
+Horvitz–Thompson weights need). Re-cast pixels and the reference views are never drawn.
 
 Everything here is what the synthesis already has (the references' colour and disparity, the synthesised views),
 read in compiled passes; nothing is ray-cast.
@@ -168,7 +168,7 @@ def _weight(lf, colour, disp, lo, hi, v, k, dc, dr, x, y):  # pragma: no cover -
 
 
 @numba.njit(parallel=True, fastmath=True, cache=True, boundscheck=False)
-def _block_mass(lf, colour, disp, lo, hi, ref_of, shifts, mask, factor, stride, out):  # pragma: no cover - compiled
+def _block_mass(colour, disp, lo, hi, ref_of, shifts, mask, factor, stride, out):  # pragma: no cover - compiled
     """``out [V, hb, wb]``: per block, the residual (plus the floor) summed over every ``stride``-th warped pixel
     in each direction; views with ``ref_of < 0`` are left at 0."""
     V, hb, wb = out.shape
@@ -245,7 +245,7 @@ def build_proposal(res, camera, recast_mask: np.ndarray | None, exact_views) -> 
     mask = recast_mask if recast_mask is not None else np.zeros((0, 0), bool)
     lo, hi = disp.reshape(len(disp), -1).min(axis=1), disp.reshape(len(disp), -1).max(axis=1)
     lf = np.ascontiguousarray(res.lightfield.detach().to("cpu", torch.float32).numpy())
-    _block_mass(lf, colour, disp, lo, hi, ref_of, shifts, mask, f, max(1, min(BLOCK_STRIDE, f)), mass)
+    _block_mass(colour, disp, lo, hi, ref_of, shifts, mask, f, max(1, min(BLOCK_STRIDE, f)), mass)
     mass = mass.reshape(V, nb) * (free > 0)
     total = mass.sum(axis=1, keepdims=True)
     fallback = free / np.maximum(free.sum(axis=1, keepdims=True), 1)
@@ -301,7 +301,7 @@ def _inverse_cdf(prob: np.ndarray, view: np.ndarray, u: np.ndarray) -> np.ndarra
     return np.clip(b, 0, nb - 1)
 
 
-def _draw(prop: Proposal, camera, counts: np.ndarray, recast_mask, rng):
+def draw(prop: Proposal, camera, counts: np.ndarray, recast_mask, rng):
     """``counts[v]`` pixels of each view from the proposal: ``(flat indices, within-view probability, the
     proposal's weight)``; a share
     :data:`UNIFORM_SHARE` of the draws uniform over the view's warped pixels, the rest by block ∝ the blocks'
@@ -348,6 +348,3 @@ def _uniform_in_blocks(b, view, prop: Proposal, camera, recast_mask, rng) -> np.
         cand = cand[~recast_mask[view[i], cand]]
         pix[i] = cand[rng.integers(cand.size)]
     return pix
-
-
-draw = _draw

@@ -169,7 +169,7 @@ def _synthesise_fixed(volume, tf, camera, s, model, device, warp_out, reference,
     render_backend, warp_backend, reliability, mask_model = s.render_backend, s.warp_backend, s.reliability, s.mask
     layering = s.layer_settings()
     # the reliability score's transparency term needs where each reference ray starts to pick up opacity
-    front = bool(recast) or track_front or s.predict or bool(s.check_rays)
+    front = bool(recast) or track_front or s.predict
     tracked = (heuristic,) if not front or heuristic == FRONT_HEURISTIC else (heuristic, FRONT_HEURISTIC)
 
     def cast(heuristics, split=None):

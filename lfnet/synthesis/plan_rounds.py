@@ -97,6 +97,7 @@ def checked_plan(synthesise, plan_synthesis, volume, tf, camera, s, device, **ca
     (passed in: this module sits beside them); ``call`` the synthesis' other arguments. Returns the last
     round's :class:`lfnet.synthesis.result.SynthesisResult` with ``plan`` (``rounds``, ``reached``)."""
     from lfnet.synthesis.check import DEFAULT_CHECK_RAYS
+    from lfnet.synthesis.result import FRONT_HEURISTIC
 
     t0 = time.perf_counter()
     key = scene_key(volume, tf, camera, s)
@@ -111,8 +112,9 @@ def checked_plan(synthesise, plan_synthesis, volume, tf, camera, s, device, **ca
     for i in range(MAX_ROUNDS if target is not None else 1):
         t1 = time.perf_counter()
         reuse = {}
-        if res is not None and len(res.reference_views) == 1 and res.reference_render is not None:
-            reuse = {"reference": res.reference_render}
+        cast = None if res is None else res.reference_render
+        if cast is not None and len(res.reference_views) == 1 and FRONT_HEURISTIC in cast.depth:
+            reuse = {"reference": cast}  # re-casting needs the front; a cast without it is cast again
         res = synthesise(volume, tf, camera, settings=chosen, device=device, **reuse, **call)
         rounds.append(_round(res, 1e3 * (time.perf_counter() - t1)))
         if target is None or res.check.psnr is None or res.check.psnr >= target or i == MAX_ROUNDS - 1:
