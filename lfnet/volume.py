@@ -1,4 +1,8 @@
-"""Scalar volumes: the :class:`Volume` container, file loaders and intensity normalisation.
+"""Scalar volumes: the :class:`Volume` type and how one is made (:func:`load_volume`, ``Volume.from_array``).
+
+The file readers (:mod:`lfnet.io.readers`), the mapping of raw voxels to [0, 1] (:mod:`lfnet.io.voxels`,
+:mod:`lfnet.io.intensity`) and the reading of an OME-Zarr pyramid's level (:func:`lfnet.io.lod.read_level`) live in
+:mod:`lfnet.io`; this module wraps what they return.
 
 Convention (see ``docs/conventions.md``):
     A volume's array has axes ``(D, H, W)`` which map to world ``(z, y, x)``. Its box spans the first to the
@@ -18,7 +22,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-# the file readers live in lfnet.io.readers (issue #37); their old names here stay importable
+# the file readers (issue #37) and the mapping of raw voxels (issue #39) live in lfnet.io; their old names here stay
+# importable
+from lfnet.io.intensity import normalise_intensity
+from lfnet.io.lod import read_level
+from lfnet.io.memory import default_memory_budget  # noqa: F401
 from lfnet.io.readers import DICOM_SUFFIXES, SUPPORTED_SUFFIXES, read_raw  # noqa: F401
 from lfnet.io.readers import nibabel_world as _nibabel_world
 from lfnet.io.readers import nrrd_mapped as _nrrd_mapped  # noqa: F401
@@ -26,14 +34,11 @@ from lfnet.io.readers import pyvista_world as _pyvista_world
 from lfnet.io.readers import read_metaimage as _read_metaimage  # noqa: F401
 from lfnet.io.readers import read_npy as _read_npy  # noqa: F401
 from lfnet.io.readers import suffix as _suffix
-from lfnet.io.store import VolumeStore, build_store
+from lfnet.io.store import VolumeStore
+from lfnet.io.voxels import COMPACT_MIN_VOXELS, map_voxels, replace_nonfinite
 
 __all__ = ["COMPACT_MIN_VOXELS", "MODALITIES", "SUPPORTED_SUFFIXES", "Volume", "load_volume", "normalise_intensity",
            "replace_nonfinite"]  # fmt: skip
-
-#: ``compact="auto"`` holds a file with more voxels than this (161³) as 16-bit levels (:mod:`lfnet.io.store`): at 256³
-#: the float32 Sobel gradient already delays the first lit picture by 3–6 s (docs/benchmarks.md, issue #31)
-COMPACT_MIN_VOXELS = 1 << 22
 
 
 @dataclass(eq=False)
@@ -326,53 +331,6 @@ def _is_pyvista(obj) -> bool:
                for c in type(obj).__mro__)  # fmt: skip
 
 
-def normalise_intensity(data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)) -> np.ndarray:
-    """Map raw intensities to [0, 1] by robust percentiles (values outside are clipped).
-
-    Args:
-        data: any real array.
-        percentiles: lower and upper percentile mapped to 0 and 1; ``None`` uses the minimum and maximum.
-
-    Returns:
-        float32 array of the same shape in [0, 1]; a constant array maps to zeros.
-
-    Raises:
-        ValueError: for NaN/inf values or percentiles outside [0, 100] / not ascending.
-    """
-    arr = np.asarray(data, dtype=np.float64)
-    if arr.size == 0:
-        raise ValueError("cannot normalise an empty array")
-    if not np.isfinite(arr).all():
-        raise ValueError(f"volume contains {int((~np.isfinite(arr)).sum())} NaN or infinite voxels")
-    if percentiles is None:
-        lo, hi = float(arr.min()), float(arr.max())
-    else:
-        p_lo, p_hi = percentiles
-        if not (0.0 <= p_lo < p_hi <= 100.0):
-            raise ValueError(f"percentiles must satisfy 0 <= low < high <= 100; got {percentiles}")
-        lo, hi = (float(v) for v in np.percentile(arr, [p_lo, p_hi]))
-    if hi <= lo:
-        return np.zeros(arr.shape, np.float32)
-    return np.clip((arr - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
-
-
-def replace_nonfinite(data: np.ndarray) -> tuple[np.ndarray, int]:
-    """NaN and ±Inf voxels replaced by the lowest finite value (so intensity mapping makes them background, 0), and
-    their count. A volume with no finite voxel becomes zeros (:mod:`lfnet.stability.scene_checks` warns).
-
-    >>> replace_nonfinite(np.array([0.5, np.nan, 2.0, np.inf]))
-    (array([0.5, 0.5, 2. , 0.5]), 2)
-    """
-    if not np.issubdtype(data.dtype, np.floating):
-        return data, 0
-    bad = ~np.isfinite(data)
-    n = int(bad.sum())
-    if n == 0:
-        return data, 0
-    fill = float(data[~bad].min()) if n < data.size else 0.0
-    return np.where(bad, fill, data).astype(data.dtype, copy=False), n
-
-
 def load_volume(
     path: str | os.PathLike,
     normalise: bool = True,
@@ -459,128 +417,30 @@ def load_volume(
                      downsample=downsample)  # fmt: skip
 
 
-def default_memory_budget() -> int:
-    """``volume.memory_budget``'s default: a quarter of the available memory, at most 2 GB (1 GB when unknown)."""
-    from lfnet.io.memory import available_memory
-
-    avail = available_memory()
-    return int(min(2e9, 0.25 * avail)) if avail else int(1e9)
-
-
 def _load_pyramid(path: Path, *, level, memory_budget, camera, name, normalise, percentiles, intensity,
                   compact) -> Volume:  # fmt: skip
-    """An OME-Zarr pyramid's level (and, with a camera, the region of it the views see) as a :class:`Volume`."""
-    import warnings
-
-    from lfnet.io.intensity import choose_mapping, detect_modality
-    from lfnet.io.lod import choose_level, region_frame, view_region
-    from lfnet.io.memory import ResourceLimitError, format_bytes
-    from lfnet.io.ome_zarr import describe, open_pyramid, parse_bytes
-
+    """An OME-Zarr pyramid's level (and, with a camera, the region of it the views see) as a :class:`Volume`
+    (:func:`lfnet.io.lod.read_level` reads it)."""
     t0 = time.perf_counter()
-    budget = parse_bytes(memory_budget) or default_memory_budget()
-    pyr = open_pyramid(path, cache_bytes=budget // 4)
-    top = len(pyr.levels) - 1
-    coarsest = pyr.levels[top]
-    need = 4 * int(np.prod(coarsest.shape))  # its 16-bit levels and the decoded chunks they were read from
-    if need > budget:
-        raise ResourceLimitError(f"{path}: volume.memory_budget={format_bytes(budget)} is smaller than the coarsest "
-                                 f"level needs ({'×'.join(map(str, coarsest.shape))} voxels: {format_bytes(need)}); "
-                                 "raise the budget")  # fmt: skip
-    for note in pyr.notes:
-        warnings.warn(f"{path}: {note}", stacklevel=3)
-    pinned = level not in ("auto", None)
-    if pinned:
-        try:
-            k = int(level)
-        except (TypeError, ValueError):
-            raise ValueError(f"volume.level must be auto or a level number; got {level!r}") from None
-        if not 0 <= k <= top:
-            raise ValueError(f"{path}: volume.level={k}, but the pyramid has levels 0-{top} ({describe(pyr)})")
-
-    def region_of(k):
-        return view_region(pyr, k, camera) if camera is not None else [[0, n] for n in pyr.levels[k].shape]
-
-    def fits(k):  # the held levels (2 bytes a voxel) and the decoded chunks read for them (the cache's half)
-        return 2 * int(np.prod([b - a for a, b in region_of(k)])) <= budget // 2
-
-    if not pinned:
-        k = choose_level(pyr, camera, fits) if camera is not None else next((j for j in range(top + 1) if fits(j)), top)
-    region = region_of(k)
-    if pinned and not fits(k):
-        need = 4 * int(np.prod([b - a for a, b in region]))
-        size = "×".join(str(b - a) for a, b in region)
-        raise ResourceLimitError(f"{path}: level {k} ({size} voxels, {format_bytes(need)} with its decoded chunks) "
-                                 f"exceeds volume.memory_budget={format_bytes(budget)}: choose a coarser volume.level "
-                                 "or raise the budget")  # fmt: skip
-    # the intensity mapping from the coarsest level (always read, the same mapping whatever level is shown)
-    low = pyr.read(top)
-    raw = pyr.read(k, region)
-    hint = None
-    mapping = intensity
-    if normalise and isinstance(intensity, str):
-        modality, _reason = detect_modality(low, hint=None)
-        mapping = choose_mapping(low, modality, percentiles, intensity=intensity)
-        hint = modality if modality in MODALITIES else None
-    meta = {"path": str(path), "frame": region_frame(pyr, k, region),
-            "pyramid": {"version": pyr.version, "level": k, "levels": len(pyr.levels), "region": region,
-                        "level_shapes": [list(lv.shape) for lv in pyr.levels], "bytes_read": pyr.cache.bytes_read,
-                        "cache_hits": pyr.cache.hits, "budget": budget, "notes": list(pyr.notes),
-                        "pinned": pinned}}  # fmt: skip
+    lv = read_level(path, level=level, memory_budget=memory_budget, camera=camera, normalise=normalise,
+                    percentiles=percentiles, intensity=intensity)  # fmt: skip
+    hint = lv.modality if lv.modality in MODALITIES else None
     label = name if name is not None else path.name.removesuffix(".zarr").removesuffix(".ome")
-    vol = _from_raw(raw, pyr.levels[k].spacing, label, meta, hint=hint, keep=None, normalise=normalise,
-                    percentiles=percentiles, intensity=mapping, where=f"{path}: ", compact=compact)  # fmt: skip
+    vol = _from_raw(lv.data, lv.spacing, label, lv.meta, hint=hint, keep=None, normalise=normalise,
+                    percentiles=percentiles, intensity=lv.mapping, where=f"{path}: ", compact=compact)  # fmt: skip
     vol.meta["load_ms"] = 1e3 * (time.perf_counter() - t0)
-    vol.__dict__["_pyramid"] = pyr  # (the open levels and their cache of decoded chunks, for a later view)
+    vol.__dict__["_pyramid"] = lv.pyramid  # (the open levels and their cache of decoded chunks, for a later view)
     return vol
-
-
-def _use_compact(compact, data: np.ndarray, normalise: bool, downsample: int) -> bool:
-    if compact not in ("auto", True, False):
-        raise ValueError(f"volume.compact must be auto, true or false; got {compact!r}")
-    if int(downsample) != 1:
-        if compact is False or not normalise:
-            raise ValueError("volume.downsample needs a compact, normalised volume (volume.compact=auto or true)")
-        return True
-    return normalise and (compact is True or (compact == "auto" and data.size > COMPACT_MIN_VOXELS))
 
 
 def _from_raw(data: np.ndarray, spacing, name: str, meta: dict, *, hint: str | None, keep: np.ndarray | None,
               normalise: bool, percentiles, intensity, where: str = "", compact=False,
               downsample: int = 1) -> Volume:  # fmt: skip
-    """Raw voxels → a :class:`Volume`: the checks, NaN/Inf replacement, modality and intensity mapping shared by
-    :func:`load_volume` and :meth:`Volume.from_array` (``where`` prefixes the error messages); ``compact``: as
-    16-bit levels built slab by slab (:func:`lfnet.io.store.build_store`)."""
-    from lfnet.io.intensity import IntensityMapping, choose_mapping, detect_modality
-
-    if data.ndim != 3:
-        raise ValueError(f"{where}expected a 3-D scalar volume, got an array of shape {data.shape}")
-    if not np.issubdtype(data.dtype, np.number) or np.iscomplexobj(data):
-        raise ValueError(f"{where}voxel type {data.dtype} is not a real number type")
-    meta = dict(meta)
-    data, nonfinite = replace_nonfinite(data)  # NaN/Inf voxels: counted, rendered as background, never propagated
-    if nonfinite:
-        meta["nonfinite_voxels"] = nonfinite
-    if _use_compact(compact, data, normalise, downsample):
-        from lfnet.io.memory import check_store_fits
-
-        t0 = time.perf_counter()
-        check_store_fits(data.shape, int(downsample), where)  # refused in one line before the work, naming the knob
-        modality, reason = detect_modality(data, hint=hint, keep=keep)
-        mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
-        store = build_store(data, mapping.low, mapping.high, None if keep is None else ~keep, int(downsample))
-        f = int(downsample)
-        meta |= {"modality": modality, "modality_reason": reason, "intensity": mapping}
-        meta["load_ms"] = 1e3 * (time.perf_counter() - t0)
-        if f > 1:
-            meta["downsample"] = f
-        return Volume.from_store(store, spacing=tuple(f * float(sp) for sp in spacing), name=name, meta=meta)
-    if normalise:
-        modality, reason = detect_modality(data, hint=hint, keep=keep)
-        mapping = choose_mapping(data, modality, percentiles, keep=keep, intensity=intensity)
-        data = mapping(data, padding=None if keep is None else ~keep)
-    else:
-        modality, reason = (hint.upper(), "from the file") if hint else ("unknown", "normalise=False")
-        mapping = IntensityMapping.identity()
-    meta |= {"modality": modality, "modality_reason": reason, "intensity": mapping}
-    return Volume(np.ascontiguousarray(data, dtype=np.float32), spacing=spacing, name=name, meta=meta)
+    """Raw voxels → a :class:`Volume` (:func:`lfnet.io.voxels.map_voxels`: the checks, NaN/Inf replacement, modality
+    and intensity mapping shared by :func:`load_volume` and :meth:`Volume.from_array`; ``where`` prefixes the error
+    messages; ``compact``: as 16-bit levels)."""
+    mapped = map_voxels(data, spacing, meta, hint=hint, keep=keep, normalise=normalise, percentiles=percentiles,
+                        intensity=intensity, where=where, compact=compact, downsample=downsample)  # fmt: skip
+    if mapped.store is not None:
+        return Volume.from_store(mapped.store, spacing=mapped.spacing, name=name, meta=mapped.meta)
+    return Volume(mapped.data, spacing=mapped.spacing, name=name, meta=mapped.meta)

@@ -3,12 +3,14 @@
 - :mod:`lfnet.io.readers` — the volume files (NumPy, NIfTI, NRRD, MetaImage; DICOM and ``.inv3`` through the modules
   below) as raw voxels in world axes (:func:`~lfnet.io.readers.read_raw`);
 - :mod:`lfnet.io.intensity` — modality detection (CT vs MR) and the raw → [0, 1] intensity mapping;
+- :mod:`lfnet.io.voxels` — raw voxels → what a volume holds (NaN/Inf replaced, mapped, float32 or 16-bit levels);
 - :mod:`lfnet.io.dicom` — DICOM series (a folder of slices) and multi-frame files;
 - :mod:`lfnet.io.invesalius` — InVesalius ``.inv3`` projects (Debian ``invesalius-examples``);
 - :mod:`lfnet.io.tf_files` — ParaView colour-map/opacity presets (JSON) and Inviwo ``.itf`` transfer functions;
 - :mod:`lfnet.io.orientation` — array axes to lfnet's world axes, shared by every reader;
 - :mod:`lfnet.io.ome_zarr` — OME-Zarr pyramids in (levels, regions, a cache of decoded chunks) and out
-  (:func:`write_ome_zarr`, ``lfnet-convert``); :mod:`lfnet.io.lod` — the level and region a camera's views need.
+  (:func:`write_ome_zarr`, ``lfnet-convert``); :mod:`lfnet.io.lod` — the level and region a camera's views need,
+  read within a memory budget (:func:`~lfnet.io.lod.read_level`).
 
 :func:`lfnet.volume.load_volume` dispatches to these readers; call them directly only for finer control.
 """

@@ -33,6 +33,7 @@ __all__ = [
     "choose_mapping",
     "detect_modality",
     "looks_like_ct",
+    "normalise_intensity",
     "volume_record",
 ]
 
@@ -211,7 +212,7 @@ def choose_mapping(
         counted = integer_percentiles(np.asarray(data), (p_lo, p_hi), keep)  # a large integer file: no float copy
         if counted is not None:
             return IntensityMapping("percentile", counted[0], max(counted), params={"percentiles": [p_lo, p_hi]})
-    # the window uses every voxel (as lfnet.volume.normalise_intensity always did), not the detection sample
+    # the window uses every voxel (as normalise_intensity always did), not the detection sample
     vals = np.asarray(data, dtype=np.float64) if keep is None else np.asarray(data, dtype=np.float64)[keep]
     if vals.size == 0:
         return IntensityMapping("minmax", 0.0, 0.0)
@@ -222,6 +223,36 @@ def choose_mapping(
         raise ValueError(f"percentiles must satisfy 0 <= low < high <= 100; got {percentiles}")
     lo, hi = (float(v) for v in np.percentile(vals, [p_lo, p_hi]))
     return IntensityMapping("percentile", lo, max(lo, hi), params={"percentiles": [p_lo, p_hi]})
+
+
+def normalise_intensity(data: np.ndarray, percentiles: tuple[float, float] | None = (0.5, 99.5)) -> np.ndarray:
+    """Map raw intensities to [0, 1] by robust percentiles (values outside are clipped).
+
+    Args:
+        data: any real array.
+        percentiles: lower and upper percentile mapped to 0 and 1; ``None`` uses the minimum and maximum.
+
+    Returns:
+        float32 array of the same shape in [0, 1]; a constant array maps to zeros.
+
+    Raises:
+        ValueError: for NaN/inf values or percentiles outside [0, 100] / not ascending.
+    """
+    arr = np.asarray(data, dtype=np.float64)
+    if arr.size == 0:
+        raise ValueError("cannot normalise an empty array")
+    if not np.isfinite(arr).all():
+        raise ValueError(f"volume contains {int((~np.isfinite(arr)).sum())} NaN or infinite voxels")
+    if percentiles is None:
+        lo, hi = float(arr.min()), float(arr.max())
+    else:
+        p_lo, p_hi = percentiles
+        if not (0.0 <= p_lo < p_hi <= 100.0):
+            raise ValueError(f"percentiles must satisfy 0 <= low < high <= 100; got {percentiles}")
+        lo, hi = (float(v) for v in np.percentile(arr, [p_lo, p_hi]))
+    if hi <= lo:
+        return np.zeros(arr.shape, np.float32)
+    return np.clip((arr - lo) / (hi - lo), 0.0, 1.0).astype(np.float32)
 
 
 def volume_record(volume) -> dict:

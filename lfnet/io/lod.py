@@ -19,9 +19,12 @@ The camera is anything with ``n_views``, ``view_position(v)`` (the eye, world ``
 
 from __future__ import annotations
 
+import warnings
+from dataclasses import dataclass
+
 import numpy as np
 
-__all__ = ["choose_level", "pixel_size", "region_frame", "view_region", "world_frame"]
+__all__ = ["LevelRead", "choose_level", "pixel_size", "read_level", "region_frame", "view_region", "world_frame"]
 
 
 def world_frame(pyr) -> dict:
@@ -124,3 +127,75 @@ def view_region(pyr, level: int, camera, margin: float = 0.05, pad: int = 2) -> 
             a, b = max(0, min(a, n - 2)), min(n, max(b, a + 2))
         region.append([a, b])
     return region
+
+
+@dataclass
+class LevelRead:
+    """What :func:`read_level` read: ``data`` (raw voxels of the level's region), its ``spacing``, ``meta``
+    (``path``, ``frame``, ``pyramid``), the intensity ``mapping`` chosen on the coarsest level (or the ``intensity``
+    given), the ``modality`` detected there (``None`` when not detected) and the open ``pyramid``."""
+
+    data: np.ndarray
+    spacing: tuple[float, float, float]
+    meta: dict
+    mapping: object
+    modality: str | None
+    pyramid: object
+
+
+def read_level(path, *, level, memory_budget, camera, normalise: bool, percentiles, intensity) -> LevelRead:
+    """An OME-Zarr pyramid's level (and, with a camera, the region of it the views see) as raw voxels, within
+    ``memory_budget`` (see :func:`lfnet.volume.load_volume` for ``level``, ``memory_budget`` and ``camera``)."""
+    from lfnet.io.intensity import choose_mapping, detect_modality
+    from lfnet.io.memory import ResourceLimitError, default_memory_budget, format_bytes
+    from lfnet.io.ome_zarr import describe, open_pyramid, parse_bytes
+
+    budget = parse_bytes(memory_budget) or default_memory_budget()
+    pyr = open_pyramid(path, cache_bytes=budget // 4)
+    top = len(pyr.levels) - 1
+    coarsest = pyr.levels[top]
+    need = 4 * int(np.prod(coarsest.shape))  # its 16-bit levels and the decoded chunks they were read from
+    if need > budget:
+        raise ResourceLimitError(f"{path}: volume.memory_budget={format_bytes(budget)} is smaller than the coarsest "
+                                 f"level needs ({'×'.join(map(str, coarsest.shape))} voxels: {format_bytes(need)}); "
+                                 "raise the budget")  # fmt: skip
+    for note in pyr.notes:
+        warnings.warn(f"{path}: {note}", stacklevel=4)
+    pinned = level not in ("auto", None)
+    if pinned:
+        try:
+            k = int(level)
+        except (TypeError, ValueError):
+            raise ValueError(f"volume.level must be auto or a level number; got {level!r}") from None
+        if not 0 <= k <= top:
+            raise ValueError(f"{path}: volume.level={k}, but the pyramid has levels 0-{top} ({describe(pyr)})")
+
+    def region_of(k):
+        return view_region(pyr, k, camera) if camera is not None else [[0, n] for n in pyr.levels[k].shape]
+
+    def fits(k):  # the held levels (2 bytes a voxel) and the decoded chunks read for them (the cache's half)
+        return 2 * int(np.prod([b - a for a, b in region_of(k)])) <= budget // 2
+
+    if not pinned:
+        k = choose_level(pyr, camera, fits) if camera is not None else next((j for j in range(top + 1) if fits(j)), top)
+    region = region_of(k)
+    if pinned and not fits(k):
+        need = 4 * int(np.prod([b - a for a, b in region]))
+        size = "×".join(str(b - a) for a, b in region)
+        raise ResourceLimitError(f"{path}: level {k} ({size} voxels, {format_bytes(need)} with its decoded chunks) "
+                                 f"exceeds volume.memory_budget={format_bytes(budget)}: choose a coarser volume.level "
+                                 "or raise the budget")  # fmt: skip
+    # the intensity mapping from the coarsest level (always read, the same mapping whatever level is shown)
+    low = pyr.read(top)
+    raw = pyr.read(k, region)
+    modality = None
+    mapping = intensity
+    if normalise and isinstance(intensity, str):
+        modality, _reason = detect_modality(low, hint=None)
+        mapping = choose_mapping(low, modality, percentiles, intensity=intensity)
+    meta = {"path": str(path), "frame": region_frame(pyr, k, region),
+            "pyramid": {"version": pyr.version, "level": k, "levels": len(pyr.levels), "region": region,
+                        "level_shapes": [list(lv.shape) for lv in pyr.levels], "bytes_read": pyr.cache.bytes_read,
+                        "cache_hits": pyr.cache.hits, "budget": budget, "notes": list(pyr.notes),
+                        "pinned": pinned}}  # fmt: skip
+    return LevelRead(raw, pyr.levels[k].spacing, meta, mapping, modality, pyr)

@@ -14,6 +14,7 @@ __all__ = [
     "ResourceLimitError",
     "available_memory",
     "check_store_fits",
+    "default_memory_budget",
     "format_bytes",
     "proc_kib_field",
 ]
@@ -59,6 +60,12 @@ def available_memory() -> int | None:
         return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):
         return None
+
+
+def default_memory_budget() -> int:
+    """``volume.memory_budget``'s default: a quarter of the available memory, at most 2 GB (1 GB when unknown)."""
+    avail = available_memory()
+    return int(min(2e9, 0.25 * avail)) if avail else int(1e9)
 
 
 def check_store_fits(shape, downsample: int = 1, where: str = "", memory_fraction: float = DEFAULT_MEMORY_FRACTION,
