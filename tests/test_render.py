@@ -275,7 +275,7 @@ def test_numba_view_groups_within_a_memory_budget_leave_images_unchanged(random_
 
 # ---------------------------------------------------------------------- the torch marcher's parts alone
 def test_torch_sampler_and_compositor_alone():
-    from lfnet.render.torch_marcher import LiveRays, composite_block, sample_block
+    from lfnet.render.torch_parts import LiveRays, composite_block, sample_block
 
     one = torch.ones(2, dtype=torch.float64)
     rays = LiveRays(idx=torch.arange(2), origins=torch.zeros(2, 3, dtype=torch.float64),

@@ -18,6 +18,9 @@ flags they made point sampling 10–25 % slower (measured against the kernel bef
 subset, which changes only how each ray is set up and where its outputs go (once per ray, not per sample), is
 a run-time flag instead: the full render and the re-cast rays share one specialisation (each one costs
 20–50 s of compiling on a cold cache).
+
+The helpers it inlines live beside it: ray/box clipping, table reads and opacity crossings in
+:mod:`lfnet.render._kernels`, the depth-layer segments in :mod:`lfnet.render.numba_layers`.
 """
 
 from __future__ import annotations
@@ -30,8 +33,15 @@ import numpy as np
 
 from lfnet.camera import LightFieldCamera
 
+from ._kernels import bilerp_channel as _bilerp
+from ._kernels import crossing as _crossing
+from ._kernels import cube_exit as _cube_exit
+from ._kernels import slab as _slab
 from ._kernels import trilinear as _trilinear
 from ._kernels import voxel as _voxel
+from .numba_layers import N_LAYER_FIELDS
+from .numba_layers import layer_close as _layer_close
+from .numba_layers import layer_finish as _layer_finish
 from .preintegration import SAME_VALUE
 from .prepare import MarchInputs, jitter_offsets
 from .settings import RenderSettings
@@ -42,140 +52,6 @@ __all__ = ["TILE", "MarchOutput", "march_numba", "tile_order"]
 # Output depth planes, in this order (eye depths; +inf where a heuristic is never met)
 _FIRST, _THRESH, _TWO, _PEAK, _GRAD, _EXP = range(6)
 _NAMES = ("first_hit", "threshold", "two_layer", "peak", "gradient", "expected")
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _slab(o, d, lo, hi, t0, t1):
-    """Intersect [t0, t1] with the ray's passage through the slab lo ≤ o + t·d ≤ hi."""
-    if abs(d) < 1e-15:
-        if o < lo or o > hi:
-            return 1.0, 0.0
-        return t0, t1
-    a = (lo - o) / d
-    b = (hi - o) / d
-    if a > b:
-        a, b = b, a
-    return max(t0, a), min(t1, b)
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _cube_exit(ox, oy, oz, dx, dy, dz, idx, idy, idz, bx, by, bz, lk, bw, box_min):
-    """Distance along the ray to where it leaves the cube of bricks within ``lk − 1`` of brick (bx, by, bz)."""
-    t_exit = math.inf
-    if dx > 1e-15:
-        t_exit = min(t_exit, ((bx + lk) * bw[0] + box_min[0] - ox) * idx)
-    elif dx < -1e-15:
-        t_exit = min(t_exit, ((bx - lk + 1) * bw[0] + box_min[0] - ox) * idx)
-    if dy > 1e-15:
-        t_exit = min(t_exit, ((by + lk) * bw[1] + box_min[1] - oy) * idy)
-    elif dy < -1e-15:
-        t_exit = min(t_exit, ((by - lk + 1) * bw[1] + box_min[1] - oy) * idy)
-    if dz > 1e-15:
-        t_exit = min(t_exit, ((bz + lk) * bw[2] + box_min[2] - oz) * idz)
-    elif dz < -1e-15:
-        t_exit = min(t_exit, ((bz - lk + 1) * bw[2] + box_min[2] - oz) * idz)
-    return t_exit
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _bilerp(table, i0, j0, fi, fj, ch):
-    """Channel ``ch`` of ``table [N, N, C]`` between nodes ``(i0, j0)`` and ``(i0 + 1, j0 + 1)``."""
-    lo = table[i0, j0, ch] * (1.0 - fj) + table[i0, j0 + 1, ch] * fj
-    hi = table[i0 + 1, j0, ch] * (1.0 - fj) + table[i0 + 1, j0 + 1, ch] * fj
-    return lo * (1.0 - fi) + hi * fi
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _crossing(t, step, zpt, level, acc_before, w, t_lo, t_hi):
-    """Eye depth where the accumulated opacity reaches ``level`` inside the slab ``[t − Δs/2, t + Δs/2]``,
-    linearly interpolated between its front and back opacities (and kept inside the ray's ``[t_lo, t_hi]``)."""
-    frac = min(max((level - acc_before) / w, 0.0), 1.0)
-    return min(max(t + (frac - 0.5) * step, t_lo), t_hi) * zpt
-
-
-# ---- depth layers (see lfnet.render.layers): a segment's fields in lay[r, slot, :]
-_LR, _LG, _LB, _LA, _LGW, _LS, _LZN, _LZF = range(8)
-N_LAYER_FIELDS = 8
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _layer_merge(lay, i, n):
-    """Merge segment ``i + 1`` into segment ``i`` (front over back: exact), shift the rest forward; returns n − 1."""
-    ta = 1.0 - lay[i, _LA]
-    lay[i, _LR] += ta * lay[i + 1, _LR]
-    lay[i, _LG] += ta * lay[i + 1, _LG]
-    lay[i, _LB] += ta * lay[i + 1, _LB]
-    lay[i, _LS] += ta * lay[i + 1, _LS]  # local weights of the back segment, seen through the front one
-    lay[i, _LA] = 1.0 - ta * (1.0 - lay[i + 1, _LA])
-    lay[i, _LGW] += lay[i + 1, _LGW]
-    lay[i, _LZF] = lay[i + 1, _LZF]
-    for j in range(i + 1, n - 1):
-        for f in range(N_LAYER_FIELDS):
-            lay[j, f] = lay[j + 1, f]
-    return n - 1
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _mean_invz(lay, i):
-    a = lay[i, _LA]
-    return lay[i, _LS] / a if a > 0.0 else 0.5 / lay[i, _LZN] + 0.5 / lay[i, _LZF]
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _merge_cheapest(lay, n):
-    """Merge the adjacent pair whose union costs least (Ward: visible weights × squared gap of mean 1/z)."""
-    best = 0
-    best_cost = math.inf
-    for i in range(n - 1):
-        wi = lay[i, _LGW]
-        wj = lay[i + 1, _LGW]
-        gap = _mean_invz(lay, i) - _mean_invz(lay, i + 1)
-        cost = wi * wj / max(wi + wj, 1e-30) * gap * gap
-        if cost < best_cost:
-            best_cost = cost
-            best = i
-    return _layer_merge(lay, best, n)
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _layer_close(lay, n, r_, g_, b_, a_, gw, s_, zn, zf):
-    """Store the open segment in slot ``n`` (``lay`` has ``K + 1`` slots); keep at most K closed ones."""
-    lay[n, _LR] = r_
-    lay[n, _LG] = g_
-    lay[n, _LB] = b_
-    lay[n, _LA] = a_
-    lay[n, _LGW] = gw
-    lay[n, _LS] = s_
-    lay[n, _LZN] = zn
-    lay[n, _LZF] = zf
-    n += 1
-    if n == lay.shape[0]:
-        n = _merge_cheapest(lay, n)
-    return n
-
-
-@numba.njit(cache=True, fastmath={"contract", "arcp", "nsz", "afn"}, error_model="numpy", inline="always")
-def _layer_finish(lay, n, lmin):
-    """Fold segments of opacity below ``lmin`` into the neighbour nearest in 1/z (a faint wisp in front of a
-    surface is not worth a layer); returns the number of layers."""
-    i = 0
-    while i < n and n > 1:
-        if lay[i, _LA] >= lmin:
-            i += 1
-            continue
-        if i == 0:
-            front = False
-        elif i == n - 1:
-            front = True
-        else:
-            m = _mean_invz(lay, i)
-            front = abs(_mean_invz(lay, i - 1) - m) <= abs(_mean_invz(lay, i + 1) - m)
-        if front:
-            n = _layer_merge(lay, i - 1, n)
-            i -= 1
-        else:
-            n = _layer_merge(lay, i, n)
-    return n
 
 
 @numba.njit(

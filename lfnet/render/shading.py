@@ -19,7 +19,7 @@ On the surface (``Shading.surface_steps``): the scalar between two samples of tr
     ``u*``.
 
 The kernels here is compiled for the numba marcher (inlined into its loop); the torch marcher implements the
-same formula on tensors (:func:`lfnet.render.torch_marcher._shade`).
+same formula on tensors (:func:`lfnet.render.torch_parts._shade`).
 """
 
 from __future__ import annotations

@@ -67,7 +67,7 @@ class LayerTracker:
 
     def update(self, alpha: torch.Tensor, colour: torch.Tensor, z: torch.Tensor) -> None:
         """Add a block's samples ``alpha [m, S]`` (0 for invalid ones), ``colour [m, S, 3]`` (not premultiplied:
-        :func:`~lfnet.render.torch_marcher.query_volume` gives a slab's mean colour), eye depths ``z [m, S]``, in
+        :func:`~lfnet.render.torch_parts.query_volume` gives a slab's mean colour), eye depths ``z [m, S]``, in
         order, stopping each ray at the stop opacity."""
         for s in range(alpha.shape[1]):
             a = torch.where(self.done, torch.zeros_like(alpha[:, s]), alpha[:, s])
