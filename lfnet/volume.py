@@ -391,7 +391,7 @@ def load_volume(
     (:func:`replace_nonfinite`; ``lfnet-synth`` warns).
     """
     path = Path(path)
-    from lfnet.io.ome_zarr import is_ome_zarr
+    from lfnet.io.ome_zarr.read import is_ome_zarr
 
     if is_ome_zarr(path):
         if series is not None or int(downsample) != 1:

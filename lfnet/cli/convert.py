@@ -1,6 +1,6 @@
 """``lfnet-convert IN OUT [overwrite=true] [chunk=64]``: any volume lfnet reads (NIfTI, NRRD, MetaImage, DICOM, .inv3,
 .npy, OME-Zarr) as an OME-NGFF 0.5 pyramid (Zarr v3, sharded, 2× mean levels), written slab by slab with a progress
-bar (:func:`lfnet.io.ome_zarr.write_ome_zarr`). The file's own intensities are kept (HU stay HU), in lfnet's world
+bar (:func:`lfnet.io.ome_zarr.write.write_ome_zarr`). The file's own intensities are kept (HU stay HU), in lfnet's world
 orientation, with its spacing. Errors are one line (exit code 2); nothing is left half-written."""
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ USAGE = "usage: lfnet-convert IN OUT [overwrite=true] [chunk=64]"
 
 def convert(src: str, out: str, overwrite: bool = False, chunk: int = 64) -> dict:
     """Convert ``src`` into the OME-Zarr folder ``out``; returns ``{"out", "levels", "shape", "seconds"}``."""
-    from lfnet.io.ome_zarr import open_pyramid, write_ome_zarr
+    from lfnet.io.ome_zarr.read import open_pyramid
+    from lfnet.io.ome_zarr.write import write_ome_zarr
 
     t0 = time.perf_counter()
     write_ome_zarr(src, out, overwrite=overwrite, chunk=chunk)

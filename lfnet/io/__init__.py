@@ -8,9 +8,10 @@
 - :mod:`lfnet.io.invesalius` — InVesalius ``.inv3`` projects (Debian ``invesalius-examples``);
 - :mod:`lfnet.io.tf_files` — ParaView colour-map/opacity presets (JSON) and Inviwo ``.itf`` transfer functions;
 - :mod:`lfnet.io.orientation` — array axes to lfnet's world axes, shared by every reader;
-- :mod:`lfnet.io.ome_zarr` — OME-Zarr pyramids in (levels, regions, a cache of decoded chunks) and out
-  (:func:`write_ome_zarr`, ``lfnet-convert``); :mod:`lfnet.io.lod` — the level and region a camera's views need,
-  read within a memory budget (:func:`~lfnet.io.lod.read_level`).
+- :mod:`lfnet.io.ome_zarr` — OME-Zarr pyramids in (:mod:`~lfnet.io.ome_zarr.read`: levels, regions, a cache of
+  decoded chunks) and out (:mod:`~lfnet.io.ome_zarr.write`: :func:`write_ome_zarr`, ``lfnet-convert``);
+- :mod:`lfnet.io.lod` — the level and region a camera's views need, read within a memory budget
+  (:func:`~lfnet.io.lod.read_level`).
 
 :func:`lfnet.volume.load_volume` dispatches to these readers; call them directly only for finer control.
 """
@@ -21,7 +22,7 @@ __all__ = ["write_ome_zarr"]
 def __getattr__(name: str):
     # lfnet.io.write_ome_zarr (DESIGN §8), loaded on first use: zarr is imported only by what reads or writes OME-Zarr
     if name == "write_ome_zarr":
-        from lfnet.io.ome_zarr import write_ome_zarr
+        from lfnet.io.ome_zarr.write import write_ome_zarr
 
         return write_ome_zarr
     raise AttributeError(f"module 'lfnet.io' has no attribute {name!r}")

@@ -148,7 +148,7 @@ def read_level(path, *, level, memory_budget, camera, normalise: bool, percentil
     ``memory_budget`` (see :func:`lfnet.volume.load_volume` for ``level``, ``memory_budget`` and ``camera``)."""
     from lfnet.io.intensity import choose_mapping, detect_modality
     from lfnet.io.memory import ResourceLimitError, default_memory_budget, format_bytes
-    from lfnet.io.ome_zarr import describe, open_pyramid, parse_bytes
+    from lfnet.io.ome_zarr.read import describe, open_pyramid, parse_bytes
 
     budget = parse_bytes(memory_budget) or default_memory_budget()
     pyr = open_pyramid(path, cache_bytes=budget // 4)

@@ -76,7 +76,7 @@ def _omezarr_py(raw_path: Path, out: Path) -> None:
 
 class ProceduralCT:
     """The ``volume_prep`` phantom (:func:`write_ct`'s formula: air, a soft-tissue ball in a bone shell, 20 HU of
-    noise) made slab by slab on request: a ``side³`` source for :func:`lfnet.io.ome_zarr.write_ome_zarr` that never
+    noise) made slab by slab on request: a ``side³`` source for :func:`lfnet.io.write_ome_zarr` that never
     exists whole (2048³ would be 16 GiB)."""
 
     def __init__(self, side: int, seed: int = 0) -> None:
@@ -101,7 +101,7 @@ class ProceduralCT:
 
 def write_procedural(out: str, side: int) -> None:
     """:class:`ProceduralCT` of ``side`` written as an OME-Zarr pyramid at ``out`` (with a progress bar)."""
-    from lfnet.io.ome_zarr import write_ome_zarr
+    from lfnet.io.ome_zarr.write import write_ome_zarr
 
     write_ome_zarr(ProceduralCT(side), out, overwrite=True, progress=True)
 
