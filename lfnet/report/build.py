@@ -12,8 +12,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from lfnet.report import sections as sec
+from lfnet.report.context import find_sweep as _find_sweep  # noqa: F401  (imported from here by tests/test_report.py)
 from lfnet.report.markup import render_html, render_markdown
-from lfnet.report.sections import SECTIONS, _find_sweep  # noqa: F401  (imported from here by tests/test_report.py)
+from lfnet.report.sections import SECTIONS  # noqa: F401  (imported from here by tests/test_report.py)
 
 __all__ = ["build_report", "render_html", "render_markdown"]
 
