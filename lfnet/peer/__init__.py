@@ -1,7 +1,8 @@
 """Peer renderers: established volume renderers driven with lfnet's scene, for agreement and speed checks.
 
 Each peer is an optional dependency (``pip install -e .[peer]``) imported lazily inside its function, so
-importing :mod:`lfnet.peer` never needs it.
+importing :mod:`lfnet.peer` never needs it. VTK's: :mod:`.vtk_renderer` (the scene in VTK's ray caster) through
+:mod:`.vtk_offscreen` (its modules and an offscreen window).
 """
 
 from __future__ import annotations

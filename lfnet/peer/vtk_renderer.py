@@ -68,18 +68,13 @@ from lfnet.camera import LightFieldCamera
 from lfnet.transfer import TransferFunction
 from lfnet.volume import Volume
 
+from .vtk_offscreen import OffscreenUnavailable, import_vtk, make_window, offscreen_backend
+
 __all__ = ["OffscreenUnavailable", "VtkResult", "offscreen_backend", "psnr", "render_vtk"]
 
-_INSTALL_HINT = "vtk is not installed; it is an optional peer dependency: pip install -e .[peer]"
-# Offscreen window classes to try, in order (VTK >= 9.4 calls the OSMesa window vtkOSOpenGLRenderWindow)
-_WINDOW_CLASSES = ("vtkEGLRenderWindow", "vtkOSOpenGLRenderWindow", "vtkOSMesaRenderWindow")
 _FP_ONE = 32767.0  # VTKKW_FP_SCALE: 1.0 in VTK's 15-bit fixed point
 _POINTER = re.compile(r"^_([0-9a-fA-F]+)_p_")  # how VTK's Python wrapping prints a raw pointer
 _MAX_PAD = 16
-
-
-class OffscreenUnavailable(RuntimeError):
-    """Neither EGL nor OSMesa could create an offscreen OpenGL context."""
 
 
 @dataclass
@@ -126,63 +121,6 @@ def psnr(a, b, peak: float = 1.0) -> float:
         raise ValueError(f"shapes differ: {tuple(x.shape)} vs {tuple(y.shape)}")
     mse = float(((x - y) ** 2).mean())
     return math.inf if mse == 0.0 else 10.0 * math.log10(peak * peak / mse)
-
-
-def _import_vtk() -> dict:
-    """Import the VTK modules the renderer needs (lazily: vtk is optional), EGL being the default window."""
-    # must precede the first import of vtk's rendering modules: it picks the default OpenGL window class
-    os.environ.setdefault("VTK_DEFAULT_OPENGL_WINDOW", "vtkEGLRenderWindow")
-    try:
-        import vtkmodules.vtkRenderingOpenGL2 as gl
-        import vtkmodules.vtkRenderingVolumeOpenGL2  # noqa: F401  (registers the ray-cast image display)
-        from vtkmodules import vtkCommonCore, vtkCommonDataModel, vtkRenderingCore, vtkRenderingVolume
-        from vtkmodules.util import numpy_support
-    except ImportError as exc:
-        raise ImportError(_INSTALL_HINT) from exc
-    return {
-        "gl": gl,
-        "core": vtkCommonCore,
-        "data": vtkCommonDataModel,
-        "rendering": vtkRenderingCore,
-        "volume": vtkRenderingVolume,
-        "np": numpy_support,
-    }
-
-
-def _make_window(vtk: dict, width: int, height: int):
-    """An offscreen render window from the first class that can create a context (EGL, then OSMesa)."""
-    tried = []
-    for name in _WINDOW_CLASSES:
-        cls = getattr(vtk["gl"], name, None)
-        if cls is None:
-            tried.append(f"{name}: not in this vtk build")
-            continue
-        win = cls()
-        win.SetOffScreenRendering(1)
-        try:
-            ok = bool(win.SupportsOpenGL())
-        except Exception as exc:  # a wrapped VTK error: record it and try the next class
-            tried.append(f"{name}: {type(exc).__name__}: {exc}")
-            continue
-        if ok:
-            win.SetSize(width, height)
-            win.SetMultiSamples(0)
-            return win, name
-        tried.append(f"{name}: cannot create an OpenGL context")
-    raise OffscreenUnavailable("no offscreen OpenGL context for VTK (" + "; ".join(tried) + ")")
-
-
-def offscreen_backend() -> str:
-    """The offscreen window class VTK can use here (e.g. ``"vtkEGLRenderWindow"``).
-
-    Raises:
-        ImportError: when vtk is not installed (with the install hint).
-        OffscreenUnavailable: when neither EGL nor OSMesa gives a context.
-    """
-    vtk = _import_vtk()
-    win, name = _make_window(vtk, 8, 8)
-    win.Finalize()
-    return name
 
 
 def _face_padding(volume: Volume, camera: LightFieldCamera) -> int:
@@ -374,7 +312,7 @@ def _build_pipeline(
     ren.AddVolume(actor)
     cam = ren.GetActiveCamera()  # created now, so the renderer never resets it later
 
-    win, win_name = _make_window(vtk, camera.width, camera.height)
+    win, win_name = make_window(vtk, camera.width, camera.height)
     win.AddRenderer(ren)
     grab = R.vtkWindowToImageFilter()
     grab.SetInput(win)
@@ -500,7 +438,7 @@ def render_vtk(
         volume, tf, camera, views, step, threads, image_source, vtk_near
     )
     t0 = time.perf_counter()
-    vtk = _import_vtk()
+    vtk = import_vtk()
     pipe = _build_pipeline(vtk, volume, tf, camera, step, threads, exact_box)
     setup_ms = 1e3 * (time.perf_counter() - t0)
     images, view_ms, ms_total, source = _render_views(pipe, camera, idx, near_vtk, z_start, warmup, image_source)
