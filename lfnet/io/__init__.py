@@ -4,7 +4,8 @@
   below) as raw voxels in world axes (:func:`~lfnet.io.readers.read_raw`);
 - :mod:`lfnet.io.intensity` — modality detection (CT vs MR) and the raw → [0, 1] intensity mapping;
 - :mod:`lfnet.io.voxels` — raw voxels → what a volume holds (NaN/Inf replaced, mapped, float32 or 16-bit levels);
-- :mod:`lfnet.io.dicom` — DICOM series (a folder of slices) and multi-frame files;
+- :mod:`lfnet.io.dicom` — DICOM series (a folder of slices) and multi-frame files; :mod:`lfnet.io.dicom_series`
+  finds the series under a folder;
 - :mod:`lfnet.io.invesalius` — InVesalius ``.inv3`` projects (Debian ``invesalius-examples``);
 - :mod:`lfnet.io.tf_files` — ParaView colour-map/opacity presets (JSON) and Inviwo ``.itf`` transfer functions;
 - :mod:`lfnet.io.orientation` — array axes to lfnet's world axes, shared by every reader;

@@ -1,5 +1,7 @@
 """DICOM input: a folder holding one series of slices, or one multi-frame (enhanced) file, via pydicom.
 
+Finding the series is :mod:`lfnet.io.dicom_series`; this module turns one into voxels in lfnet's world.
+
 What the reader does (and the decisions it takes):
 
 - **Series**: every file under the folder (recursively) that pydicom reads as DICOM and that holds pixel
@@ -32,6 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+# the series discovery lives in dicom_series (issue #39); its names here stay importable
+from lfnet.io.dicom_series import SeriesInfo, dcmread, is_dicom_file, list_series, select_series  # noqa: F401
 
 __all__ = ["DicomVolume", "is_dicom_file", "list_series", "read_dicom"]
 
@@ -69,78 +74,6 @@ class _Frame:
     slope: float
     intercept: float
     shape: tuple[int, int]
-
-
-def is_dicom_file(path: str | Path) -> bool:
-    """True when the file carries the DICOM preamble (``DICM`` at byte 128)."""
-    try:
-        with open(path, "rb") as fh:
-            head = fh.read(132)
-    except OSError:
-        return False
-    return len(head) == 132 and head[128:132] == b"DICM"
-
-
-def _dcmread(path: Path, header_only: bool):
-    import pydicom
-    from pydicom.errors import InvalidDicomError
-
-    try:
-        return pydicom.dcmread(str(path), stop_before_pixels=header_only)
-    except (InvalidDicomError, OSError, EOFError):
-        return None
-    except Exception as exc:  # a corrupt header: name the file
-        raise ValueError(f"{path}: unreadable DICOM header: {type(exc).__name__}: {exc}") from exc
-
-
-def _headers(folder: Path) -> list[tuple[Path, object]]:
-    out = []
-    for p in sorted(folder.rglob("*")):
-        if not p.is_file() or p.name.upper() == "DICOMDIR":
-            continue
-        ds = _dcmread(p, header_only=True)
-        if ds is None:
-            continue
-        # stop_before_pixels drops PixelData: keep files whose rows/columns say they hold an image
-        if "Rows" not in ds or "Columns" not in ds or "SeriesInstanceUID" not in ds:
-            continue
-        out.append((p, ds))
-    return out
-
-
-@dataclass(frozen=True)
-class SeriesInfo:
-    uid: str
-    description: str
-    modality: str
-    n_files: int
-    n_frames: int
-
-    def describe(self) -> str:
-        desc = f" {self.description!r}" if self.description else ""
-        what = f"{self.n_frames} slices" if self.n_files > 1 or self.n_frames == 1 else f"{self.n_frames} frames"
-        return f"{self.uid}{desc} ({self.modality or '?'}, {what})"
-
-
-def _group(headers) -> dict[str, list[tuple[Path, object]]]:
-    groups: dict[str, list] = {}
-    for p, ds in headers:
-        groups.setdefault(str(ds.SeriesInstanceUID), []).append((p, ds))
-    return groups
-
-
-def _info(uid: str, members) -> SeriesInfo:
-    ds0 = members[0][1]
-    frames = sum(int(getattr(ds, "NumberOfFrames", 1) or 1) for _, ds in members)
-    return SeriesInfo(
-        uid, str(getattr(ds0, "SeriesDescription", "") or ""), str(getattr(ds0, "Modality", "")), len(members), frames
-    )
-
-
-def list_series(folder: str | Path) -> list[SeriesInfo]:
-    """The image series found under ``folder`` (header-only read)."""
-    folder = Path(folder)
-    return [_info(uid, m) for uid, m in _group(_headers(folder)).items()]
 
 
 def _floats(value, n: int, what: str, source: str) -> np.ndarray:
@@ -246,7 +179,7 @@ def _padding_of(ds) -> tuple[float, float] | None:
 
 
 def _decode(path: Path, source: str):
-    ds = _dcmread(path, header_only=False)
+    ds = dcmread(path, header_only=False)
     if ds is None:
         raise ValueError(f"{source}: not readable as DICOM any more")
     try:
@@ -280,23 +213,6 @@ def _check_consistent(frames: list[_Frame]) -> None:
             )
 
 
-def _select(folder: Path, series: str | None):
-    headers = _headers(folder)
-    if not headers:
-        raise ValueError(f"{folder}: no DICOM image files found")
-    groups = _group(headers)
-    if series is not None:
-        if str(series) not in groups:
-            known = "; ".join(_info(u, m).describe() for u, m in groups.items())
-            raise ValueError(f"{folder}: no series with UID {series}; found: {known}")
-        return str(series), groups[str(series)]
-    if len(groups) > 1:
-        listing = "; ".join(_info(u, m).describe() for u, m in groups.items())
-        raise ValueError(f"{folder} holds {len(groups)} series; pick one with volume.series=UID: {listing}")
-    uid = next(iter(groups))
-    return uid, groups[uid]
-
-
 def read_dicom(path: str | Path, series: str | None = None) -> DicomVolume:
     """Read a DICOM series (a folder) or a multi-frame DICOM file into raw values in lfnet's orientation.
 
@@ -317,9 +233,9 @@ def read_dicom(path: str | Path, series: str | None = None) -> DicomVolume:
 
     path = Path(path)
     if path.is_dir():
-        uid, members = _select(path, series)
+        uid, members = select_series(path, series)
     else:
-        ds = _dcmread(path, header_only=True)
+        ds = dcmread(path, header_only=True)
         if ds is None or "Rows" not in ds:
             raise ValueError(f"{path}: not a DICOM image file")
         uid = str(getattr(ds, "SeriesInstanceUID", ""))

@@ -103,7 +103,7 @@ def read_raw(path: str | Path, series: str | None = None) -> RawVolume:
 
 
 def is_dicom(path: Path) -> bool:
-    from lfnet.io.dicom import is_dicom_file
+    from lfnet.io.dicom_series import is_dicom_file
 
     return path.is_file() and is_dicom_file(path)
 
