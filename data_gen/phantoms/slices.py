@@ -79,4 +79,3 @@ def main(argv: list[str] | None = None) -> None:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     Image.open(buf).convert("L").save(args.out, optimize=True)  # greyscale keeps the file small
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.0f} KiB)")
-
