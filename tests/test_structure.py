@@ -1,6 +1,7 @@
-"""The package's shape (issues #9, #32): one timing definition, no import cycles, every import running down the
-floors of the house (none upwards), lfnet → data_gen only through the CLI or Hydra targets, old checkpoint targets
-still load, no forwarding modules, and a built wheel that runs ``lfnet-synth`` on its own."""
+"""The package's shape (issues #9, #32, #39): one timing definition, no import cycles, every import running down the
+floors of the house (none upwards), lfnet → data_gen only through the CLI or Hydra targets, scripts that only call
+the package, old checkpoint targets still load, no forwarding modules, and a built wheel that runs ``lfnet-synth``
+on its own."""
 
 from __future__ import annotations
 
@@ -135,6 +136,20 @@ def test_every_import_runs_down_the_house():
             if floor[there] > floor[here]:
                 upward.add((here, there))
     assert upward == UPWARD_ALLOWED, sorted(upward - UPWARD_ALLOWED)
+
+
+def test_scripts_are_thin_entry_points():
+    """``scripts/`` holds no logic of its own (issue #39): every script imports a ``main`` (or a command) from the
+    package and calls it — no function or class, a handful of statements besides its docstring."""
+    fat = []
+    for path in sorted((ROOT / "scripts").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        body = tree.body[1:] if ast.get_docstring(tree) else tree.body
+        defs = [n.name for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))]
+        lines = sum(n.end_lineno - n.lineno + 1 for n in body)
+        if defs or lines > 10:
+            fat.append(f"{path.name}: {lines} lines of code, defines {defs}")
+    assert fat == []
 
 
 def test_old_checkpoint_targets_still_load(tmp_path):
