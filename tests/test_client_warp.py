@@ -16,7 +16,7 @@ import torch
 
 from lfnet.images import quantise
 from lfnet.serve.protocol import ProtocolError, parse_message
-from lfnet.synthesis.layered_warp import warp_layers
+from lfnet.synthesis.layered_warp import layer_disparities, warp_layers
 from lfnet.synthesis.warp import warp_light_field
 
 from .test_serve import tiny_scene
@@ -46,23 +46,33 @@ def receive(ws) -> tuple[dict, list[bytes]]:
     return header, [ws.receive_bytes() for _ in range(n)]
 
 
-def decode_payloads(header: dict, blobs: list[bytes]) -> tuple[np.ndarray, np.ndarray]:
-    """``(rgba [N, K, H, W, 4] uint8, disparity [N, K, H, W] float32)`` of a reference frame."""
+def decode_payloads(header: dict, blobs: list[bytes], splat: bool = False):
+    """``(rgba [N, K, H, W, 4] uint8, disparity [N, K, H, W] float32)`` of a reference frame; ``splat``: also
+    ``span [N, K, 2, H, W]`` float32 and ``count [N, H, W]`` uint8 (layers)."""
     from PIL import Image
 
     N, K, H, W = len(header["reference_views"]), header["layers"], header["height"], header["width"]
     rgba = np.zeros((N, K, H, W, 4), np.uint8)
     disp = np.zeros((N, K, H, W), np.float32)
+    span = np.zeros((N, K, 2, H, W), np.float32)
+    count = np.zeros((N, H, W), np.uint8)
     for entry, blob in zip(header["payloads"], blobs, strict=True):
         assert entry["bytes"] == len(blob)
         i, k = entry["reference"], entry["layer"]
         if entry["kind"] == "color":
             img = np.asarray(Image.open(io.BytesIO(blob)).convert("RGBA"))
             rgba[i, k] = img
+        elif entry["kind"] == "count":
+            assert entry["format"] == "u8" and entry["encoding"] == "deflate"
+            count[i] = np.frombuffer(zlib.decompress(blob), np.uint8).reshape(H, W)
         else:
             assert entry["format"] == "f16" and entry["encoding"] == "deflate"
-            disp[i, k] = np.frombuffer(zlib.decompress(blob), "<f2").reshape(H, W).astype(np.float32)
-    return rgba, disp
+            halves = np.frombuffer(zlib.decompress(blob), "<f2").astype(np.float32)
+            if entry["kind"] == "span":
+                span[i, k] = halves.reshape(2, H, W)
+            else:
+                disp[i, k] = halves.reshape(H, W)
+    return (rgba, disp, span, count) if splat else (rgba, disp)
 
 
 # ------------------------------------------------------------------------------------ protocol
@@ -151,11 +161,21 @@ def test_layers_and_references_travel_as_payloads(scene):
         header, blobs = receive(ws)
         assert header["layers"] == 2
         assert [(p["kind"], p["layer"], p["format"]) for p in header["payloads"]] == [
-            ("color", 0, "png"), ("disparity", 0, "f16"), ("color", 1, "png"), ("disparity", 1, "f16")]  # fmt: skip
-        rgba, disp = decode_payloads(header, blobs)
+            ("color", 0, "png"), ("disparity", 0, "f16"), ("span", 0, "f16"), ("color", 1, "png"),
+            ("disparity", 1, "f16"), ("span", 1, "f16"), ("count", None, "u8")]  # fmt: skip
+        rgba, disp, span, count = decode_payloads(header, blobs, splat=True)
         cast = scene.reference(replace(state, settings=replace(state.settings, layers=2)))
         np.testing.assert_array_equal(rgba[0], quantise(cast.rgba[0]).transpose(0, 2, 3, 1))
         np.testing.assert_allclose(disp[0], cast.disparity[0].numpy(), rtol=1e-3, atol=1e-3)
+        # the splat's inputs: each layer's far/near disparity, the layer counts, the range the page searches
+        lay = cast.render.layers
+        np.testing.assert_array_equal(count[0], lay.count[0, 0].numpy())
+        _, want_span = layer_disparities(lay, cast.disparity[0][:1], cast.camera)
+        np.testing.assert_allclose(span[0], want_span.numpy(), rtol=1e-3, atol=1e-3)
+        w = header["warp"]
+        assert w["layer_warp"] == scene.layering.warp == "splat" and w["merge"] == pytest.approx(0.0)
+        used = np.arange(2)[:, None, None] < count[0][None]
+        assert w["ranges"][0] == [float(disp[0][used].min()), float(disp[0][used].max())]
         # what the page composites: the layered warp's backward method on these layers
         from lfnet.render.layers import Layers
 
@@ -166,6 +186,43 @@ def test_layers_and_references_travel_as_payloads(scene):
         assert len(views) == 2 and len(blobs) == 4
         assert header["warp"]["positions"] == [[v // 3, v % 3] for v in views]
         assert all(header["warp"]["nearest"][v] == i for i, v in enumerate(views))
+
+
+def test_the_exact_stage_reuses_the_reference_views_and_the_re_cast_pixels(scene):
+    """Client warp, with layers: the exact frame is ``lfnet.render`` of every view pixel for pixel, though it cast
+    only the rays that the full reference frame (its views) and the refined frame (its re-cast pixels) had not."""
+    from lfnet.render import render
+
+    from .test_serve import quantised, views_of
+
+    with _client(scene) as c, c.websocket_connect("/ws?warp=client&layers=2&recast=0.2") as ws:
+        frames = {}
+        while "exact" not in frames:
+            h, blobs = receive(ws)
+            frames[h["stage"] if h.get("lod", {}).get("level") != "drag" else "drag"] = (h, blobs)
+    state = scene.initial_state()
+    truth = render(scene.volume, state.tf, scene.camera(state.pose), views="all", settings=scene.render_settings).rgb
+    np.testing.assert_array_equal(views_of(frames["exact"][0], frames["exact"][1][0]), quantised(truth))
+    refined = frames["refined"][0]["recast_fraction"]
+    assert refined > 0.1
+    assert frames["exact"][0]["reused_fraction"] == pytest.approx(1 / 9 + 8 / 9 * refined, abs=1e-9)
+
+
+def test_known_exact_takes_nothing_cast_at_another_level_or_pose(scene):
+    state = scene.initial_state()
+    drag = scene.reference(state, "drag")
+    flat, _ = scene.known_exact(state, drag)
+    assert flat.numel() == 0  # a coarser step and a smaller camera: not the exact stage's rays
+    full = scene.reference(state, "full")
+    moved = replace(state, pose=replace(state.pose, azimuth=10.0))
+    assert scene.known_exact(moved, full)[0].numel() == 0  # another pose
+    flat, rgb = scene.known_exact(state, full)
+    hw = full.camera.height * full.camera.width
+    assert flat.tolist() == list(range(4 * hw, 5 * hw))  # the reference view (4 of 3×3), every pixel
+    assert torch.equal(rgb, full.render.rgb[0].reshape(3, hw).T)
+    chunks = scene.exact_chunks(state, flat)
+    rest = torch.cat(chunks)
+    assert rest.numel() == 8 * hw and not bool(torch.isin(rest, flat).any())
 
 
 def test_bad_query_settings_get_an_error_and_close(scene):
@@ -256,20 +313,25 @@ def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_referenc
         drv.get(url)
         wait_for(drv, "return document.body.dataset.warp === 'client' && lfServe.reference", 120)
         assert drv.execute_script("return lfServe.renderer")  # WebGL's RENDERER string (SwiftShader here)
-        cases = [("one reference", {}, 1, 1), ("two layers", {"layers": 2}, 2, 1),
-                 ("two references", {"layers": 1, "references": 2}, 1, 2)]  # fmt: skip
-        for i, (name, settings, K, N) in enumerate(cases):
+        cases = [("one reference", {}, 1, 1, None), ("two layers", {"layers": 2}, 2, 1, "splat"),
+                 ("two layers", {"layers": 2}, 2, 1, "backward"), ("three layers", {"layers": 3}, 3, 1, "splat"),
+                 ("two references", {"layers": 1, "references": 2}, 1, 2, None)]  # fmt: skip
+        for i, (name, settings, K, N, method) in enumerate(cases):
             seq = 100 + i
             drv.execute_script(f"lfServe.send({json.dumps({'type': 'settings', 'seq': seq, **settings})})")
             # the exact frame ends the stages of this state: the reference held is the full-quality one
             _held(drv, f"h.seq === {seq} && h.stage === 'exact' && r.layers === {K} && r.refs.length === {N}")
             ref, inputs = page_inputs(drv)
             assert ref["refineSteps"] == 2
-            views = page_views(drv, ref)
+            views = page_views(drv, ref, method=method)
             refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
-            db, worst = agreement_db(views, python_views(ref, inputs), skip=refs)
-            assert db >= 45.0, f"{name}: {db:.1f} dB (largest difference {worst:.0f}/255)"
-            assert worst <= 3, f"{name}: a pixel {worst:.0f}/255 off"
+            want = python_views(ref, inputs, method=method or "backward")
+            db, worst = agreement_db(views, want, skip=refs)
+            assert db >= 45.0, f"{name} ({method}): {db:.1f} dB (largest difference {worst:.0f}/255)"
+            assert worst <= 3, f"{name} ({method}): a pixel {worst:.0f}/255 off"
+            if method == "splat":  # the splat is not the backward method on these layers
+                other = python_views(ref, inputs, method="backward")
+                assert agreement_db(views, other, skip=refs)[0] < db - 3
         # the page's orbit camera (LFWarp.orbitCamera) is lfnet.serve.scene.orbit_camera
         drv.execute_script("lfServe.setPose({azimuth: 35, elevation: -20, distance: 2.3})")
         # read in the same script that sees the reference frame (a refined quilt may replace it next)
@@ -287,6 +349,36 @@ def test_page_warp_matches_the_python_warp_one_reference_two_layers_two_referenc
             assert page[key] == pytest.approx(server[key])
         assert page["depth"]["alpha"] == pytest.approx(depth["alpha"])
         assert page["depth"]["beta"] == pytest.approx(depth["beta"])
+        assert drv.execute_script("return lfServe.errors.length") == 0
+
+
+@pytest.mark.slow
+def test_the_page_splats_layers_as_the_server_does_and_says_so(tmp_path):
+    """Layers: the page shows the splat (DESIGN §8), within 40 dB of the server's own splat of the same pose (the
+    page's inputs are 8-bit colour and half disparity), clearly closer than its backward method; the status line
+    names the warp, the references and the layers; with the splat too slow for the frame, the backward method."""
+    from .browser import wait_for
+    from .page_warp import agreement_db, page_inputs, page_views, server_views
+
+    with _page(tmp_path, "page-splat.png", "layers=4", "exact=false", "recast=0") as (drv, url):
+        drv.get(url)  # no refined or exact quilt: the page keeps showing its own warp of the full reference
+        _held(drv, "h.stage === 'reference' && h.lod.level === 'full' && r.layers === 4")
+        ref, inputs = page_inputs(drv)
+        assert ref["layerWarp"] == "splat"
+        refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
+        pose = drv.execute_script("return lfServe.header.camera")
+        server = server_views(url, pose, {"layers": 4})
+        want = torch.from_numpy(server.astype(np.float32) / 255).permute(0, 3, 1, 2)
+        splat, _ = agreement_db(page_views(drv, ref, method="splat"), want, skip=refs)
+        backward, _ = agreement_db(page_views(drv, ref, method="backward"), want, skip=refs)
+        assert splat >= 40.0 and splat > backward + 3, (splat, backward)
+        status = drv.execute_script("return document.getElementById('status').textContent")
+        assert "page warp: splat" in status and "1 reference" in status and "4 layers" in status, status
+        assert drv.execute_script("return document.body.dataset.layerWarp") == "splat"
+        drv.execute_script("lfServe.warper.splatBudgetMs = 0.001; lfServe.setView(0)")  # no splat fits now
+        wait_for(drv, "return document.body.dataset.layerWarp === 'backward'", 30)
+        status = drv.execute_script("return document.getElementById('status').textContent")
+        assert "page warp: backward (the splat takes" in status, status
         assert drv.execute_script("return lfServe.errors.length") == 0
 
 

@@ -230,6 +230,10 @@ def test_exact_frame_equals_the_ray_cast_and_refined_equals_a_fresh_recast(clien
     fresh = synthesise(scene.volume, scene.tf, cam, settings=scene.render_settings, recast="auto").lightfield
     np.testing.assert_array_equal(views_of(*frames["refined"]), quantised(fresh))
     assert frames["refined"][0]["recast_fraction"] > 0
+    # the exact stage cast only what the warp and refined frames had not: the reference view and the re-cast
+    # pixels came from them (one of 9 views, plus the refined frame's share of the other 8)
+    share = 1 / 9 + 8 / 9 * frames["refined"][0]["recast_fraction"]
+    assert frames["exact"][0]["reused_fraction"] == pytest.approx(share, abs=1e-9)
 
 
 def test_bad_messages_get_one_line_errors_and_change_nothing(client):

@@ -2,7 +2,8 @@
 warp (``static/warp.js``) needs to warp them itself, so that the server only ray-casts.
 
 A reference frame is one JSON header and one binary message per entry of its ``payloads``, in that order: for
-each reference (``reference_views``, ascending) and each of its layers, its colour, then its disparity.
+each reference (``reference_views``, ascending) and each of its layers, its colour, then its disparity (with
+layers, then its span); with layers, each reference's layer count after its layers.
 
 - **colour**: one layer (``layers = 1``): the reference view's RGB as JPEG (``quality``) or PNG, quantised as
   every image lfnet writes (:func:`lfnet.images.quantise`); several layers: each layer's premultiplied colour
@@ -13,8 +14,10 @@ each reference (``reference_views``, ascending) and each of its layers, its colo
   disparity, which compresses to almost nothing.
 
 The header's ``warp`` holds what the page needs beyond the pixels: the grid and its reference position, each
-reference's grid position and each view's nearest reference, the refinement steps, the layered warp's method and
-background, the depth model ``d = alpha / Z_e − beta`` (so that the page can turn disparity back into depth to
+reference's grid position and each view's nearest reference, the refinement steps, the layered warp's method
+(``layer_warp``: the server's, which the page's splat reproduces), its ``merge`` slack (disparity per grid step),
+each reference's range of layer disparities (``ranges``: where the page's splat looks for what lands on a pixel)
+and the background, the depth model ``d = alpha / Z_e − beta`` (so that the page can turn disparity back into depth to
 re-project a reference to a new pose), and the pose's reference camera.
 """
 
@@ -33,7 +36,7 @@ from .scene import ReferenceCast
 
 __all__ = ["camera_dict", "depth_model", "encode_reference", "reference_header"]
 
-#: what the page's shader implements (lfnet.synthesis.warp's convention, and the layered warp's backward method)
+#: what the page's shader implements (lfnet.synthesis.warp's convention; the layered warp's splat and backward method)
 CONVENTION = ("novel(x, y) = ref(x + d·(col − c_ref), y + d·(row − r_ref)), bilinear, coordinates clamped to the "
               "border; d read at the novel pixel, then refine_steps times at the estimate")  # fmt: skip
 
@@ -71,6 +74,17 @@ def _disparity(d: np.ndarray) -> bytes:
     return zlib.compress(np.ascontiguousarray(d, dtype="<f2").tobytes(), 1)
 
 
+def _ranges(cast: ReferenceCast) -> list[list[float]]:
+    """Per reference, ``[lo, hi]`` of the half-precision disparities its used layers are splatted by (the page's
+    bound on where a pixel's fragments come from); ``[0, 0]`` for a reference whose rays met nothing."""
+    out = []
+    for i in range(len(cast.views)):
+        d = cast.disparity[i].numpy().astype("<f2").astype(np.float32)  # [K, H, W], as the page receives them
+        used = np.arange(d.shape[0])[:, None, None] < cast.count[i].numpy()[None]
+        out.append([float(d[used].min()), float(d[used].max())] if used.any() else [0.0, 0.0])
+    return out
+
+
 def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85) -> tuple[list[dict], list[bytes]]:
     """The payload descriptions and bytes of ``cast`` (module docstring), in the order they are sent."""
     rgba = cast.rgba.numpy()
@@ -86,13 +100,25 @@ def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85) 
             entries.append({"kind": "disparity", "reference": i, "layer": k, "format": "f16", "encoding": "deflate",
                             "bytes": len(data)})  # fmt: skip
             blobs.append(data)
+            if layered:
+                data = _disparity(cast.span[i, k].numpy())
+                entries.append({"kind": "span", "reference": i, "layer": k, "format": "f16", "encoding": "deflate",
+                                "bytes": len(data)})  # fmt: skip
+                blobs.append(data)
+        if layered:
+            data = zlib.compress(np.ascontiguousarray(cast.count[i].numpy(), dtype=np.uint8).tobytes(), 1)
+            entries.append({"kind": "count", "reference": i, "layer": None, "format": "u8", "encoding": "deflate",
+                            "bytes": len(data)})  # fmt: skip
+            blobs.append(data)
     return entries, blobs
 
 
 def reference_header(cast: ReferenceCast, *, refine_steps: int, background, fmt: str, quality: int,
+                     layer_warp: str = "splat", merge: float = 0.0,
                      extra: dict | None = None) -> tuple[dict, list[bytes]]:  # fmt: skip
     """``(header, payloads)`` of a reference frame (DESIGN §7) without ``id``, ``seq`` and ``camera`` (the
-    session adds them)."""
+    session adds them); ``layer_warp`` and ``merge`` (disparity per grid step): the server's layered warp, which
+    the page reproduces."""
     t0 = time.perf_counter()
     entries, blobs = encode_reference(cast, fmt, quality)
     cam = cast.camera
@@ -104,7 +130,9 @@ def reference_header(cast: ReferenceCast, *, refine_steps: int, background, fmt:
         "positions": [[v // cols, v % cols] for v in cast.views],
         "nearest": list(cast.nearest),
         "refine_steps": int(refine_steps),
-        "layer_warp": "backward",
+        "layer_warp": layer_warp if cast.layers > 1 else None,
+        "merge": float(merge),
+        "ranges": _ranges(cast) if cast.layers > 1 else None,
         "background": [float(c) for c in background],
         "depth": depth_model(cam),
         "view": camera_dict(cam),

@@ -7,9 +7,11 @@ turns one into
   timing), disparity and the backward warp — the fastest answer;
 - a ``refined`` one: the same reference cast *reused*, with selective exact re-casting (``recast``, default
   ``auto``) and the client's layers;
-- the ``exact`` one: every view ray-cast, a chunk of views at a time so that new input cancels it within one
+- the ``exact`` one: every view ray-cast, a chunk of rays at a time so that new input cancels it within one
   chunk. It is :func:`lfnet.render.render` of all views of the same camera, as ``lfnet-synth exact=true``
-  writes for ground truth (rays are independent, so chunks change no pixel).
+  writes for ground truth (rays are independent, so chunks change no pixel). What the earlier stages already cast
+  with the same settings (the full-quality reference views, the refined frame's re-cast pixels) is reused, not
+  cast again (:meth:`LiveScene.known_exact`).
 
 Camera orbit (the page's drag and wheel): the pose ``(azimuth, elevation, distance)`` rotates the configured
 camera about the volume centre (its target): ``elevation`` about the camera's right axis (positive: the camera
@@ -33,7 +35,8 @@ import numpy as np
 import torch
 
 from lfnet.camera import LightFieldCamera
-from lfnet.render import LayerSettings, RenderResult, RenderSettings, render
+from lfnet.render import LayerSettings, RenderResult, RenderSettings, render, render_rays
+from lfnet.render.layers import grid_reach
 from lfnet.synthesis.check import DEFAULT_CHECK_RAYS
 from lfnet.synthesis.disparity import choose_depth_path, eye_to_disparity, zbuffer_to_disparity
 from lfnet.synthesis.layered_warp import layer_disparities
@@ -116,6 +119,9 @@ class ReferenceCast:
             the reference view's colour, opacity 1).
         disparity: ``[N, K, H, W]`` float32: the disparity each layer is warped by (pixels per grid step; unused
             layer slots filled as :func:`lfnet.synthesis.layered_warp.layer_disparities` fills them).
+        span: ``[N, K, 2, H, W]`` float32: each layer's disparity at its far and near end (the splat's test of one
+            surface; ``None`` for one layer).
+        count: ``[N, H, W]`` uint8: the layers each reference pixel holds (``None`` for one layer).
         nearest: per view, the slot in ``views`` of its nearest reference (what the page warps it from).
         render: the cast, reusable by :meth:`LiveScene.refine` (one reference, full quality).
         lod: the level of detail: ``{"level": "drag"|"full", "step": world units or None, "step_voxels": ...}``.
@@ -130,6 +136,8 @@ class ReferenceCast:
     render: RenderResult
     lod: dict
     ms: dict[str, float]
+    span: torch.Tensor | None = None
+    count: torch.Tensor | None = None
 
     @property
     def layers(self) -> int:
@@ -258,6 +266,10 @@ class LiveScene:
             return self._synthesise(state, recast=state.settings.recast, checked=True)
         return self._synthesise(state, recast=state.settings.recast, reference=cast, references=1, checked=True)
 
+    def splat_merge(self, cam: LightFieldCamera) -> float:
+        """The splat's merge slack for ``cam`` in disparity per grid step (as the pipeline passes it)."""
+        return self.layering.merge_px / max(grid_reach(cam), 1e-12)
+
     def drag_render_settings(self, drag_step: float) -> RenderSettings:
         """The marcher's settings for a cast at ``drag_step`` voxels (never finer than the configured step)."""
         full = self.render_settings.step if self.render_settings.step is not None else 0.5 * self.volume.unit_distance
@@ -294,6 +306,8 @@ class LiveScene:
             K = 1 if layering is None else layering.max_layers
             rgba = torch.empty(N, K, 4, H, W, dtype=torch.float32)
             disp = torch.empty(N, K, H, W, dtype=torch.float32)
+            span = None if layering is None else torch.empty(N, K, 2, H, W, dtype=torch.float32)
+            count = None if layering is None else torch.empty(N, H, W, dtype=torch.uint8)
             for k in range(N):
                 if path == "linear":
                     d = eye_to_disparity(ref.eye_depth[s.heuristic][k].to(torch.float32), cam)
@@ -305,9 +319,11 @@ class LiveScene:
                     disp[k, 0] = d[0]
                 else:
                     lay = ref.layers.view(k)
-                    ld, _ = layer_disparities(lay, d, cam)
+                    ld, sp = layer_disparities(lay, d, cam)
                     rgba[k, :, :3], rgba[k, :, 3:] = lay.colour[0].cpu(), lay.alpha[0].cpu()
                     disp[k] = ld[:, 0].cpu()
+                    span[k] = sp.cpu()
+                    count[k] = lay.count[0, 0].cpu().to(torch.uint8)
         nearest = [p[0][0] for p in nearest_references(cam.grid, tuple(views))]
         step = settings.step
         voxels = None if step is None else step / self.volume.unit_distance
@@ -315,19 +331,63 @@ class LiveScene:
         return ReferenceCast(cam, views, rgba, disp, nearest, ref,
                              {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels,
                               "scale": scale, "width": cam.width, "height": cam.height},
-                             {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")})  # fmt: skip
+                             {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")},
+                             span, count)  # fmt: skip
 
-    def exact_chunks(self, state: ViewState) -> list[list[int]]:
-        """The view chunks of the exact stage, the reference view first (it is already known exactly)."""
+    def known_exact(self, state: ViewState, *results) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(flat [N], rgb [N, 3])``: the pixels of ``state``'s light field (flat ``v·H·W + y·W + x``, ascending, each
+        once) that ``results`` (this state's :meth:`reference` casts and :meth:`warp` / :meth:`refine` syntheses)
+        already cast exactly with the exact stage's own settings: their reference views, and the pixels a synthesis
+        re-cast. A drag-level cast, or a synthesis with other render settings, gives nothing (the exact frame must
+        be :func:`lfnet.render.render` of every view, pixel for pixel)."""
         cam = self.camera(state.pose)
-        order = [cam.reference_view] + [v for v in range(cam.n_views) if v != cam.reference_view]
-        return [order[i : i + self.exact_chunk] for i in range(0, len(order), self.exact_chunk)]
+        hw = cam.height * cam.width
+        lf = torch.empty(cam.n_views, 3, hw, dtype=torch.float32)
+        known = torch.zeros(cam.n_views, hw, dtype=torch.bool)
+        for res in results:
+            if res is None:
+                continue
+            if isinstance(res, ReferenceCast):
+                if res.lod["level"] != "full" or res.camera != cam:
+                    continue
+                views, rgb = res.views, res.render.rgb
+            else:
+                if res.settings is None or (res.settings.render or RenderSettings()) != self.render_settings:
+                    continue
+                if res.camera is not None and res.camera != cam:
+                    continue
+                views, rgb = list(res.reference_views), res.reference_render.rgb
+                flat = res.recast_pixels.cpu()
+                if flat.numel():
+                    v, p = flat // hw, flat % hw
+                    lf[v, :, p] = res.warped.reshape(cam.n_views, 3, hw)[v, :, p].cpu().to(torch.float32)
+                    known[v, p] = True
+            if rgb.shape[0] != len(views):
+                continue
+            for k, view in enumerate(views):
+                lf[view] = rgb[k].reshape(3, hw).cpu().to(torch.float32)
+                known[view] = True
+        flat = torch.nonzero(known.reshape(-1)).reshape(-1)
+        v, p = flat // hw, flat % hw
+        return flat, lf[v, :, p]
 
-    def exact(self, state: ViewState, views: list[int]) -> tuple[torch.Tensor, float]:
-        """``(rgb [len(views), 3, H, W], ms)``: those views ray-cast."""
+    def exact_chunks(self, state: ViewState, known: torch.Tensor | None = None) -> list[torch.Tensor]:
+        """The rays of the exact stage still to cast (flat indices, ascending), in chunks of ``exact_chunk`` views'
+        worth of rays; ``known``: the flat indices already cast exactly (:meth:`known_exact`), left out."""
+        cam = self.camera(state.pose)
+        n = cam.n_views * cam.height * cam.width
+        todo = torch.ones(n, dtype=torch.bool)
+        if known is not None and known.numel():
+            todo[known] = False
+        rest = torch.nonzero(todo).reshape(-1)
+        size = self.exact_chunk * cam.height * cam.width
+        return [rest[i : i + size] for i in range(0, rest.numel(), size)]
+
+    def exact(self, state: ViewState, rays: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """``(rgb [len(rays), 3], ms)``: those rays (flat indices) ray-cast with the configured settings."""
         t0 = time.perf_counter()
-        res = render(self.volume, state.tf, self.camera(state.pose), views=views, settings=self.render_settings)
-        return res.rgb, 1e3 * (time.perf_counter() - t0)
+        res = render_rays(self.volume, state.tf, self.camera(state.pose), rays, settings=self.render_settings)
+        return res.rgb.cpu(), 1e3 * (time.perf_counter() - t0)
 
     @staticmethod
     def stage_ms(res: SynthesisResult) -> dict[str, float]:

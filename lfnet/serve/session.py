@@ -29,6 +29,8 @@ from dataclasses import dataclass, replace
 
 import torch
 
+from lfnet.render import LayerSettings
+
 from .encode import encode_quilt
 from .protocol import Limits, Message, ProtocolError, parse_message
 from .reference_frame import reference_header
@@ -211,32 +213,40 @@ class Session:
             await self._send_frame(frame)
             if self._stale(version) or not await self._quiet_for(self.refine_after):
                 return
+        refined = None
         if state.settings.recast:
-            frame = await self._job(lambda: self._refined_frame(state, seq, warped))
+            refined, frame = await self._job(lambda: self._refined_frame(state, seq, warped))
             if self._stale(version):
                 return
             await self._send_frame(frame)
         if state.settings.exact:
-            await self._exact(state, seq, version)
+            await self._exact(state, seq, version, warped, refined)
 
-    async def _exact(self, state: ViewState, seq: int | None, version: int) -> None:
+    async def _exact(self, state: ViewState, seq: int | None, version: int, *earlier) -> None:
+        """The exact frame: the rays the ``earlier`` stages of this state did not cast exactly (the reference
+        views, the refined frame's re-cast pixels: :meth:`LiveScene.known_exact`), cast a chunk at a time."""
         cam = self.scene.camera(state.pose)
-        lf = torch.empty(cam.n_views, 3, cam.height, cam.width)
+        hw = cam.height * cam.width
+        lf = torch.empty(cam.n_views, 3, hw)
+        flat, rgb = await self._job(lambda: self.scene.known_exact(state, *earlier))
+        lf[flat // hw, :, flat % hw] = rgb
         render_ms = 0.0
-        chunks = self.scene.exact_chunks(state)
-        done = 0
-        for chunk in chunks:
+        total = cam.n_views * hw
+        done = reused = int(flat.numel())
+        for chunk in self.scene.exact_chunks(state, flat):
             rgb, ms = await self._job(lambda chunk=chunk: self.scene.exact(state, chunk))
             if self._stale(version):  # new input: abandon within one chunk
                 return
-            lf[chunk] = rgb.cpu()
+            lf[chunk // hw, :, chunk % hw] = rgb
             render_ms += ms
-            done += len(chunk)
+            done += int(chunk.numel())
             if state.settings.warp == "client":  # the page shows the exact stage's progress
-                await self._send_json({"type": "progress", "stage": "exact", "done": done, "total": cam.n_views,
+                await self._send_json({"type": "progress", "stage": "exact", "done": done, "total": total,
                                        "seq": seq})  # fmt: skip
         # every view ray-cast: nothing to predict or check
-        exact = {"predicted": {"psnr": None, "exact": True}, "check": {"psnr": None, "method": "exact"}}
+        exact = {"predicted": {"psnr": None, "exact": True}, "check": {"psnr": None, "method": "exact"},
+                 "reused_fraction": reused / total}  # fmt: skip
+        lf = lf.reshape(cam.n_views, 3, cam.height, cam.width)
         frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
                                                                              "total": render_ms}, exact))  # fmt: skip
         if not self._stale(version):
@@ -263,7 +273,8 @@ class Session:
         s = state.settings
         background = self.scene.render_settings.background
         header, blobs = reference_header(cast, refine_steps=self.scene.refine_steps, background=background,
-                                         fmt=s.format, quality=s.quality)  # fmt: skip
+                                         fmt=s.format, quality=s.quality, layer_warp=self.scene.layering.warp,
+                                         merge=self.scene.splat_merge(cast.camera))  # fmt: skip
         self.frame_id += 1
         header |= {"id": self.frame_id, "seq": seq, "camera": state.pose.to_dict(),
                    "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]}}  # fmt: skip
@@ -279,12 +290,17 @@ class Session:
     def _refined_frame(self, state: ViewState, seq: int | None, warped):
         res = self.scene.refine(state, warped)
         extra = {"recast_fraction": res.recast_fraction, **_prediction(res)}
-        return self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra)
+        return res, self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra)
 
 
 def _prediction(res) -> dict:
-    """A frame header's ``predicted`` (and, when planned, the plan's choice and why) from a synthesis."""
-    out = {} if res.predicted is None else {"predicted": res.predicted.to_dict()}
+    """A frame header's ``references``, ``layers`` and ``layer_warp`` (what the light field was warped from and
+    how), ``predicted`` and ``check`` (when measured) and, when planned, the plan's choice and why."""
+    K = 1 if res.layers is None else int(res.layers.max_layers)
+    layering = (res.settings.layering if res.settings is not None else None) or LayerSettings()
+    out = {"references": len(res.reference_views), "layers": K, "layer_warp": layering.warp if K > 1 else None}
+    if res.predicted is not None:
+        out["predicted"] = res.predicted.to_dict()
     if res.check is not None:  # the check's number and interval (DESIGN §8), without its per-view lists
         out["check"] = {k: v for k, v in res.check.to_dict().items() if not k.startswith("per_view")}
     if res.plan is not None:

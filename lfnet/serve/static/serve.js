@@ -15,15 +15,17 @@
   const params = new URLSearchParams(location.search);
   const st = { cfg: null, ws: null, view: 0, pose: null, header: null, pending: null, seq: 0, inputs: new Map(),
                paintedId: 0, quilt: false, drag: null, preset: null, warper: null, ctx: null, bitmap: null,
-               shown: null, quiltImage: null, dirty: false, previewSeq: 0, lastPreviewSeq: 0, tfPoints: null };
+               shown: null, quiltImage: null, dirty: false, previewSeq: 0, lastPreviewSeq: 0, tfPoints: null,
+               layerWarp: null };
   const api = window.lfServe = {
-    ready: false, frames: [], errors: [], hold: false, held: [], paintMs: [],
+    ready: false, frames: [], errors: [], hold: false, held: [], paintMs: [], paints: [],
     get view() { return st.view; }, get header() { return st.header; }, get pose() { return st.pose; },
     get mode() { return st.warper ? "client" : "server"; }, get warper() { return st.warper; },
     get cfg() { return st.cfg; },
     get reference() { return st.warper ? st.warper.reference : null; },
     setPose: setPose, setView: setView, send: send,
-    readView: function (v) { return b64(st.warper.readView(v)); },
+    // view v as the page warps it (method: "splat" | "backward" for layers; default: what the page would show)
+    readView: function (v, method) { return b64(st.warper.readView(v, null, method)); },
     // the preview of the held reference at `pose` (view v), as the drag handler would paint it
     readPreview: function (pose, v) {
       const p = Object.assign({}, st.pose, pose);
@@ -31,9 +33,10 @@
       return b64(st.warper.readView(v, cam));
     },
     readInputs: function () {
+      function halves(h) { return b64(new Uint8Array(h.buffer, h.byteOffset, h.byteLength)); }
       return st.warper.readInputs().map(function (r) {
-        return { pos: r.pos, colors: r.colors.map(b64), disparities: r.disparities.map(function (h) {
-          return b64(new Uint8Array(h.buffer, h.byteOffset, h.byteLength)); }) };
+        return { pos: r.pos, colors: r.colors.map(b64), disparities: r.disparities.map(halves),
+                 spans: r.spans ? r.spans.map(halves) : null, count: r.count ? b64(r.count) : null, range: r.range };
       });
     },
     release: function () { api.hold = false; const h = api.held; api.held = []; h.forEach(function (m) { onMessage(m); }); },
@@ -110,16 +113,19 @@
         const h = shown.header;
         const t = LFPick.quiltTile(st.view, h.quilt.cols, h.width, h.height, shown.image.height);
         W.drawQuiltImage(q ? null : { x: t.x, y: t.y, w: h.width, h: h.height });
-      } else if (q) {
-        W.drawQuilt(q[0], q[1]);
       } else {
-        W.drawView(st.view);
+        st.layerWarp = q ? W.drawQuilt(q[0], q[1]) : W.drawView(st.view);
+        kind = "warp";
       }
       W.sync();  // the paint's time is taken once its pixels are done (a 1-pixel readPixels waits for the GPU)
+      if (kind === "warp" && st.layerWarp === "splat") W.noteSplatTime(performance.now() - t0, q ? q[0] * q[1] : 1);
+      if (kind === "warp") kind = shown.header.stage;
     } else {
       draw2d(shown);
     }
     layout();
+    api.paints.push({ kind: kind, ms: performance.now() - t0, layerWarp: st.layerWarp });
+    if (api.paints.length > 1000) api.paints.shift();
     if (kind === "preview" && st.previewSeq !== st.lastPreviewSeq) {
       st.lastPreviewSeq = st.previewSeq;
       record("preview", null, st.previewSeq);
@@ -162,14 +168,37 @@
     }
     return n / 2;
   }
+  // what the picture is: who warped it and how (the layered warp's method), from how many references and layers
+  function warpText(kind, h) {
+    if (h.stage === "exact" && kind !== "preview") return "ray-cast every view";
+    const refs = h.reference_views ? h.reference_views.length : h.references;
+    const K = h.layers || 1;
+    let who;
+    if (kind === "preview") who = "page re-projection";
+    else if (h.stage === "reference") {
+      const m = st.layerWarp || "backward";
+      who = "page warp: " + m;
+      const per = st.warper && st.warper.splatMs;
+      if (K > 1 && m === "backward" && per !== null && per !== undefined) {
+        who += " (the splat takes " + per.toFixed(0) + " ms a view)";
+      }
+      document.body.dataset.layerWarp = m;
+    } else {
+      who = "server warp" + (h.layer_warp ? ": " + h.layer_warp : "");
+    }
+    let text = who;
+    if (refs) text += " · " + refs + (refs === 1 ? " reference" : " references");
+    text += " · " + K + (K === 1 ? " layer" : " layers");
+    return text;
+  }
   function showStatus(kind) {
     const h = st.header;
     if (!h) return;
     const r = Math.floor(st.view / st.cfg.cols), c = st.view % st.cfg.cols;
     const ms = h.ms && h.ms.total !== undefined ? h.ms.total.toFixed(0) + " ms" : "–";
     const stage = kind === "preview" ? "preview" : h.stage + (h.lod && h.lod.level === "drag" ? " (drag)" : "");
-    let text = stage + " · synthesis " + ms + " · " + fps().toFixed(1) + " fps · view " + st.view +
-      " (row " + r + ", col " + c + ")";
+    let text = stage + " · " + warpText(kind, h) + " · synthesis " + ms + " · " + fps().toFixed(1) + " fps · view " +
+      st.view + " (row " + r + ", col " + c + ")";
     if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
     if (h.bytes) text += " · " + (h.bytes / 1024).toFixed(0) + " KiB";
     if (h.check && h.check.psnr !== null && h.check.psnr !== undefined) {
@@ -182,7 +211,6 @@
       text += " · " + p;
       document.body.dataset.predicted = h.predicted.exact ? "exact" : h.predicted.psnr.toFixed(2);
     }
-    text += " · " + (st.warper ? "page warp" : "server warp");
     statusLine.textContent = text;
     stageLine.dataset.stage = kind === "preview" ? "preview" : h.stage;
     stageLine.textContent = stage;

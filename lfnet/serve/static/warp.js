@@ -17,11 +17,12 @@ void main() {
   gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
 }`;
 
-  // one view of the light field from one reference's K layers (K = 1: the single-depth warp)
-  const WARP_FS = `#version 300 es
+  // what the warps share: the bilinear read (four texelFetch taps) and the backward read of a pixel's own layer k
+  const WARP_COMMON = `#version 300 es
 precision highp float;
 precision highp int;
 precision highp sampler2DArray;
+precision highp usampler2D;
 uniform sampler2DArray uColor;  // RGBA8: colour (K = 1) or premultiplied colour and opacity (layers)
 uniform sampler2DArray uDisp;   // R16F: the disparity each layer is warped by
 uniform vec2 uShift;            // (col − c_ref, row − r_ref) of the view from its reference
@@ -29,7 +30,6 @@ uniform ivec2 uSize;            // W, H
 uniform ivec2 uOrigin;          // the view's viewport origin in the framebuffer
 uniform int uLayers;
 uniform int uSteps;
-uniform bool uLayered;
 uniform vec3 uBackground;
 out vec4 outColor;
 
@@ -48,40 +48,31 @@ vec4 bilinear(int which, int k, vec2 s) {
   return top + (bot - top) * f.y;
 }
 // where pixel p reads layer k: (s, the disparity that placed the read)
-vec3 readAt(int k, ivec2 p) {
+vec3 readAt(int k, ivec2 p, vec2 shift, int steps) {
   vec2 hi = vec2(uSize - 1);
   vec2 x = vec2(p);
   float d = texelFetch(uDisp, ivec3(p, k), 0).r;
-  vec2 s = clamp(x + d * uShift, vec2(0.0), hi);
+  vec2 s = clamp(x + d * shift, vec2(0.0), hi);
   for (int i = 0; i < 64; i++) {
-    if (i >= uSteps) break;
+    if (i >= steps) break;
     d = bilinear(1, k, s).r;
-    s = clamp(x + d * uShift, vec2(0.0), hi);
+    s = clamp(x + d * shift, vec2(0.0), hi);
   }
   return vec3(s, d);
 }
-void main() {
-  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
-  ivec2 p = ivec2(f.x, uSize.y - 1 - f.y);
-  if (!uLayered) {
-    vec3 r = readAt(0, p);
-    outColor = vec4(bilinear(0, 0, r.xy).rgb, 1.0);
-    return;
-  }
-  // the backward layered warp: every layer read at its own place, composited in the order of the disparity
-  // that placed it (front, the largest, first; equal keys keep the layer order)
+// the backward layered warp at p from its layers 0..n−1: every layer read at its own place, composited in the
+// order of the disparity that placed it (front, the largest, first; equal keys keep the layer order) → (rgb, T)
+vec4 backwardLayers(ivec2 p, int n, vec2 shift, int steps) {
   float keys[8];
   vec4 vals[8];
-  int n = 0;
   for (int k = 0; k < 8; k++) {
-    if (k >= uLayers) break;
-    vec3 r = readAt(k, p);
+    if (k >= n) break;
+    vec3 r = readAt(k, p, shift, steps);
     vec4 v = bilinear(0, k, r.xy);
-    int j = n;
+    int j = k;
     while (j > 0 && keys[j - 1] < r.z) { keys[j] = keys[j - 1]; vals[j] = vals[j - 1]; j--; }
     keys[j] = r.z;
     vals[j] = v;
-    n++;
   }
   vec3 c = vec3(0.0);
   float t = 1.0;
@@ -89,6 +80,138 @@ void main() {
     if (k >= n) break;
     c += t * vals[k].rgb;
     t *= 1.0 - vals[k].a;
+  }
+  return vec4(c, t);
+}
+`;
+
+  // one view of the light field from one reference's K layers (K = 1: the single-depth warp; layers: the
+  // layered warp's backward method, every slot read)
+  const WARP_FS = WARP_COMMON + `
+uniform bool uLayered;
+void main() {
+  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
+  ivec2 p = ivec2(f.x, uSize.y - 1 - f.y);
+  if (!uLayered) {
+    vec3 r = readAt(0, p, uShift, uSteps);
+    outColor = vec4(bilinear(0, 0, r.xy).rgb, 1.0);
+    return;
+  }
+  vec4 ct = backwardLayers(p, uLayers, uShift, uSteps);
+  outColor = vec4(clamp(ct.rgb + ct.a * uBackground, 0.0, 1.0), 1.0);
+}`;
+
+  // the layered warp's splat (lfnet.synthesis.layer_kernels.splat_kernel) as a gather: every layer of every
+  // reference pixel s lands at s − d·Δ and adds to the 2×2 pixels around it; this pixel collects the fragments that
+  // land on it, visiting their sources in the kernel's order (rows, columns, layers), so that its list of surfaces
+  // grows exactly as the kernel's does: a fragment joins the entry nearest in disparity whose span (widened by
+  // uMerge) overlaps its own and that no other layer of its ray went into, else opens one, else (the list full)
+  // replaces the farthest when nearer. The entries, each at the coverage its weights reach, are composited front
+  // first. A pixel nothing lands on reads its own layers backwards (refined), or shows the background when its
+  // own ray met nothing. Sources are looked for only where they can land: rows within the reference's disparity
+  // range (uRange) times the shift, and per row the columns that range allows.
+  // (compiled per layer count K: its lists and loops sized K, which SwiftShader runs much faster than 8)
+  const SPLAT_FS = (K) => WARP_COMMON.replace("out vec4 outColor;", "out vec4 outColor;\nconst int KMAX = " + K + ";") + `
+uniform sampler2DArray uSpan;   // R16F: layer k's disparity at its far end (slice 2k) and near end (2k + 1)
+uniform usampler2D uCount;      // R8UI: the layers each reference pixel holds
+uniform vec2 uRange;            // the lowest and highest disparity of a used layer
+uniform float uMerge;
+void main() {
+  ivec2 f = ivec2(gl_FragCoord.xy) - uOrigin;
+  ivec2 p = ivec2(f.x, uSize.y - 1 - f.y);
+  int own = int(texelFetch(uCount, p, 0).r);
+  if (uShift == vec2(0.0)) {  // the reference view: its own layers, exactly
+    vec4 ct = backwardLayers(p, max(own, 1), uShift, 0);
+    outColor = vec4(clamp(ct.rgb + ct.a * uBackground, 0.0, 1.0), 1.0);
+    return;
+  }
+  float ew[KMAX], ed[KMAX], elo[KMAX], ehi[KMAX];
+  vec4 ec[KMAX];
+  int es[KMAX];
+  int n = 0;
+  float dc = uShift.x, dr = uShift.y, xf = float(p.x), yf = float(p.y);
+  float ay = dr * uRange.x, by = dr * uRange.y;
+  int sy0 = max(0, int(floor(yf - 1.0 + min(ay, by))));
+  int sy1 = min(uSize.y - 1, int(ceil(yf + 1.0 + max(ay, by))));
+  for (int sy = sy0; sy <= sy1; sy++) {
+    float dl = uRange.x, dh = uRange.y;
+    if (dr != 0.0) {  // the disparities whose landing row lies within one of this pixel's
+      float t0 = (float(sy) - yf - 1.0) / dr, t1 = (float(sy) - yf + 1.0) / dr;
+      dl = max(dl, min(t0, t1) - 1e-4);
+      dh = min(dh, max(t0, t1) + 1e-4);
+      if (dl > dh) continue;
+    }
+    float c0 = dc * dl, c1 = dc * dh;
+    int sx0 = max(0, int(floor(xf - 1.0 + min(c0, c1))));
+    int sx1 = min(uSize.x - 1, int(ceil(xf + 1.0 + max(c0, c1))));
+    for (int sx = sx0; sx <= sx1; sx++) {
+      ivec2 s = ivec2(sx, sy);
+      int cs = int(texelFetch(uCount, s, 0).r);
+      int src = sy * uSize.x + sx;
+      for (int k = 0; k < KMAX; k++) {
+        if (k >= cs) break;
+        float d = texelFetch(uDisp, ivec3(s, k), 0).r;
+        float tx = float(sx) - d * dc, ty = float(sy) - d * dr;
+        // the kernel's floor: truncation of a shifted value (the same float arithmetic, the same landing)
+        int x0 = int(tx + 4096.0) - 4096, y0 = int(ty + 4096.0) - 4096;
+        float fx = tx - float(x0), fy = ty - float(y0);
+        float wx = x0 == p.x ? 1.0 - fx : (x0 + 1 == p.x ? fx : 0.0);
+        float wy = y0 == p.y ? 1.0 - fy : (y0 + 1 == p.y ? fy : 0.0);
+        float w = wx * wy;
+        if (!(w > 1e-6)) continue;
+        float lo = min(texelFetch(uSpan, ivec3(s, 2 * k), 0).r, d);
+        float hi = max(texelFetch(uSpan, ivec3(s, 2 * k + 1), 0).r, d);
+        int best = -1, far = 0;
+        float gap = 3.0e38;
+        for (int e = 0; e < KMAX; e++) {
+          if (e >= n) break;
+          float m = ed[e];
+          if (es[e] != src && lo <= ehi[e] + uMerge && hi >= elo[e] - uMerge) {
+            float g = abs(m - d);
+            if (g < gap) { gap = g; best = e; }
+          }
+          if (m < ed[far]) far = e;
+        }
+        if (best < 0) {
+          if (n < uLayers) { best = n; n++; }
+          else if (d > ed[far]) best = far;
+          else continue;
+          ew[best] = 0.0; ec[best] = vec4(0.0); ed[best] = d; elo[best] = lo; ehi[best] = hi;
+        }
+        float ws = ew[best] + w;
+        ew[best] = ws;
+        ec[best] += w * texelFetch(uColor, ivec3(s, k), 0);
+        ed[best] += (w / ws) * (d - ed[best]);
+        elo[best] = min(elo[best], lo);
+        ehi[best] = max(ehi[best], hi);
+        es[best] = src;
+      }
+    }
+  }
+  vec3 c = vec3(0.0);
+  float t = 1.0;
+  if (n == 0) {  // a disocclusion: its own layers read backwards, or the background where its ray met nothing
+    if (own > 0) {
+      vec4 ct = backwardLayers(p, own, uShift, uSteps);
+      c = ct.rgb;
+      t = ct.a;
+    }
+  } else {
+    float keys[KMAX];
+    vec4 vals[KMAX];
+    for (int e = 0; e < KMAX; e++) {
+      if (e >= n) break;
+      float cov = min(ew[e], 1.0) / ew[e];  // the average, at the coverage its weights reach
+      int j = e;
+      while (j > 0 && keys[j - 1] < ed[e]) { keys[j] = keys[j - 1]; vals[j] = vals[j - 1]; j--; }
+      keys[j] = ed[e];
+      vals[j] = ec[e] * cov;
+    }
+    for (int e = 0; e < KMAX; e++) {
+      if (e >= n) break;
+      c += t * vals[e].rgb;
+      t *= 1.0 - vals[e].a;
+    }
   }
   outColor = vec4(clamp(c + t * uBackground, 0.0, 1.0), 1.0);
 }`;
@@ -185,6 +308,10 @@ void main() {
   outColor = vec4(texture(uSrc, vec3((xs + 0.5) / vec2(uSize), 0.0)).rgb, 1.0);
 }`;
 
+  // a splat paint may take this long (ms) before the page shows the backward method instead (the preview's target)
+  const SPLAT_BUDGET_MS = 50;
+  const SPLAT_RETRY_MS = 3000;
+
   function compile(gl, vs, fs) {
     function shader(type, src) {
       const s = gl.createShader(type);
@@ -252,11 +379,15 @@ void main() {
                                                            preserveDrawingBuffer: true }, options || {}));
     if (!gl) return null;
     const warp = compile(gl, FULLSCREEN_VS, WARP_FS);
+    const splats = {};  // K → the splat program for K layers, compiled at its first use
+    function splatProgram(K) { return splats[K] || (splats[K] = compile(gl, FULLSCREEN_VS, SPLAT_FS(K))); }
     const blit = compile(gl, FULLSCREEN_VS, BLIT_FS);
     const preview = compile(gl, FULLSCREEN_VS, PREVIEW_FS);
     const vao = gl.createVertexArray();
     const one = new Uint8Array(4);
-    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3, previewTolerance: 0.3 };
+    const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3, previewTolerance: 0.3,
+                 splatMs: null, splatBudgetMs: SPLAT_BUDGET_MS, forceLayerWarp: null, lastMethod: null,
+                 splatPaints: 0, splatTried: 0 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -283,7 +414,9 @@ void main() {
     }
     function dropReference(ref) {
       if (!ref) return;
-      ref.refs.forEach(function (r) { gl.deleteTexture(r.color); gl.deleteTexture(r.disp); gl.deleteTexture(r.disp0); });
+      ref.refs.forEach(function (r) {
+        [r.color, r.disp, r.disp0, r.span, r.count].forEach(function (t) { if (t) gl.deleteTexture(t); });
+      });
     }
 
     // ref: {width, height, grid: [rows, cols], refIndex: [r, c], layers, refineSteps, background, nearest,
@@ -303,10 +436,28 @@ void main() {
         }
         const disp0 = tex2d(gl.R16F, W, H, gl.NEAREST);
         gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, W, H, gl.RED, gl.HALF_FLOAT, r.disparities[0]);
-        return { pos: r.pos, color: color, disp: disp, disp0: disp0, halves: r.disparities };
+        let span = null, count = null;
+        if (r.spans && r.count) {  // the splat's inputs (layers): each layer's far and near disparity, the counts
+          span = texArray(gl.R16F, gl.RED, gl.HALF_FLOAT, W, H, 2 * K, gl.NEAREST);
+          for (let k = 0; k < K; k++) {
+            for (let e = 0; e < 2; e++) {
+              gl.texSubImage3D(gl.TEXTURE_2D_ARRAY, 0, 0, 0, 2 * k + e, W, H, 1, gl.RED, gl.HALF_FLOAT,
+                               r.spans[k].subarray(e * W * H, (e + 1) * W * H));
+            }
+          }
+          count = gl.createTexture();
+          gl.bindTexture(gl.TEXTURE_2D, count);
+          gl.texStorage2D(gl.TEXTURE_2D, 1, gl.R8UI, W, H);
+          gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.NEAREST);
+          gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MAG_FILTER, gl.NEAREST);
+          gl.texSubImage2D(gl.TEXTURE_2D, 0, 0, 0, W, H, gl.RED_INTEGER, gl.UNSIGNED_BYTE, r.count);
+        }
+        return { pos: r.pos, color: color, disp: disp, disp0: disp0, halves: r.disparities, span: span, count: count,
+                 range: r.range, spans: r.spans, counts: r.count };
       });
       dropReference(st.ref);
       st.ref = Object.assign({}, ref, { refs: refs });
+      if (!splatPossible()) st.splatMs = null;
       makePreviewSource();
     }
 
@@ -314,19 +465,46 @@ void main() {
       const cols = st.ref.grid[1];
       return [(v % cols) - pos[1], Math.floor(v / cols) - pos[0]];
     }
-    function drawWarp(v, x0, y0) {
+    // the layered warp the page can show: the server's splat when it sent the splat's inputs
+    function splatPossible() {
+      const ref = st.ref;
+      return !!(ref && ref.layers > 1 && ref.layerWarp === "splat" && ref.refs.every(function (r) { return r.count; }));
+    }
+    // the layered warp for a paint of `views` views: the splat, unless its measured time per view (noteSplatTime)
+    // says it would not fit the frame budget; then the backward method (the page says which it shows)
+    function layerMethod(views) {
+      if (!st.ref || st.ref.layers === 1) return null;
+      if (st.forceLayerWarp) return st.forceLayerWarp === "splat" && !splatPossible() ? "backward" : st.forceLayerWarp;
+      if (!splatPossible()) return "backward";
+      if (st.splatMs !== null && st.splatMs * (views || 1) > st.splatBudgetMs) {
+        // too slow for the frame: the backward method, and another try every few seconds (the load may pass)
+        if (performance.now() - st.splatTried < SPLAT_RETRY_MS) return "backward";
+        st.splatTried = performance.now();
+      }
+      return "splat";
+    }
+    function drawWarp(v, x0, y0, method) {
       const ref = st.ref, r = ref.refs[ref.nearest[v]];
-      const L = warp.loc;
-      gl.useProgram(warp.program);
+      const useSplat = method === "splat";
+      const prog = useSplat ? splatProgram(ref.layers) : warp, L = prog.loc;
+      gl.useProgram(prog.program);
       gl.activeTexture(gl.TEXTURE0); gl.bindTexture(gl.TEXTURE_2D_ARRAY, r.color);
       gl.activeTexture(gl.TEXTURE1); gl.bindTexture(gl.TEXTURE_2D_ARRAY, r.disp);
       gl.uniform1i(L.uColor, 0); gl.uniform1i(L.uDisp, 1);
+      if (useSplat) {
+        gl.activeTexture(gl.TEXTURE2); gl.bindTexture(gl.TEXTURE_2D_ARRAY, r.span);
+        gl.activeTexture(gl.TEXTURE3); gl.bindTexture(gl.TEXTURE_2D, r.count);
+        gl.uniform1i(L.uSpan, 2); gl.uniform1i(L.uCount, 3);
+        gl.uniform2fv(L.uRange, r.range);
+        gl.uniform1f(L.uMerge, ref.merge);
+      } else {
+        gl.uniform1i(L.uLayered, ref.layers > 1 ? 1 : 0);
+      }
       gl.uniform2fv(L.uShift, viewOffset(v, r.pos));
       gl.uniform2i(L.uSize, ref.width, ref.height);
       gl.uniform2i(L.uOrigin, x0, y0);
       gl.uniform1i(L.uLayers, ref.layers);
       gl.uniform1i(L.uSteps, ref.refineSteps);
-      gl.uniform1i(L.uLayered, ref.layers > 1 ? 1 : 0);
       gl.uniform3fv(L.uBackground, ref.background);
       gl.viewport(x0, y0, ref.width, ref.height);
       gl.disable(gl.DEPTH_TEST);
@@ -335,11 +513,13 @@ void main() {
     }
     function size(w, h) { if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; } }
 
-    // the view v of the held reference into the whole canvas
+    // the view v of the held reference into the whole canvas; returns the layered warp used (null: one layer)
     function drawView(v) {
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       size(st.ref.width, st.ref.height);
-      drawWarp(v, 0, 0);
+      const method = layerMethod(1);
+      drawWarp(v, 0, 0, method);
+      return (st.lastMethod = method);
     }
     // every view into its quilt tile (view 0 bottom-left, to the right, then upwards)
     function drawQuilt(qcols, qrows) {
@@ -347,14 +527,24 @@ void main() {
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       size(qcols * W, qrows * H);
       const n = st.ref.grid[0] * st.ref.grid[1];
-      for (let v = 0; v < n; v++) drawWarp(v, (v % qcols) * W, Math.floor(v / qcols) * H);
+      const method = layerMethod(n);
+      for (let v = 0; v < n; v++) drawWarp(v, (v % qcols) * W, Math.floor(v / qcols) * H, method);
+      return (st.lastMethod = method);
+    }
+    // the page's paint reports the time of a splat paint of `views` views (its pixels done): the running
+    // per-view estimate that decides whether the next paint can splat
+    function noteSplatTime(ms, views) {
+      st.splatPaints += 1;
+      if (st.splatPaints === 1) return;  // the first includes compiling the shader
+      const per = ms / Math.max(1, views);
+      st.splatMs = st.splatMs === null ? per : 0.7 * st.splatMs + 0.3 * per;
     }
     // the view v's pixels as RGBA, top row first (readPixels of an offscreen target); with cam, its preview
-    function readView(v, cam) {
+    function readView(v, cam, method) {
       const W = st.ref.width, H = st.ref.height;
       const fbo = target(W, H);
       gl.bindFramebuffer(gl.FRAMEBUFFER, fbo.fb);
-      if (cam) drawPreviewView(cam, v, 0, 0); else drawWarp(v, 0, 0);
+      if (cam) drawPreviewView(cam, v, 0, 0); else drawWarp(v, 0, 0, method === undefined ? layerMethod(1) : method);
       const px = new Uint8Array(W * H * 4);
       gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -375,7 +565,7 @@ void main() {
           gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);  // texel row 0 is the image's top row
           colors.push(px);
         }
-        return { pos: r.pos, colors: colors, disparities: r.halves };
+        return { pos: r.pos, colors: colors, disparities: r.halves, spans: r.spans, count: r.counts, range: r.range };
       });
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       gl.deleteFramebuffer(fb);
@@ -420,7 +610,7 @@ void main() {
       const view = r.pos[0] * ref.grid[1] + r.pos[1];
       const saved = ref.nearest;
       ref.nearest = saved.slice(); ref.nearest[view] = best;
-      drawWarp(view, 0, 0);  // a zero shift: its own pixels (layers composited over the background)
+      drawWarp(view, 0, 0, "backward");  // a zero shift: its own pixels (layers composited over the background)
       ref.nearest = saved;
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       st.src.ref = best;
@@ -497,6 +687,9 @@ void main() {
       })(),
       get reference() { return st.ref; },
       setReference: setReference, drawView: drawView, drawQuilt: drawQuilt, readView: readView, readInputs: readInputs,
+      layerMethod: layerMethod, noteSplatTime: noteSplatTime, get splatMs() { return st.splatMs; },
+      set layerWarp(m) { st.forceLayerWarp = m; },  // "splat" | "backward" | null (automatic): for tests, benchmarks
+      set splatBudgetMs(ms) { st.splatBudgetMs = ms; }, get lastMethod() { return st.lastMethod; },
       drawPreview: drawPreview, setQuiltImage: setQuiltImage, drawQuiltImage: drawQuiltImage,
       sync: function () { gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, one); },
       set previewIterations(n) { st.previewIter = n; },
@@ -508,22 +701,35 @@ void main() {
   async function decodeReference(header, blobs) {
     const K = header.layers, n = header.reference_views.length, W = header.width, H = header.height;
     const refs = [];
-    for (let i = 0; i < n; i++) refs.push({ pos: header.warp.positions[i], colors: new Array(K), disparities: new Array(K) });
+    for (let i = 0; i < n; i++) {
+      refs.push({ pos: header.warp.positions[i], colors: new Array(K), disparities: new Array(K),
+                  spans: K > 1 ? new Array(K) : null, count: null,
+                  range: header.warp.ranges ? header.warp.ranges[i] : null });
+    }
+    async function inflate(blob, encoding) {
+      let stream = blob.stream();
+      if (encoding === "deflate") stream = stream.pipeThrough(new DecompressionStream("deflate"));
+      return new Response(stream).arrayBuffer();
+    }
     await Promise.all(header.payloads.map(async function (p, j) {
       const r = refs[p.reference];
       if (p.kind === "color") {
         r.colors[p.layer] = await createImageBitmap(blobs[j], { premultiplyAlpha: "none", colorSpaceConversion: "none" });
-      } else {
-        let stream = blobs[j].stream();
-        if (p.encoding === "deflate") stream = stream.pipeThrough(new DecompressionStream("deflate"));
-        const buf = await new Response(stream).arrayBuffer();
-        if (buf.byteLength !== 2 * W * H) throw new Error("disparity payload of " + buf.byteLength + " bytes");
-        r.disparities[p.layer] = new Uint16Array(buf);
+      } else if (p.kind === "disparity" || p.kind === "span") {
+        const buf = await inflate(blobs[j], p.encoding);
+        const want = (p.kind === "span" ? 4 : 2) * W * H;
+        if (buf.byteLength !== want) throw new Error(p.kind + " payload of " + buf.byteLength + " bytes, not " + want);
+        if (p.kind === "span") r.spans[p.layer] = new Uint16Array(buf); else r.disparities[p.layer] = new Uint16Array(buf);
+      } else if (p.kind === "count") {
+        const buf = await inflate(blobs[j], p.encoding);
+        if (buf.byteLength !== W * H) throw new Error("count payload of " + buf.byteLength + " bytes");
+        r.count = new Uint8Array(buf);
       }
     }));
     const w = header.warp;
     return { width: W, height: H, grid: w.grid, refIndex: w.ref_index, layers: K, refineSteps: w.refine_steps,
-             background: w.background, nearest: w.nearest, refs: refs,
+             background: w.background, nearest: w.nearest, refs: refs, layerWarp: w.layer_warp || null,
+             merge: w.merge || 0,
              camera: Object.assign({}, w.view, { depth: w.depth }) };
   }
 
