@@ -21,6 +21,13 @@ The page records every paint. Recorded (DESIGN §7's ``runs``):
 - ``agreement_db``: client mode, once the last pose is still: the page's views (``readPixels``) against
   ``warp_light_field`` (or the layered warp) of the very reference the page holds (``tests/page_warp.py``);
 - ``renderer``: WebGL's ``RENDERER`` string; ``stages_ms`` and ``encode_send_share`` from ``GET /stats``;
+- ``layers`` and ``layer_warp`` (issue #38): the layers asked for and the layered warp the page showed (``splat``
+  or ``backward``; the server's in server mode); ``splat_agreement_db`` (client mode with layers): the page's views
+  against the server's own splat of the last pose (``format=png``, through a second client);
+- ``drag_path_ms`` (client mode): the medians over the orbit's fresh reference frames of their stages — ``cast``
+  (the reference cast and its disparity), ``encode`` (the server's), ``wait_send`` (input to the last byte in the
+  page, less cast and encode: the queue behind the previous frame and the transfer), ``decode`` (payloads to
+  textures) and ``paint`` (the warp, its pixels done) — and the preview paints' ``preview_paint`` median and p95;
 - ``psnr_warp``, ``psnr_refined`` (server mode): the warp and refined frames of a pose against its exact frame,
   losslessly (``format=png``) through a second client.
 
@@ -48,9 +55,12 @@ from lfnet.metrics import lightfield_scores
 from lfnet.serve.encode import decode_quilt
 from lfnet.serve.run import launch
 
-#: issue #29's targets (client mode; server mode keeps issue #18's)
+#: issues #29 and #38's targets (client mode; server mode keeps issue #18's): the exact frame within 3 s of the last
+#: input at 256² (10 s on lkg_portrait), the page's splat within 40 dB of the server's, no more bytes per frame than
+#: issue #29's 10.6 kB at 256² with one layer
 TARGETS = {"preview_p95_ms": 50.0, "fps_fresh_256": 15.0, "fps_fresh_lkg": 8.0, "bytes_share": 0.15,
-           "agreement_db": 45.0, "refined_ms": 1000.0, "exact_ms": 4500.0}  # fmt: skip
+           "agreement_db": 45.0, "refined_ms": 1000.0, "exact_ms_256": 3000.0, "exact_ms_lkg": 10000.0,
+           "splat_agreement_db": 40.0, "bytes_per_frame_256": 10600.0}  # fmt: skip
 
 
 ORBIT_JS = """
@@ -75,14 +85,43 @@ def _pct(values, q):
     return float(np.percentile(values, q)) if values else None
 
 
-def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | None, window=(1400, 1000)) -> dict:
+def _median(values):
+    values = [v for v in values if v is not None]
+    return float(np.median(values)) if values else None
+
+
+def drag_path(fresh: list[dict], paints: list[dict]) -> dict:
+    """The medians of the fresh reference frames' stages, input to paint (module docstring), and the preview paints'."""
+    rows = []
+    for f in fresh:
+        ms, page = f.get("ms") or {}, f.get("page") or {}
+        cast = ms.get("render_reference", 0.0) + ms.get("disparity", 0.0)
+        got = page.get("received")
+        rows.append(
+            {
+                "cast": cast,
+                "encode": ms.get("encode"),
+                "wait_send": None if got is None else got - cast - ms.get("encode", 0.0),
+                "decode": page.get("decode"),
+                "paint": page.get("paint"),
+            }
+        )
+    out = {k: _median([r[k] for r in rows]) for k in ("cast", "encode", "wait_send", "decode", "paint")}
+    prev = [p["ms"] for p in paints if p["kind"] == "preview"]
+    out |= {"preview_paint": _median(prev), "preview_paint_p95": _pct(prev, 95)}
+    return out
+
+
+def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | None, window=(1400, 1000),
+          layers: int = 1) -> dict:  # fmt: skip
     chromium, wait_for = checkout_helper("browser").chromium, checkout_helper("browser").wait_for
     pw = checkout_helper("page_warp")
-    agreement_db, page_inputs, page_views, python_views = (
+    agreement_db, page_inputs, page_views, python_views, server_views = (
         pw.agreement_db,
         pw.page_inputs,
         pw.page_views,
         pw.python_views,
+        pw.server_views,
     )
     page = url if mode == "client" else url + "?warp=server"
     with chromium(window) as drv:
@@ -99,15 +138,30 @@ def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | N
         wait_for(drv, "const f = lfServe.frames; return f.length && f[f.length - 1].stage === 'exact' && "
                       "f[f.length - 1].seq === Math.max(...f.map(x => x.seq || 0))", 600)  # fmt: skip
         frames = drv.execute_script("return lfServe.frames")
-        agreement = None
+        page_paints = drv.execute_script("return lfServe.paints")
+        agreement = splat = None
+        layer_warp = None if layers == 1 else "splat"  # the server's
         if mode == "client":
             ref, inputs = page_inputs(drv)
-            views = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1])
-            want = python_views(ref, inputs)[views["index"]]
+            layer_warp = drv.execute_script("return lfServe.warper.layerMethod(1)")
+            views = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1], method=layer_warp,
+                               timed=True)  # fmt: skip
+            want = python_views(ref, inputs, method=layer_warp or "backward")[views["index"]]
             refs = {r["pos"][0] * ref["grid"][1] + r["pos"][1] for r in inputs}
             skip = [i for i, v in enumerate(views["index"]) if v in refs]
             db, worst = agreement_db(views["pixels"], want, skip=skip)
-            agreement = {"db": db, "max_diff_255": worst, "views": len(views["index"])}
+            agreement = {"db": db, "max_diff_255": worst, "views": len(views["index"]),
+                         "view_ms": _median(views["ms"])}  # fmt: skip
+            if layers > 1:  # the page's splat against the server's own, of the same pose
+                page = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1], method="splat",
+                                  timed=True)  # fmt: skip
+                pose = drv.execute_script("return lfServe.header.camera")
+                server = server_views(url, pose, {"layers": layers})[page["index"]]
+                sdb, sworst = agreement_db(page["pixels"],
+                                           torch.from_numpy(server.astype(np.float32) / 255).permute(0, 3, 1, 2),
+                                           skip=skip)  # fmt: skip
+                splat = {"db": sdb, "max_diff_255": sworst, "views": len(page["index"]),
+                         "view_ms": _median(page["ms"])}  # fmt: skip
     last = max(f["seq"] or 0 for f in frames)
     fresh_stage = "reference" if mode == "client" else "warp"
     fresh = [f for f in frames if f["stage"] == fresh_stage and f["seq"] and f["painted"] >= t_first]
@@ -142,6 +196,11 @@ def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | N
         "refined_ms": after_last("refined"),
         "exact_ms": after_last("exact"),
         "renderer": renderer,
+        "layers": layers,
+        "layer_warp": layer_warp,
+        "splat_agreement_db": None if splat is None else splat["db"],
+        "splat_agreement": splat,
+        "drag_path_ms": drag_path(fresh, page_paints) if mode == "client" else None,
     }
     if mode == "server":  # issue #18's names
         out["fps_warp"] = out["fps_fresh"]
@@ -188,19 +247,22 @@ def quality(url: str, pose: dict) -> dict:
     return out
 
 
-def run(name: str, overrides: list[str], mode: str, args) -> dict:
-    print(f"[{name}, {mode}] starting lfnet-serve {' '.join(overrides)} ...", flush=True)
+def run(name: str, overrides: list[str], mode: str, args, layers: int = 1) -> dict:
+    overrides = [*overrides, f"layers={layers}"]
+    print(f"[{name}, {mode}, layers={layers}] starting lfnet-serve {' '.join(overrides)} ...", flush=True)
     proc, url = start_server(overrides)
     try:
         views = None if "display=lkg_portrait" not in overrides else args.lkg_agreement_views
-        result = {"name": name, "overrides": overrides, **orbit(url, mode, args.poses, args.rate, views)}
+        result = {"name": name, "overrides": overrides,
+                  **orbit(url, mode, args.poses, args.rate, views, layers=layers)}  # fmt: skip
         result |= stages(url)
         if mode == "server":
             result |= quality(url, {"azimuth": 40.0, "elevation": 10.0})
     finally:
         proc.terminate()
         proc.wait(timeout=60)
-    keys = ("fps_paint", "fps_fresh", "latency_ms", "bytes_per_frame", "agreement_db", "refined_ms", "exact_ms")
+    keys = ("fps_paint", "fps_fresh", "latency_ms", "bytes_per_frame", "agreement_db", "refined_ms", "exact_ms",
+            "layer_warp", "splat_agreement_db", "drag_path_ms")  # fmt: skip
     print(json.dumps({k: result.get(k) for k in keys}, indent=1), flush=True)
     return result
 
@@ -215,6 +277,7 @@ def compare(runs: list[dict]) -> dict:
         c, s = by["client"], by["server"]
         share = c["bytes_per_frame"] / s["bytes_per_frame"] if c["bytes_per_frame"] and s["bytes_per_frame"] else None
         fps_target = TARGETS["fps_fresh_lkg"] if "lkg" in name else TARGETS["fps_fresh_256"]
+        exact_target = TARGETS["exact_ms_lkg"] if "lkg" in name else TARGETS["exact_ms_256"]
         p95 = c["latency_ms"]["preview"]["p95"]
         out[name] = {
             "bytes_share": share,
@@ -228,7 +291,9 @@ def compare(runs: list[dict]) -> dict:
                 "bytes_share": share is not None and share <= TARGETS["bytes_share"],
                 "agreement_db": c["agreement_db"] is not None and c["agreement_db"] >= TARGETS["agreement_db"],
                 "refined_ms": c["refined_ms"] is not None and c["refined_ms"] <= TARGETS["refined_ms"],
-                "exact_ms": c["exact_ms"] is not None and c["exact_ms"] <= TARGETS["exact_ms"],
+                "exact_ms": c["exact_ms"] is not None and c["exact_ms"] <= exact_target,
+                **({} if c.get("layers", 1) == 1 else {"splat_agreement_db": c["splat_agreement_db"] is not None
+                                                       and c["splat_agreement_db"] >= TARGETS["splat_agreement_db"]}),
             },
         }  # fmt: skip
     return out
@@ -253,13 +318,28 @@ def _figures(out: dict) -> tuple[dict, list]:
         figs[f"{key}/refined_ms"] = figure(r["refined_ms"], "ms", reason="not painted")
         figs[f"{key}/exact_ms"] = figure(r["exact_ms"], "ms", reason="not painted")
         if r["mode"] == "client":
+            lkg = "lkg" in r["name"]
+            one = r.get("layers", 1) == 1
             figs[f"{key}/agreement_db"] = figure(r["agreement_db"], "dB", reason="not read back")
-            fps = TARGETS["fps_fresh_lkg"] if "lkg" in r["name"] else TARGETS["fps_fresh_256"]
-            tg += [target(figs, f"{key}/latency_preview_p95_ms", "<=", TARGETS["preview_p95_ms"]),
-                   target(figs, f"{key}/fps_fresh", ">=", fps),
-                   target(figs, f"{key}/agreement_db", ">=", TARGETS["agreement_db"]),
-                   target(figs, f"{key}/refined_ms", "<=", TARGETS["refined_ms"]),
-                   target(figs, f"{key}/exact_ms", "<=", TARGETS["exact_ms"])]  # fmt: skip
+            for stage, ms in (r.get("drag_path_ms") or {}).items():
+                figs[f"{key}/drag_{stage}_ms"] = figure(ms, "ms", reason="no fresh frames")
+            if not one:
+                figs[f"{key}/splat_agreement_db"] = figure(r["splat_agreement_db"], "dB", reason="not read back")
+                figs[f"{key}/splat_view_ms"] = figure((r.get("splat_agreement") or {}).get("view_ms"), "ms",
+                                                      reason="not read back")  # fmt: skip
+                tg.append(target(figs, f"{key}/splat_agreement_db", ">=", TARGETS["splat_agreement_db"]))
+            if one or not lkg:  # issue #38: one layer on both scenes, and layers=4 previews at 256²
+                tg.append(target(figs, f"{key}/latency_preview_p95_ms", "<=", TARGETS["preview_p95_ms"]))
+            if one:
+                fps = TARGETS["fps_fresh_lkg"] if lkg else TARGETS["fps_fresh_256"]
+                tg.append(target(figs, f"{key}/fps_fresh", ">=", fps))
+                if not lkg:
+                    tg.append(target(figs, f"{key}/bytes_per_frame", "<=", TARGETS["bytes_per_frame_256"]))
+            tg += [
+                target(figs, f"{key}/agreement_db", ">=", TARGETS["agreement_db"]),
+                target(figs, f"{key}/refined_ms", "<=", TARGETS["refined_ms"]),
+                target(figs, f"{key}/exact_ms", "<=", TARGETS["exact_ms_lkg"] if lkg else TARGETS["exact_ms_256"]),
+            ]
     for name, c in out["comparison"].items():
         figs[f"{name}/bytes_share"] = figure(c["bytes_share"], "x", reason="no frames")
         tg.append(target(figs, f"{name}/bytes_share", "<=", TARGETS["bytes_share"]))
@@ -272,25 +352,26 @@ def measure(params: dict, log=print) -> Measured:
         raise RuntimeError(why)
     args = SimpleNamespace(**params)
     scenes = [("head_256_8x8", [])] + ([("head_lkg_portrait", ["display=lkg_portrait"])] if params["lkg"] else [])
-    runs = [run(name, [*overrides, *params["overrides"]], mode, args) for name, overrides in scenes
-            for mode in params["modes"]]  # fmt: skip
+    runs = [run(name if K == 1 else f"{name}_layers{K}", [*overrides, *params["overrides"]], mode, args, K)
+            for name, overrides in scenes for K in params["layers"] for mode in params["modes"]]  # fmt: skip
     out = {"environment": environment(torch.device("cpu")), "targets": TARGETS, "runs": runs,
            "comparison": compare(runs)}  # fmt: skip
     log(json.dumps(out["comparison"], indent=1))
     return Measured(out, *_figures(out))
 
 
-FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "lkg_agreement_views": 12,
-        "overrides": []}  # fmt: skip
+FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "layers": [1, 4],
+        "lkg_agreement_views": 12, "overrides": []}  # fmt: skip
 SMOKE = ["camera.width=32", "camera.height=32", "camera.rows=3", "camera.cols=3", "volume.shape=[32,32,32]"]
 
 BENCHMARK = Benchmark(
     name="serve",
     purpose="lfnet-serve as a user sees it: paints/s, input-to-paint latency, bytes, agreement, client vs server",
-    sweeps="the default head (256² 8×8) and lkg_portrait; client (WebGL2 warp) and server mode; a 60-pose orbit",
+    sweeps="the default head (256² 8×8) and lkg_portrait, layers 1 and 4; client (WebGL2 warp) and server mode; "
+    "a 60-pose orbit",
     measure=measure,
     full=FULL,
-    smoke={**FULL, "poses": 4, "lkg": False, "overrides": SMOKE},
+    smoke={**FULL, "poses": 4, "lkg": False, "layers": [2], "overrides": SMOKE},
     script="scripts/bench_serve.py",
     available=unavailable,
 )
@@ -304,12 +385,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--no-lkg", action="store_true", help="skip the display=lkg_portrait runs")
     ap.add_argument("--modes", nargs="+", default=["client", "server"], choices=["client", "server"])
     ap.add_argument("--lkg-agreement-views", type=int, default=12, help="views read back for the lkg agreement")
+    ap.add_argument("--layers", type=int, nargs="+", default=[1, 4], help="the layer counts to run")
     args = ap.parse_args(argv)
     reason = unavailable()
     if reason:
         sys.exit(f"error: {reason}")
     params = {"poses": args.poses, "rate": args.rate, "lkg": not args.no_lkg, "modes": args.modes,
-              "lkg_agreement_views": args.lkg_agreement_views}  # fmt: skip
+              "layers": args.layers, "lkg_agreement_views": args.lkg_agreement_views, "overrides": []}  # fmt: skip
     run_to_file(BENCHMARK, params, args.out)
 
 

@@ -85,13 +85,16 @@
     st.dirty = true;
     requestAnimationFrame(paint);
   }
-  function record(kind, header, seq) {
+  // a paint on screen; `page`: the page's own stages of it (ms): received (its last byte in), decode (payloads to
+  // textures), paint (the warp or blit, its pixels done)
+  function record(kind, header, seq, page) {
     const painted = performance.now();
     const input = seq !== null && seq !== undefined ? st.inputs.get(seq) : undefined;
     api.frames.push({ id: header ? header.id : null, stage: kind, seq: seq, painted: painted,
                       latency: input === undefined ? null : painted - input, ms: header ? header.ms : null,
                       camera: header ? header.camera : Object.assign({}, st.pose),
-                      lod: header && header.lod ? header.lod.level : null, bytes: header ? header.bytes : null });
+                      lod: header && header.lod ? header.lod.level : null, bytes: header ? header.bytes : null,
+                      page: page || null, layerWarp: st.layerWarp });
     if (api.frames.length > 5000) api.frames.shift();
   }
   // one paint: the held content at the current pose, or (the pose moved past it) the preview
@@ -132,7 +135,10 @@
     }
     if (shown.fresh) {  // a new frame on screen (re-projected to the pose when the user has moved on)
       shown.fresh = false;
-      record(shown.header.stage, shown.header, shown.header.seq);
+      const input = st.inputs.get(shown.header.seq);
+      record(shown.header.stage, shown.header, shown.header.seq, {
+        received: shown.received !== undefined && input !== undefined ? shown.received - input : null,
+        decode: shown.decodeMs === undefined ? null : shown.decodeMs, paint: performance.now() - t0 });
     }
     showStatus(kind);
     api.paintMs.push(performance.now() - t0);
@@ -230,19 +236,19 @@
     schedule();
     return true;
   }
-  function onQuilt(header, blob) {
+  function onQuilt(header, blob, received) {
     createImageBitmap(blob).then(function (bmp) {
       if (header.id <= st.paintedId) { bmp.close(); return; }
       if (st.warper) st.warper.setQuiltImage(bmp);
-      accept(header, { kind: "quilt", image: bmp });
+      accept(header, { kind: "quilt", image: bmp, received: received, decodeMs: performance.now() - received });
     });
   }
-  function onReference(header, blobs) {
+  function onReference(header, blobs, received) {
     LFWarp.decodeReference(header, blobs).then(function (ref) {
       if (header.id <= st.paintedId) return;
       st.warper.setReference(ref);
       ref.refs.forEach(function (r) { r.colors.forEach(function (b) { if (b.close) b.close(); }); });
-      accept(header, { kind: "reference" });
+      accept(header, { kind: "reference", received: received, decodeMs: performance.now() - received });
     }).catch(function (e) { api.errors.push(String(e)); errorLine.textContent = String(e); });
   }
   function onMessage(ev) {
@@ -253,8 +259,9 @@
       p.blobs.push(ev.data);
       if (p.blobs.length === p.need) {
         st.pending = null;
-        if (p.header.stage === "reference") onReference(p.header, p.blobs);
-        else onQuilt(p.header, p.blobs[0]);
+        const received = performance.now();
+        if (p.header.stage === "reference") onReference(p.header, p.blobs, received);
+        else onQuilt(p.header, p.blobs[0], received);
       }
       return;
     }
