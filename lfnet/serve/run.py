@@ -26,7 +26,7 @@ from lfnet.synthesis.recast import parse_recast
 from .protocol import SETTINGS, ProtocolError, Settings, parse_settings
 from .scene import LiveScene
 
-__all__ = ["LOOPBACK", "build_scene", "check_host", "launch", "serve"]
+__all__ = ["LOOPBACK", "build_scene", "check_host", "launch", "pyramid_source", "serve"]
 
 LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
@@ -50,13 +50,34 @@ def _initial_settings(cfg: Mapping) -> Settings:
         raise ValueError(str(exc)) from None
 
 
+def pyramid_source(vcfg: Mapping, camera, settings: Settings):
+    """A :class:`~lfnet.serve.pyramid.PyramidSource` for ``volume.path=X.ome.zarr`` with ``volume.level=auto`` (its
+    coarse level for the drags at ``settings.drag_scale``, the finer region in view when still); ``None`` for any
+    other volume, or a pinned ``volume.level`` (that level, whole, as :func:`build_volume` reads it)."""
+    from pathlib import Path
+
+    from lfnet.io.ome_zarr.read import is_ome_zarr
+
+    path = vcfg.get("path")
+    if not path or vcfg.get("level", "auto") not in ("auto", None) or not is_ome_zarr(Path(str(path)).expanduser()):
+        return None
+    from .pyramid import PyramidSource
+
+    pct = vcfg.get("percentiles")
+    compact = vcfg.get("compact", "auto")
+    compact = compact if isinstance(compact, bool) else {"true": True, "false": False}.get(str(compact), "auto")
+    return PyramidSource.open(Path(str(path)).expanduser(), camera, drag_scale=settings.drag_scale,
+                              memory_budget=vcfg.get("memory_budget"), compact=compact,
+                              percentiles=tuple(pct) if pct is not None else None,
+                              intensity=str(vcfg.get("intensity") or "auto"))  # fmt: skip
+
+
 def build_scene(cfg: Mapping) -> LiveScene:
-    """The :class:`LiveScene` of a ``conf/serve.yaml`` config (the same scene groups as ``lfnet-synth``)."""
+    """The :class:`LiveScene` of a ``conf/serve.yaml`` config (the same scene groups as ``lfnet-synth``); an
+    OME-Zarr pyramid through :func:`pyramid_source`."""
     from lfnet.display.looking_glass import display_camera
 
     settings = _initial_settings(cfg)
-    volume = build_volume(cfg["volume"])
-    tf = build_tf(cfg.get("tf") or {}, volume)
     display = cfg.get("display")
     layout = None
     if display:
@@ -66,6 +87,9 @@ def build_scene(cfg: Mapping) -> LiveScene:
         layout = (device(display).cols, device(display).rows)
     else:
         camera = build_camera(cfg["camera"])
+    source = pyramid_source(cfg["volume"], camera, settings)
+    volume = build_volume(cfg["volume"]) if source is None else source.coarse
+    tf = build_tf(cfg.get("tf") or {}, volume)
     return LiveScene(
         volume,
         tf,
@@ -80,6 +104,7 @@ def build_scene(cfg: Mapping) -> LiveScene:
         depth_path=str(cfg.get("depth_path", "auto")),
         exact_chunk=int(cfg.get("exact_chunk", 8)),
         max_pixels=int(cfg.get("max_pixels", 1 << 24)),
+        source=source,
     )
 
 

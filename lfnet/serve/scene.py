@@ -20,6 +20,12 @@ distance to the target, and near, far and the convergence plane move with it. ``
 camera. A Looking Glass sweep (``display=lkg_*``) scales its baseline with the distance, so it keeps the
 device's view cone.
 
+On an OME-Zarr pyramid (``source``, :class:`lfnet.serve.pyramid.PyramidSource`) each stage is cast from the volume
+:meth:`LiveScene.volume_for` gives it: input that keeps coming (the drag-level reference, the server's warp) from the
+coarse level, always resident; a view held still (the full reference, the refined and exact frames) from the finer
+level of the region in view. The exact frame is :func:`lfnet.render.render` of the volume the same state's refined
+frame came from, and reuses only pixels cast from that volume object.
+
 TF edits reuse what the volume alone determines: the per-brick intensity ranges behind the occupancy grid and
 the gradient volume stay cached on the volume (:func:`lfnet.render.prepare`); only the TF tables and the
 occupancy bits are rebuilt.
@@ -124,6 +130,7 @@ class ReferenceCast:
         count: ``[N, H, W]`` uint8: the layers each reference pixel holds (``None`` for one layer).
         nearest: per view, the slot in ``views`` of its nearest reference (what the page warps it from).
         render: the cast, reusable by :meth:`LiveScene.refine` (one reference, full quality).
+        volume: the volume it was cast from (a pyramid's coarse level or finer region: :meth:`LiveScene.volume_for`).
         lod: the level of detail: ``{"level": "drag"|"full", "step": world units or None, "step_voxels": ...}``.
         ms: stage times (``render_reference``, ``disparity``).
     """
@@ -138,6 +145,7 @@ class ReferenceCast:
     ms: dict[str, float]
     span: torch.Tensor | None = None
     count: torch.Tensor | None = None
+    volume: Volume | None = None
 
     @property
     def layers(self) -> int:
@@ -156,6 +164,9 @@ class LiveScene:
         layering, reliability, refine_steps, depth_path: as :func:`lfnet.synthesis.pipeline.synthesise`.
         exact_chunk: views ray-cast per step of the exact stage.
         max_pixels: the most light-field pixels (views × width × height) a scene may have.
+        source: an OME-Zarr pyramid's :class:`~lfnet.serve.pyramid.PyramidSource` (``volume`` its coarse level):
+            the still stages are cast from the finer level of the region in view; ``None``: ``volume`` for every
+            stage.
 
     Raises:
         ValueError: for a camera over ``max_pixels`` or a layout that does not hold the views.
@@ -177,6 +188,7 @@ class LiveScene:
         depth_path: str = "auto",
         exact_chunk: int = 8,
         max_pixels: int = 1 << 24,
+        source=None,
     ) -> None:
         pixels = camera.n_views * camera.width * camera.height
         if pixels > max_pixels:
@@ -189,6 +201,7 @@ class LiveScene:
         if exact_chunk < 1:
             raise ValueError(f"exact_chunk must be >= 1; got {exact_chunk}")
         self.volume, self.tf, self.base_camera = volume, tf, camera
+        self.source = source
         self.render_settings = render_settings
         self.keep_cone = keep_cone
         self.settings = settings or Settings()
@@ -208,15 +221,29 @@ class LiveScene:
     def camera(self, pose: Pose) -> LightFieldCamera:
         return orbit_camera(self.base_camera, pose, self.keep_cone)
 
-    def _synthesise(self, state: ViewState, layers: int | None = None, checked: bool = False,
+    def volume_for(self, state: ViewState, stage: str) -> Volume:
+        """The volume ``state``'s frames at ``stage`` are cast from: ``"drag"`` (the drag-level reference, the server
+        warp's frame) or ``"still"`` (the full reference, refined and exact frames). Without a pyramid ``source``,
+        :attr:`volume` for both; with one, its coarse level for a drag and the finer region in view when still
+        (:meth:`lfnet.serve.pyramid.PyramidSource.volume_for`, which may read it: call it on the worker thread)."""
+        if self.source is None:
+            return self.volume
+        return self.source.volume_for(self.camera(state.pose), stage)
+
+    def is_still(self, state: ViewState, result) -> bool:
+        """Whether ``result`` (a :meth:`reference` cast or a synthesis of ``state``) was cast from the volume of
+        ``state``'s still stage (:meth:`volume_for`)."""
+        return result.volume is self.volume_for(state, "still")
+
+    def _synthesise(self, state: ViewState, stage: str, layers: int | None = None, checked: bool = False,
                     **kwargs) -> SynthesisResult:  # fmt: skip
-        """One synthesis of ``state``; ``checked``: with its prediction and check (the refined frame), else
-        neither (nothing optional between an input and its frame)."""
+        """One synthesis of ``state`` from the volume of ``stage`` (:meth:`volume_for`); ``checked``: with its
+        prediction and check (the refined frame), else neither (nothing optional between an input and its frame)."""
         s = state.settings
         layers = int(s.layers if layers is None else layers)
         layering = replace(self.layering, max_layers=layers)
         warp_out = self._buffer if layers == 1 else None
-        return synthesise(self.volume, state.tf, self.camera(state.pose),
+        return synthesise(self.volume_for(state, stage), state.tf, self.camera(state.pose),
                           heuristic=s.heuristic, settings=self.render_settings, refine_steps=self.refine_steps,
                           depth_path=self.depth_path, reliability=self.reliability, layers=layers,
                           layering=layering, warp_out=warp_out, split_timing=False,
@@ -225,8 +252,9 @@ class LiveScene:
 
     def plan(self, state: ViewState, stage: str, budget_ms: float):
         """The planner's choice (:mod:`lfnet.synthesis.planner`) for ``stage`` at ``budget_ms``: ``(settings,
-        plan)``, planned once per TF and settings at the pose it is first asked at (a drag re-uses it; the probe
-        alone would cost more than an interactive frame's budget)."""
+        plan)``, planned once per TF and settings at the pose it is first asked at, on that stage's volume (a drag
+        re-uses it, and so does a pyramid's next region; the probe alone would cost more than an interactive frame's
+        budget)."""
         s = state.settings
         key = (stage, budget_ms, s.heuristic)
         hit = self._plans.get(key)
@@ -235,36 +263,39 @@ class LiveScene:
                                                          "refine_steps": self.refine_steps,
                                                          "reliability": self.reliability,
                                                          "depth_path": self.depth_path})  # fmt: skip
-            chosen, plan = plan_synthesis(self.volume, state.tf, self.camera(state.pose), synth,
-                                          self.volume.device)  # fmt: skip
+            volume = self.volume_for(state, "drag" if stage == "warp" else "still")
+            chosen, plan = plan_synthesis(volume, state.tf, self.camera(state.pose), synth, volume.device)
             hit = self._plans[key] = (state.tf, chosen, plan)
         return hit[1], hit[2]
 
     def _planned(self, state: ViewState, stage: str, budget_ms: float, **kwargs) -> SynthesisResult:
         chosen, plan = self.plan(state, stage, budget_ms)
-        res = self._synthesise(state, layers=chosen.layers, recast=chosen.recast, references=chosen.references,
-                               **kwargs)  # fmt: skip
+        res = self._synthesise(state, "drag" if stage == "warp" else "still", layers=chosen.layers,
+                               recast=chosen.recast, references=chosen.references, **kwargs)  # fmt: skip
         res.plan = plan
         return res
 
     def warp(self, state: ViewState) -> SynthesisResult:
-        """The warp-only light field (with ``warp_budget_ms``: the planner's choice for it); its reference cast
-        also tracks the front, for :meth:`refine`."""
+        """The warp-only light field (with ``warp_budget_ms``: the planner's choice for it) from the drag stage's
+        volume; its reference cast also tracks the front, for :meth:`refine`."""
         if state.settings.warp_budget_ms is not None:
             return self._planned(state, "warp", state.settings.warp_budget_ms, track_front=True)
-        return self._synthesise(state, recast=0, track_front=True)
+        return self._synthesise(state, "drag", recast=0, track_front=True)
 
     def refine(self, state: ViewState, warped: SynthesisResult | ReferenceCast) -> SynthesisResult:
         """Re-cast where the warp of ``warped`` (the same ``state``'s :meth:`warp`, or its full-quality
         :meth:`reference`) is unreliable, reusing its reference cast (with one reference; several are cast
-        again). With ``refined_budget_ms``: the planner's choice for that budget, synthesised anew."""
+        again, and so is a cast from another volume than the still stage's: a pyramid's coarse level). With
+        ``refined_budget_ms``: the planner's choice for that budget, synthesised anew."""
         if state.settings.refined_budget_ms is not None:
             return self._planned(state, "refined", state.settings.refined_budget_ms, checked=True)
         views = warped.views if isinstance(warped, ReferenceCast) else warped.reference_views
         cast = warped.render if isinstance(warped, ReferenceCast) else warped.reference_render
-        if len(views) > 1 or (isinstance(warped, ReferenceCast) and warped.lod["level"] != "full"):
-            return self._synthesise(state, recast=state.settings.recast, checked=True)
-        return self._synthesise(state, recast=state.settings.recast, reference=cast, references=1, checked=True)
+        other = warped.volume is not None and warped.volume is not self.volume_for(state, "still")
+        if len(views) > 1 or other or (isinstance(warped, ReferenceCast) and warped.lod["level"] != "full"):
+            return self._synthesise(state, "still", recast=state.settings.recast, checked=True)
+        return self._synthesise(state, "still", recast=state.settings.recast, reference=cast, references=1,
+                                checked=True)  # fmt: skip
 
     def splat_merge(self, cam: LightFieldCamera) -> float:
         """The splat's merge slack for ``cam`` in disparity per grid step (as the pipeline passes it)."""
@@ -280,7 +311,8 @@ class LiveScene:
 
         ``lod="drag"`` casts at the state's ``drag_step`` and ``drag_scale`` (:class:`Settings`: a coarser step, and
         a camera of the same field of view at a fraction of the resolution, whose disparity is in its own pixels);
-        ``"full"`` at the configured step and resolution.
+        ``"full"`` at the configured step and resolution. A drag-level cast is made from the ``"drag"`` stage's volume,
+        a full one from the ``"still"`` stage's (:meth:`volume_for`; they differ on a pyramid only).
         The same cast as :meth:`warp`'s (the heuristic's depth and the front, the same depth path and layers),
         so that :meth:`refine` can reuse a full one.
         """
@@ -291,15 +323,16 @@ class LiveScene:
         if drag and s.drag_scale < 1:
             size = {k: max(8, round(getattr(cam, k) * s.drag_scale)) for k in ("width", "height")}
             cam = cam.with_(**size)
-        timer = StageTimer(self.volume.device)
+        volume = self.volume_for(state, "drag" if lod == "drag" else "still")
+        timer = StageTimer(volume.device)
         layering = replace(self.layering, max_layers=int(s.layers)) if s.layers > 1 else None
         synth = resolve_settings(None, s.heuristic, {"references": s.references, "render": settings})
-        plan = plan_references(self.volume, state.tf, cam, synth, self.volume.device, timer)
+        plan = plan_references(volume, state.tf, cam, synth, volume.device, timer)
         views = list(plan.views)
         path = choose_depth_path(cam, torch.float32) if self.depth_path == "auto" else self.depth_path
         tracked = (s.heuristic,) if s.heuristic == FRONT_HEURISTIC else (s.heuristic, FRONT_HEURISTIC)
         with timer("render_reference"):
-            ref = render(self.volume, state.tf, cam, views=views, heuristics=tracked, settings=settings,
+            ref = render(volume, state.tf, cam, views=views, heuristics=tracked, settings=settings,
                          return_eye_depth=path == "linear", layers=layering)  # fmt: skip
         with timer("disparity"):
             N, H, W = len(views), cam.height, cam.width
@@ -332,20 +365,24 @@ class LiveScene:
                              {"level": "drag" if drag else "full", "step": step, "step_voxels": voxels,
                               "scale": scale, "width": cam.width, "height": cam.height},
                              {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")},
-                             span, count)  # fmt: skip
+                             span, count, volume)  # fmt: skip
 
-    def known_exact(self, state: ViewState, *results) -> tuple[torch.Tensor, torch.Tensor]:
+    def known_exact(self, state: ViewState, *results,
+                    volume: Volume | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         """``(flat [N], rgb [N, 3])``: the pixels of ``state``'s light field (flat ``v·H·W + y·W + x``, ascending, each
         once) that ``results`` (this state's :meth:`reference` casts and :meth:`warp` / :meth:`refine` syntheses)
         already cast exactly with the exact stage's own settings: their reference views, and the pixels a synthesis
-        re-cast. A drag-level cast, or a synthesis with other render settings, gives nothing (the exact frame must
-        be :func:`lfnet.render.render` of every view, pixel for pixel)."""
+        re-cast. A drag-level cast, a synthesis with other render settings, or anything cast from another volume
+        object than the exact stage's (``volume``, default :meth:`volume_for` ``"still"``: not a pyramid's coarse
+        level, not another region) gives nothing (the exact frame must be :func:`lfnet.render.render` of every view
+        of that volume, pixel for pixel)."""
         cam = self.camera(state.pose)
+        volume = self.volume_for(state, "still") if volume is None else volume
         hw = cam.height * cam.width
         lf = torch.empty(cam.n_views, 3, hw, dtype=torch.float32)
         known = torch.zeros(cam.n_views, hw, dtype=torch.bool)
         for res in results:
-            if res is None:
+            if res is None or res.volume is not volume:
                 continue
             if isinstance(res, ReferenceCast):
                 if res.lod["level"] != "full" or res.camera != cam:
@@ -383,10 +420,12 @@ class LiveScene:
         size = self.exact_chunk * cam.height * cam.width
         return [rest[i : i + size] for i in range(0, rest.numel(), size)]
 
-    def exact(self, state: ViewState, rays: torch.Tensor) -> tuple[torch.Tensor, float]:
-        """``(rgb [len(rays), 3], ms)``: those rays (flat indices) ray-cast with the configured settings."""
+    def exact(self, state: ViewState, rays: torch.Tensor, volume: Volume | None = None) -> tuple[torch.Tensor, float]:
+        """``(rgb [len(rays), 3], ms)``: those rays (flat indices) ray-cast with the configured settings from
+        ``volume`` (default: the still stage's, :meth:`volume_for`)."""
         t0 = time.perf_counter()
-        res = render_rays(self.volume, state.tf, self.camera(state.pose), rays, settings=self.render_settings)
+        volume = self.volume_for(state, "still") if volume is None else volume
+        res = render_rays(volume, state.tf, self.camera(state.pose), rays, settings=self.render_settings)
         return res.rgb.cpu(), 1e3 * (time.perf_counter() - t0)
 
     @staticmethod

@@ -11,6 +11,11 @@ Two tasks per client share the state:
   full-quality reference frame, then) a ``refined`` frame; then the ``exact`` frame, a chunk of views per step.
   Any new input abandons the rest (between chunks for the exact stage) and starts again.
 
+On an OME-Zarr pyramid the first frame of a state (the drag-level reference, the warp) is cast from the coarse level
+and the still frames from the finer level of the region in view (:meth:`LiveScene.volume_for`); each frame header
+names the level (and the region) it was made from. The exact frame is cast from the volume of the same state's
+refined frame (or full reference).
+
 Synthesis runs on one worker thread that every client shares (two cores: frames are serialised, never
 interleaved), so the event loop keeps answering ``/healthz`` and new input during a frame. A client that goes
 away mid-frame only loses its own frame.
@@ -40,9 +45,18 @@ __all__ = ["ServeStats", "Session", "apply_message"]
 
 
 def _pyramid_level(volume) -> dict:
-    """``{"level": N}`` when the volume is a level of an OME-Zarr pyramid (DESIGN §8), else nothing."""
+    """``{"level": N}`` when the volume a frame was made from is a level of an OME-Zarr pyramid (DESIGN §8), with
+    ``"region": [[z0, z1], [y0, y1], [x0, x1]]`` (that level's voxels) when it holds only part of the level; else
+    nothing."""
     pyramid = getattr(volume, "meta", {}).get("pyramid")
-    return {"level": int(pyramid["level"])} if pyramid else {}
+    if not pyramid:
+        return {}
+    out = {"level": int(pyramid["level"])}
+    region = pyramid.get("region")
+    shape = pyramid.get("level_shapes", [None] * (out["level"] + 1))[out["level"]]
+    if region is not None and shape is not None and [list(r) for r in region] != [[0, int(n)] for n in shape]:
+        out["region"] = [[int(a), int(b)] for a, b in region]
+    return out
 
 
 class ServeStats:
@@ -203,7 +217,9 @@ class Session:
             await self._send_frame(frame)
             if self._stale(version) or not await self._quiet_for(self.refine_after):
                 return
-            if warped.lod["level"] != "full":  # the user holds still: the full-quality reference first
+            coarse = self.scene.source is not None and not await self._job(lambda: self.scene.is_still(state, warped))
+            if warped.lod["level"] != "full" or coarse:
+                # the user holds still: the full-quality reference first (on a pyramid: of the finer level)
                 warped, frame = await self._job(lambda: self._reference_frame(state, seq, "full"))
                 if self._stale(version):
                     return
@@ -220,21 +236,26 @@ class Session:
                 return
             await self._send_frame(frame)
         if state.settings.exact:
-            await self._exact(state, seq, version, warped, refined)
+            # the volume of this state's refined frame (or full reference): the exact frame is render of it
+            still = refined if refined is not None else warped if state.settings.warp == "client" else None
+            await self._exact(state, seq, version, warped, refined, volume=None if still is None else still.volume)
 
-    async def _exact(self, state: ViewState, seq: int | None, version: int, *earlier) -> None:
-        """The exact frame: the rays the ``earlier`` stages of this state did not cast exactly (the reference
-        views, the refined frame's re-cast pixels: :meth:`LiveScene.known_exact`), cast a chunk at a time."""
+    async def _exact(self, state: ViewState, seq: int | None, version: int, *earlier, volume=None) -> None:
+        """The exact frame of ``volume`` (default: the still stage's, :meth:`LiveScene.volume_for`): the rays the
+        ``earlier`` stages of this state did not cast exactly from it (the reference views, the refined frame's re-cast
+        pixels: :meth:`LiveScene.known_exact`), cast a chunk at a time."""
         cam = self.scene.camera(state.pose)
         hw = cam.height * cam.width
         lf = torch.empty(cam.n_views, 3, hw)
-        flat, rgb = await self._job(lambda: self.scene.known_exact(state, *earlier))
+        if volume is None:
+            volume = await self._job(lambda: self.scene.volume_for(state, "still"))
+        flat, rgb = await self._job(lambda: self.scene.known_exact(state, *earlier, volume=volume))
         lf[flat // hw, :, flat % hw] = rgb
         render_ms = 0.0
         total = cam.n_views * hw
         done = reused = int(flat.numel())
         for chunk in self.scene.exact_chunks(state, flat):
-            rgb, ms = await self._job(lambda chunk=chunk: self.scene.exact(state, chunk))
+            rgb, ms = await self._job(lambda chunk=chunk: self.scene.exact(state, chunk, volume))
             if self._stale(version):  # new input: abandon within one chunk
                 return
             lf[chunk // hw, :, chunk % hw] = rgb
@@ -248,13 +269,14 @@ class Session:
                  "reused_fraction": reused / total}  # fmt: skip
         lf = lf.reshape(cam.n_views, 3, cam.height, cam.width)
         frame = await self._job(lambda: self._frame("exact", state, seq, lf, {"full_render": render_ms,
-                                                                             "total": render_ms}, exact))  # fmt: skip
+                                                                             "total": render_ms}, exact,
+                                                    volume))  # fmt: skip
         if not self._stale(version):
             await self._send_frame(frame)
 
     # ------------------------------------------------------------------ frames (worker thread)
     def _frame(self, stage: str, state: ViewState, seq: int | None, lightfield: torch.Tensor, ms: dict,
-               extra: dict | None = None) -> _Frame:  # fmt: skip
+               extra: dict | None = None, volume=None) -> _Frame:  # fmt: skip
         t0 = time.perf_counter()
         s = state.settings
         data = encode_quilt(lightfield, self.scene.layout, s.format, s.quality)
@@ -265,7 +287,7 @@ class Session:
                   "width": cam.width, "height": cam.height, "format": s.format, "ms": ms,
                   "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]},
                   "seq": seq, "camera": state.pose.to_dict(), "bytes": len(data), **(extra or {})}  # fmt: skip
-        header |= _pyramid_level(self.scene.volume)
+        header |= _pyramid_level(self.scene.volume if volume is None else volume)
         return _Frame(stage, header, [data])
 
     def _reference_frame(self, state: ViewState, seq: int | None, lod: str) -> tuple[ReferenceCast, _Frame]:
@@ -280,17 +302,18 @@ class Session:
                    "quilt": {"cols": self.scene.layout[0], "rows": self.scene.layout[1]}}  # fmt: skip
         header["ms"]["total"] = header["ms"]["render_reference"] + header["ms"]["disparity"]
         header["bytes"] = sum(len(b) for b in blobs)
-        header |= _pyramid_level(self.scene.volume)
+        header |= _pyramid_level(cast.volume)
         return cast, _Frame("reference", header, blobs)
 
     def _warp_frame(self, state: ViewState, seq: int | None):
         res = self.scene.warp(state)
-        return res, self._frame("warp", state, seq, res.lightfield, self.scene.stage_ms(res), _prediction(res))
+        return res, self._frame("warp", state, seq, res.lightfield, self.scene.stage_ms(res), _prediction(res),
+                                res.volume)  # fmt: skip
 
     def _refined_frame(self, state: ViewState, seq: int | None, warped):
         res = self.scene.refine(state, warped)
         extra = {"recast_fraction": res.recast_fraction, **_prediction(res)}
-        return res, self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra)
+        return res, self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra, res.volume)
 
 
 def _prediction(res) -> dict:
