@@ -207,6 +207,9 @@
       st.view + " (row " + r + ", col " + c + ")";
     if (h.recast_fraction !== undefined) text += " · re-cast " + (100 * h.recast_fraction).toFixed(1) + " %";
     if (h.bytes) text += " · " + (h.bytes / 1024).toFixed(0) + " KiB";
+    if (h.level !== undefined) {  // an OME-Zarr pyramid's level this frame was made from (and its region in view)
+      text += " · level " + h.level + (h.region ? " (region " + h.region.map((r) => r[1] - r[0]).join("×") + ")" : "");
+    }
     if (h.check && h.check.psnr !== null && h.check.psnr !== undefined) {
       // how far from the exact light field, checked against sampled exact rays (DESIGN §8)
       text += " · checked " + h.check.psnr.toFixed(1) + " dB (95 %: " + h.check.low.toFixed(1) + "–" +
