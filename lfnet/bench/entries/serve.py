@@ -360,6 +360,45 @@ def measure(params: dict, log=print) -> Measured:
     return Measured(out, *_figures(out))
 
 
+def _f(x, fmt="{:.1f}"):
+    return "–" if x is None else fmt.format(x)
+
+
+def runs_table(record: dict) -> str:
+    """One row per run: the scene, layers and mode; the layered warp shown; paints and latencies; bytes; the
+    agreements; refined and exact after the last input (docs/benchmarks.md, issue #38)."""
+    lines = ["| scene | layers | mode | layered warp | fresh fps | preview p50 / p95 (ms) | fresh p95 (ms) | "
+             "bytes / frame | page vs Python (dB) | page splat vs server (dB) | refined (ms) | exact (ms) |",
+             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in record["runs"]:
+        lat = r["latency_ms"]
+        prev = f"{_f(lat['preview']['p50'])} / {_f(lat['preview']['p95'])}" if r["mode"] == "client" else "–"
+        size = "–" if r["bytes_per_frame"] is None else f"{r['bytes_per_frame'] / 1000:.1f} kB"
+        lines.append(f"| {r['name']} | {r.get('layers', 1)} | {r['mode']} | {r.get('layer_warp') or '–'} | "
+                     f"{r['fps_fresh']:.1f} | {prev} | {_f(lat['fresh']['p95'])} | {size} | "
+                     f"{_f(r['agreement_db'])} | {_f(r.get('splat_agreement_db'))} | {_f(r['refined_ms'], '{:.0f}')} | "
+                     f"{_f(r['exact_ms'], '{:.0f}')} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def drag_table(record: dict) -> str:
+    """The drag path of each client run: the medians of its fresh reference frames' stages, and the previews."""
+    keys = ("cast", "encode", "wait_send", "decode", "paint", "preview_paint", "preview_paint_p95")
+    lines = ["| scene | layers | cast | encode | wait + send | decode | paint (warp) | preview paint p50 / p95 | "
+             "splat ms / view |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    for r in record["runs"]:
+        d = r.get("drag_path_ms")
+        if r["mode"] != "client" or not d:
+            continue
+        c = {k: _f(d.get(k)) for k in keys}
+        splat = _f((r.get("splat_agreement") or {}).get("view_ms"))
+        lines.append(
+            f"| {r['name']} | {r.get('layers', 1)} | {c['cast']} | {c['encode']} | {c['wait_send']} | "
+            f"{c['decode']} | {c['paint']} | {c['preview_paint']} / {c['preview_paint_p95']} | {splat} |"
+        )
+    return "\n".join(lines)
+
+
 FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "layers": [1, 4],
         "lkg_agreement_views": 12, "overrides": []}  # fmt: skip
 SMOKE = ["camera.width=32", "camera.height=32", "camera.rows=3", "camera.cols=3", "volume.shape=[32,32,32]"]
@@ -372,6 +411,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={**FULL, "poses": 4, "lkg": False, "layers": [2], "overrides": SMOKE},
+    tables=lambda record: {"runs": runs_table(record), "drag": drag_table(record)},
     script="scripts/bench_serve.py",
     available=unavailable,
 )
