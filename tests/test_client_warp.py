@@ -378,7 +378,7 @@ def test_the_page_splats_layers_as_the_server_does_and_says_so(tmp_path):
         drv.execute_script("lfServe.warper.splatBudgetMs = 0.001; lfServe.setView(0)")  # no splat fits now
         wait_for(drv, "return document.body.dataset.layerWarp === 'backward'", 30)
         status = drv.execute_script("return document.getElementById('status').textContent")
-        assert "page warp: backward (the splat takes" in status, status
+        assert "page warp: backward (the splat would take" in status, status
         assert drv.execute_script("return lfServe.errors.length") == 0
 
 

@@ -143,7 +143,9 @@ def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | N
         layer_warp = None if layers == 1 else "splat"  # the server's
         if mode == "client":
             ref, inputs = page_inputs(drv)
-            layer_warp = drv.execute_script("return lfServe.warper.layerMethod(1)")
+            # what the page showed: its last paint of a reference frame (asking layerMethod could change it)
+            layer_warp = drv.execute_script("const p = lfServe.paints.filter(p => p.kind === 'reference'); "
+                                            "return p.length ? p[p.length - 1].layerWarp : null")  # fmt: skip
             views = page_views(drv, ref, agreement_views or ref["grid"][0] * ref["grid"][1], method=layer_warp,
                                timed=True)  # fmt: skip
             want = python_views(ref, inputs, method=layer_warp or "backward")[views["index"]]
@@ -342,7 +344,8 @@ def _figures(out: dict) -> tuple[dict, list]:
             ]
     for name, c in out["comparison"].items():
         figs[f"{name}/bytes_share"] = figure(c["bytes_share"], "x", reason="no frames")
-        tg.append(target(figs, f"{name}/bytes_share", "<=", TARGETS["bytes_share"]))
+        if "_layers" not in name:  # issue #29's target is for one layer (layers travel as RGBA PNGs)
+            tg.append(target(figs, f"{name}/bytes_share", "<=", TARGETS["bytes_share"]))
     return figs, tg
 
 

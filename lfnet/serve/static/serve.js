@@ -121,7 +121,7 @@
         kind = "warp";
       }
       W.sync();  // the paint's time is taken once its pixels are done (a 1-pixel readPixels waits for the GPU)
-      if (kind === "warp" && st.layerWarp === "splat") W.noteSplatTime(performance.now() - t0, q ? q[0] * q[1] : 1);
+      if (kind === "warp" && st.layerWarp === "splat") W.noteSplatTime(performance.now() - t0);
       if (kind === "warp") kind = shown.header.stage;
     } else {
       draw2d(shown);
@@ -184,10 +184,8 @@
     else if (h.stage === "reference") {
       const m = st.layerWarp || "backward";
       who = "page warp: " + m;
-      const per = st.warper && st.warper.splatMs;
-      if (K > 1 && m === "backward" && per !== null && per !== undefined) {
-        who += " (the splat takes " + per.toFixed(0) + " ms a view)";
-      }
+      const per = st.warper ? st.warper.splatEstimate([st.view]) : null;
+      if (K > 1 && m === "backward" && per !== null) who += " (the splat would take " + per.toFixed(0) + " ms)";
       document.body.dataset.layerWarp = m;
     } else {
       who = "server warp" + (h.layer_warp ? ": " + h.layer_warp : "");

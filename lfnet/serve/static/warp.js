@@ -386,8 +386,8 @@ void main() {
     const vao = gl.createVertexArray();
     const one = new Uint8Array(4);
     const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3, previewTolerance: 0.3,
-                 splatMs: null, splatBudgetMs: SPLAT_BUDGET_MS, forceLayerWarp: null, lastMethod: null,
-                 splatPaints: 0, splatTried: 0 };
+                 splatRate: null, splatBudgetMs: SPLAT_BUDGET_MS, forceLayerWarp: null, lastMethod: null,
+                 lastWork: 0, splatPaints: 0, splatTried: 0 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -457,7 +457,6 @@ void main() {
       });
       dropReference(st.ref);
       st.ref = Object.assign({}, ref, { refs: refs });
-      if (!splatPossible()) st.splatMs = null;
       makePreviewSource();
     }
 
@@ -470,15 +469,29 @@ void main() {
       const ref = st.ref;
       return !!(ref && ref.layers > 1 && ref.layerWarp === "splat" && ref.refs.every(function (r) { return r.count; }));
     }
-    // the layered warp for a paint of `views` views: the splat, unless its measured time per view (noteSplatTime)
-    // says it would not fit the frame budget; then the backward method (the page says which it shows)
+    // the splat's work for views `views` of the held reference: per view, its pixels × layers × the sources each
+    // pixel visits (the rows and columns its reference's disparity range times the view's shift spans)
+    function splatWork(views) {
+      const ref = st.ref;
+      let work = 0;
+      views.forEach(function (v) {
+        const r = ref.refs[ref.nearest[v]], off = viewOffset(v, r.pos), span = r.range ? r.range[1] - r.range[0] : 0;
+        work += ref.width * ref.height * ref.layers * (Math.abs(off[1]) * span + 3) * (Math.abs(off[0]) * span + 3);
+      });
+      return work;
+    }
+    // the splat's expected time (ms) for `views`, from the time its paints took per unit of work (null: not known)
+    function splatEstimate(views) { return st.splatRate === null || !st.ref ? null : st.splatRate * splatWork(views); }
+    // the layered warp for a paint of `views`: the splat, unless its expected time says it would not fit the frame
+    // budget; then the backward method (the page says which it shows). A near miss is tried again every few
+    // seconds (the load may have passed); a far one is not (a paint of seconds would stall the page).
     function layerMethod(views) {
       if (!st.ref || st.ref.layers === 1) return null;
       if (st.forceLayerWarp) return st.forceLayerWarp === "splat" && !splatPossible() ? "backward" : st.forceLayerWarp;
       if (!splatPossible()) return "backward";
-      if (st.splatMs !== null && st.splatMs * (views || 1) > st.splatBudgetMs) {
-        // too slow for the frame: the backward method, and another try every few seconds (the load may pass)
-        if (performance.now() - st.splatTried < SPLAT_RETRY_MS) return "backward";
+      const ms = splatEstimate(views);
+      if (ms !== null && ms > st.splatBudgetMs) {
+        if (ms > 2 * st.splatBudgetMs || performance.now() - st.splatTried < SPLAT_RETRY_MS) return "backward";
         st.splatTried = performance.now();
       }
       return "splat";
@@ -517,8 +530,9 @@ void main() {
     function drawView(v) {
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       size(st.ref.width, st.ref.height);
-      const method = layerMethod(1);
+      const method = layerMethod([v]);
       drawWarp(v, 0, 0, method);
+      st.lastWork = method === "splat" ? splatWork([v]) : 0;
       return (st.lastMethod = method);
     }
     // every view into its quilt tile (view 0 bottom-left, to the right, then upwards)
@@ -527,24 +541,26 @@ void main() {
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
       size(qcols * W, qrows * H);
       const n = st.ref.grid[0] * st.ref.grid[1];
-      const method = layerMethod(n);
+      const all = Array.from({ length: n }, function (_, v) { return v; });
+      const method = layerMethod(all);
       for (let v = 0; v < n; v++) drawWarp(v, (v % qcols) * W, Math.floor(v / qcols) * H, method);
+      st.lastWork = method === "splat" ? splatWork(all) : 0;
       return (st.lastMethod = method);
     }
-    // the page's paint reports the time of a splat paint of `views` views (its pixels done): the running
-    // per-view estimate that decides whether the next paint can splat
-    function noteSplatTime(ms, views) {
+    // the page's paint reports the time of its last splat paint (its pixels done): the running time per unit of
+    // work that decides whether the next paint can splat
+    function noteSplatTime(ms) {
       st.splatPaints += 1;
-      if (st.splatPaints === 1) return;  // the first includes compiling the shader
-      const per = ms / Math.max(1, views);
-      st.splatMs = st.splatMs === null ? per : 0.7 * st.splatMs + 0.3 * per;
+      if (st.splatPaints === 1 || !st.lastWork) return;  // the first includes compiling the shader
+      const rate = ms / st.lastWork;
+      st.splatRate = st.splatRate === null ? rate : 0.7 * st.splatRate + 0.3 * rate;
     }
     // the view v's pixels as RGBA, top row first (readPixels of an offscreen target); with cam, its preview
     function readView(v, cam, method) {
       const W = st.ref.width, H = st.ref.height;
       const fbo = target(W, H);
       gl.bindFramebuffer(gl.FRAMEBUFFER, fbo.fb);
-      if (cam) drawPreviewView(cam, v, 0, 0); else drawWarp(v, 0, 0, method === undefined ? layerMethod(1) : method);
+      if (cam) drawPreviewView(cam, v, 0, 0); else drawWarp(v, 0, 0, method === undefined ? layerMethod([v]) : method);
       const px = new Uint8Array(W * H * 4);
       gl.readPixels(0, 0, W, H, gl.RGBA, gl.UNSIGNED_BYTE, px);
       gl.bindFramebuffer(gl.FRAMEBUFFER, null);
@@ -687,7 +703,7 @@ void main() {
       })(),
       get reference() { return st.ref; },
       setReference: setReference, drawView: drawView, drawQuilt: drawQuilt, readView: readView, readInputs: readInputs,
-      layerMethod: layerMethod, noteSplatTime: noteSplatTime, get splatMs() { return st.splatMs; },
+      layerMethod: layerMethod, noteSplatTime: noteSplatTime, splatEstimate: splatEstimate,
       set layerWarp(m) { st.forceLayerWarp = m; },  // "splat" | "backward" | null (automatic): for tests, benchmarks
       set splatBudgetMs(ms) { st.splatBudgetMs = ms; }, get lastMethod() { return st.lastMethod; },
       drawPreview: drawPreview, setQuiltImage: setQuiltImage, drawQuiltImage: drawQuiltImage,
