@@ -162,7 +162,7 @@ class LiveScene:
         keep_cone: scale the baseline with the distance (a Looking Glass sweep).
         settings: the initial :class:`Settings` of every client.
         layering, reliability, refine_steps, depth_path: as :func:`lfnet.synthesis.pipeline.synthesise`.
-        exact_chunk: views ray-cast per step of the exact stage.
+        exact_chunk: views' worth of rays ray-cast per step of the exact stage.
         max_pixels: the most light-field pixels (views × width × height) a scene may have.
         source: an OME-Zarr pyramid's :class:`~lfnet.serve.pyramid.PyramidSource` (``volume`` its coarse level):
             the still stages are cast from the finer level of the region in view; ``None``: ``volume`` for every

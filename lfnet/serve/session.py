@@ -8,7 +8,8 @@ Two tasks per client share the state:
 - the *worker* answers the newest state: a ``warp`` frame at once (with ``settings.warp == "client"``: a
   ``reference`` frame, the reference view(s) cast at the drag level of detail, which the page warps itself;
   :mod:`lfnet.serve.reference_frame`); then, after ``refine_after_ms`` without input, (client warp: the
-  full-quality reference frame, then) a ``refined`` frame; then the ``exact`` frame, a chunk of views per step.
+  full-quality reference frame, then) a ``refined`` frame; then the ``exact`` frame, a chunk of rays per step (only
+  the rays the earlier stages did not already cast exactly).
   Any new input abandons the rest (between chunks for the exact stage) and starts again.
 
 On an OME-Zarr pyramid the first frame of a state (the drag-level reference, the warp) is cast from the coarse level
