@@ -96,8 +96,9 @@ def _slab_planes(shape, itemsize: int) -> int:
     return max(1, SLAB_BYTES // max(1, int(np.prod(shape[1:])) * itemsize))
 
 
-def _release(raw: np.ndarray) -> None:
-    """Drop the pages of a memory-mapped array read so far (they would count towards the process's memory)."""
+def release_pages(raw: np.ndarray) -> None:
+    """Drop the pages of a memory-mapped array read so far (they would count towards the process's memory); a
+    no-op for an array that is not mapped."""
     base = raw
     while base is not None and not isinstance(base, mmap.mmap):
         base = getattr(base, "_mmap", None) or getattr(base, "base", None)
@@ -177,7 +178,7 @@ def build_store(raw: np.ndarray, low: float, high: float, padding: np.ndarray | 
         qv[z0 // f : z1 // f] = out
         if not fast:
             counts += np.bincount(out.reshape(-1), minlength=LEVELS + 1)
-        _release(raw)
+        release_pages(raw)
     scale = 1.0 / (high - low) if exact else 1.0 / LEVELS
     return VolumeStore(q=q, scale=scale, exact=exact, counts=counts)
 
@@ -196,7 +197,7 @@ def integer_percentiles(raw: np.ndarray, percentiles: tuple[float, float], keep:
         slab = np.asarray(raw[z0 : z0 + step])
         vals = slab if keep is None else slab[np.asarray(keep[z0 : z0 + step], dtype=bool)]
         counts += np.bincount((vals.reshape(-1).astype(np.int64) - int(info.min)), minlength=counts.size)
-        _release(raw)
+        release_pages(raw)
     n = int(counts.sum())
     if n == 0:
         return None

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lfnet.io.ome_zarr.read import SPATIAL_AXES, SUPPORTED_DTYPES, ChunkCache, Pyramid, is_ome_zarr, open_pyramid
+from lfnet.io.store import release_pages
 
 __all__ = ["write_ome_zarr"]
 
@@ -165,7 +166,8 @@ def _stream_levels(raw, dtype, shapes, arrays, slab_bytes: int, tick, depth: int
     written = [0] * (L + 1)
     for z0 in range(0, D, step):
         z1 = min(D, z0 + step)
-        slab = np.asarray(raw[z0:z1])
+        slab = np.array(raw[z0:z1])  # a copy: a memory map's pages are released below
+        release_pages(raw)  # read pages of a mapped .npy would otherwise stay resident: the whole file at the end
         _put(arrays[0], written, 0, _cast(slab, dtype))
         tick(z1 - z0)
         # 16-bit integers: the first means in float32 (a sum of 8 is exact), half the memory of the largest slab
