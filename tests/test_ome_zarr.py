@@ -181,6 +181,11 @@ def test_bad_pyramids_are_refused_in_one_line(tmp_path):
     (codec / "level_0" / "zarr.json").write_text(json.dumps(meta))
     with pytest.raises(ValueError, match="cannot open the level"):
         load_volume(codec)
+    corrupt = _plain(tmp_path / "corrupt.zarr", [a])  # a chunk that does not decode: named, in one line
+    next(f for f in sorted((corrupt / "level_0" / "c").rglob("*")) if f.is_file()).write_bytes(b"not zstd" * 8)
+    with pytest.raises(ValueError, match=r"level_0: cannot read chunk \(0, 0, 0\)") as info:
+        load_volume(corrupt)
+    assert "\n" not in str(info.value)
     good = _plain(tmp_path / "good.zarr", [a, a[::2, ::2, ::2].copy()])
     with pytest.raises(ResourceLimitError, match="smaller than the coarsest level"):
         load_volume(good, memory_budget=100)
