@@ -236,6 +236,34 @@ def test_exact_frame_equals_the_ray_cast_and_refined_equals_a_fresh_recast(clien
     assert frames["exact"][0]["reused_fraction"] == pytest.approx(share, abs=1e-9)
 
 
+def test_the_exact_frame_does_not_read_re_cast_pixels_from_the_shared_warp_buffer(scene, monkeypatch):
+    """Another client's frame between the refined and the exact stage overwrites the warp buffer every client
+    shares; the re-cast pixels the exact frame reuses were taken before (it is still the ray cast, pixel for
+    pixel)."""
+    from starlette.testclient import TestClient
+
+    from lfnet.serve.app import create_app
+    from lfnet.serve.session import Session
+
+    original = Session._exact
+
+    async def scribbled(self, *args, **kwargs):
+        self.scene._buffer.fill_(0.5)  # what another client's warp frame would leave there
+        return await original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Session, "_exact", scribbled)
+    with TestClient(create_app(scene, refine_after_ms=20)) as c, c.websocket_connect("/ws") as ws:
+        ws.send_json({"type": "settings", "recast": 0.2})
+        frames = {}
+        while "exact" not in frames or frames["exact"][0].get("reused_fraction", 0) <= 1 / 9:
+            h, d = receive_frame(ws)
+            frames[h["stage"]] = (h, d)
+    assert frames["refined"][0]["recast_fraction"] > 0.1
+    cam = scene.camera(scene.initial_state().pose)
+    truth = render(scene.volume, scene.tf, cam, views="all", settings=scene.render_settings).rgb
+    np.testing.assert_array_equal(views_of(*frames["exact"]), quantised(truth))
+
+
 def test_bad_messages_get_one_line_errors_and_change_nothing(client):
     bad = ["{bad", '{"type": "zoom"}', '{"type": "camera", "azimuth": NaN}', '{"type": "camera", "elevation": 95}',
            '{"type": "camera", "azimuth": 10, "elevation": 95}', '{"type": "tf", "preset": "nope"}',

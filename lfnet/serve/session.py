@@ -230,27 +230,33 @@ class Session:
             await self._send_frame(frame)
             if self._stale(version) or not await self._quiet_for(self.refine_after):
                 return
-        refined = None
+        known = None
         if state.settings.recast:
-            refined, frame = await self._job(lambda: self._refined_frame(state, seq, warped))
+            _, frame, known = await self._job(lambda: self._refined_frame(state, seq, warped))
             if self._stale(version):
                 return
             await self._send_frame(frame)
         if state.settings.exact:
-            # the volume of this state's refined frame (or full reference): the exact frame is render of it
-            still = refined if refined is not None else warped if state.settings.warp == "client" else None
-            await self._exact(state, seq, version, warped, refined, volume=None if still is None else still.volume)
+            if known is None:  # the volume of this state's full reference (client warp): the exact frame renders it
+                volume = warped.volume if state.settings.warp == "client" else None
+                known = await self._job(lambda: self._known(state, volume, warped))
+            await self._exact(state, seq, version, known)
 
-    async def _exact(self, state: ViewState, seq: int | None, version: int, *earlier, volume=None) -> None:
-        """The exact frame of ``volume`` (default: the still stage's, :meth:`LiveScene.volume_for`): the rays the
-        ``earlier`` stages of this state did not cast exactly from it (the reference views, the refined frame's re-cast
-        pixels: :meth:`LiveScene.known_exact`), cast a chunk at a time."""
+    def _known(self, state: ViewState, volume, *earlier) -> tuple:
+        """``(volume, flat, rgb)``: the exact stage's volume (``None``: the still stage's) and the rays ``earlier``
+        cast exactly from it (:meth:`LiveScene.known_exact`)."""
+        volume = self.scene.volume_for(state, "still") if volume is None else volume
+        return (volume, *self.scene.known_exact(state, *earlier, volume=volume))
+
+    async def _exact(self, state: ViewState, seq: int | None, version: int, known) -> None:
+        """The exact frame of ``volume``: the rays the earlier stages of this state did not cast exactly from it,
+        cast a chunk at a time. ``known = (volume, flat, rgb)``: that volume and the rays already cast
+        (:meth:`LiveScene.known_exact`), taken in the same job as the synthesis that cast them (a re-cast pixel lives
+        in the warp buffer every client shares, which the next client's frame overwrites)."""
+        volume, flat, rgb = known
         cam = self.scene.camera(state.pose)
         hw = cam.height * cam.width
         lf = torch.empty(cam.n_views, 3, hw)
-        if volume is None:
-            volume = await self._job(lambda: self.scene.volume_for(state, "still"))
-        flat, rgb = await self._job(lambda: self.scene.known_exact(state, *earlier, volume=volume))
         lf[flat // hw, :, flat % hw] = rgb
         render_ms = 0.0
         total = cam.n_views * hw
@@ -312,9 +318,12 @@ class Session:
                                 res.volume)  # fmt: skip
 
     def _refined_frame(self, state: ViewState, seq: int | None, warped):
+        """``(result, frame, known)``: the refined synthesis, its frame, and what it and ``warped`` cast exactly for
+        the exact stage (``(volume, flat, rgb)``, taken now: the re-cast pixels are in the shared warp buffer)."""
         res = self.scene.refine(state, warped)
         extra = {"recast_fraction": res.recast_fraction, **_prediction(res)}
-        return res, self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra, res.volume)
+        frame = self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra, res.volume)
+        return res, frame, self._known(state, res.volume, warped, res)
 
 
 def _prediction(res) -> dict:
