@@ -223,6 +223,13 @@ def test_known_exact_takes_nothing_cast_at_another_level_or_pose(scene):
     chunks = scene.exact_chunks(state, flat)
     rest = torch.cat(chunks)
     assert rest.numel() == 8 * hw and not bool(torch.isin(rest, flat).any())
+    # a synthesis' re-cast pixels count only when it is the one just returned (``fresh``): they sit in the warp
+    # buffer every client shares, which the next synthesis overwrites
+    refined = scene.refine(replace(state, settings=replace(state.settings, recast=0.2)), full)
+    assert refined.recast_pixels.numel() > 0
+    assert scene.known_exact(state, full, refined)[0].numel() == hw
+    with_fresh, _ = scene.known_exact(state, full, refined, fresh=refined)
+    assert with_fresh.numel() == hw + refined.recast_pixels.numel()
 
 
 def test_bad_query_settings_get_an_error_and_close(scene):
@@ -375,7 +382,12 @@ def test_the_page_splats_layers_as_the_server_does_and_says_so(tmp_path):
         status = drv.execute_script("return document.getElementById('status').textContent")
         assert "page warp: splat" in status and "1 reference" in status and "4 layers" in status, status
         assert drv.execute_script("return document.body.dataset.layerWarp") == "splat"
-        drv.execute_script("lfServe.warper.splatBudgetMs = 0.001; lfServe.setView(0)")  # no splat fits now
+        for v in (0, 2, 0):  # splat paints of views that search (the reference view's does not): a rate
+            drv.execute_script(f"lfServe.setView({v})")
+            wait_for(drv, f"const p = lfServe.paints; return p.length && lfServe.view === {v} && "
+                          "p[p.length - 1].layerWarp === 'splat'", 30)  # fmt: skip
+        assert drv.execute_script("return lfServe.warper.splatEstimate([0])") > 0
+        drv.execute_script("lfServe.warper.splatBudgetMs = 0.001; lfServe.setView(2)")  # no splat fits now
         wait_for(drv, "return document.body.dataset.layerWarp === 'backward'", 30)
         status = drv.execute_script("return document.getElementById('status').textContent")
         assert "page warp: backward (the splat would take" in status, status

@@ -85,11 +85,14 @@ def _ranges(cast: ReferenceCast) -> list[list[float]]:
     return out
 
 
-def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85) -> tuple[list[dict], list[bytes]]:
-    """The payload descriptions and bytes of ``cast`` (module docstring), in the order they are sent."""
+def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85,
+                     splat: bool = True) -> tuple[list[dict], list[bytes]]:  # fmt: skip
+    """The payload descriptions and bytes of ``cast`` (module docstring), in the order they are sent; ``splat``:
+    with layers, the splat's spans and counts too (not when the server's layered warp is the backward one)."""
     rgba = cast.rgba.numpy()
     disp = cast.disparity.numpy()
     layered = cast.layers > 1
+    splat = layered and splat
     entries, blobs = [], []
     for i in range(len(cast.views)):
         for k in range(cast.layers):
@@ -100,12 +103,12 @@ def encode_reference(cast: ReferenceCast, fmt: str = "jpeg", quality: int = 85) 
             entries.append({"kind": "disparity", "reference": i, "layer": k, "format": "f16", "encoding": "deflate",
                             "bytes": len(data)})  # fmt: skip
             blobs.append(data)
-            if layered:
+            if splat:
                 data = _disparity(cast.span[i, k].numpy())
                 entries.append({"kind": "span", "reference": i, "layer": k, "format": "f16", "encoding": "deflate",
                                 "bytes": len(data)})  # fmt: skip
                 blobs.append(data)
-        if layered:
+        if splat:
             data = zlib.compress(np.ascontiguousarray(cast.count[i].numpy(), dtype=np.uint8).tobytes(), 1)
             entries.append({"kind": "count", "reference": i, "layer": None, "format": "u8", "encoding": "deflate",
                             "bytes": len(data)})  # fmt: skip
@@ -120,7 +123,7 @@ def reference_header(cast: ReferenceCast, *, refine_steps: int, background, fmt:
     session adds them); ``layer_warp`` and ``merge`` (disparity per grid step): the server's layered warp, which
     the page reproduces."""
     t0 = time.perf_counter()
-    entries, blobs = encode_reference(cast, fmt, quality)
+    entries, blobs = encode_reference(cast, fmt, quality, splat=layer_warp == "splat")
     cam = cast.camera
     cols = cam.cols
     warp = {
@@ -132,7 +135,7 @@ def reference_header(cast: ReferenceCast, *, refine_steps: int, background, fmt:
         "refine_steps": int(refine_steps),
         "layer_warp": layer_warp if cast.layers > 1 else None,
         "merge": float(merge),
-        "ranges": _ranges(cast) if cast.layers > 1 else None,
+        "ranges": _ranges(cast) if cast.layers > 1 and layer_warp == "splat" else None,
         "background": [float(c) for c in background],
         "depth": depth_model(cam),
         "view": camera_dict(cam),

@@ -367,15 +367,17 @@ class LiveScene:
                              {k: timer.ms.get(k, 0.0) for k in ("render_reference", "disparity")},
                              span, count, volume)  # fmt: skip
 
-    def known_exact(self, state: ViewState, *results,
-                    volume: Volume | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+    def known_exact(self, state: ViewState, *results, volume: Volume | None = None,
+                    fresh: SynthesisResult | None = None) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
         """``(flat [N], rgb [N, 3])``: the pixels of ``state``'s light field (flat ``v·H·W + y·W + x``, ascending, each
         once) that ``results`` (this state's :meth:`reference` casts and :meth:`warp` / :meth:`refine` syntheses)
         already cast exactly with the exact stage's own settings: their reference views, and the pixels a synthesis
         re-cast. A drag-level cast, a synthesis with other render settings, or anything cast from another volume
         object than the exact stage's (``volume``, default :meth:`volume_for` ``"still"``: not a pyramid's coarse
         level, not another region) gives nothing (the exact frame must be :func:`lfnet.render.render` of every view
-        of that volume, pixel for pixel)."""
+        of that volume, pixel for pixel). Re-cast pixels are taken from ``fresh`` only (also one of ``results``),
+        the synthesis just returned: a synthesis writes them into the warp buffer every client shares, which the
+        next synthesis overwrites; the others give their reference views."""
         cam = self.camera(state.pose)
         volume = self.volume_for(state, "still") if volume is None else volume
         hw = cam.height * cam.width
@@ -394,7 +396,7 @@ class LiveScene:
                 if res.camera is not None and res.camera != cam:
                     continue
                 views, rgb = list(res.reference_views), res.reference_render.rgb
-                flat = res.recast_pixels.cpu()
+                flat = res.recast_pixels.cpu() if res is fresh else torch.empty(0, dtype=torch.int64)
                 if flat.numel():
                     v, p = flat // hw, flat % hw
                     lf[v, :, p] = res.warped.reshape(cam.n_views, 3, hw)[v, :, p].cpu().to(torch.float32)

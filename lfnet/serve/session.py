@@ -242,11 +242,12 @@ class Session:
                 known = await self._job(lambda: self._known(state, volume, warped))
             await self._exact(state, seq, version, known)
 
-    def _known(self, state: ViewState, volume, *earlier) -> tuple:
+    def _known(self, state: ViewState, volume, *earlier, fresh=None) -> tuple:
         """``(volume, flat, rgb)``: the exact stage's volume (``None``: the still stage's) and the rays ``earlier``
-        cast exactly from it (:meth:`LiveScene.known_exact`)."""
+        cast exactly from it (:meth:`LiveScene.known_exact`; re-cast pixels from ``fresh`` only, the synthesis of
+        this job)."""
         volume = self.scene.volume_for(state, "still") if volume is None else volume
-        return (volume, *self.scene.known_exact(state, *earlier, volume=volume))
+        return (volume, *self.scene.known_exact(state, *earlier, volume=volume, fresh=fresh))
 
     async def _exact(self, state: ViewState, seq: int | None, version: int, known) -> None:
         """The exact frame of ``volume``: the rays the earlier stages of this state did not cast exactly from it,
@@ -323,7 +324,7 @@ class Session:
         res = self.scene.refine(state, warped)
         extra = {"recast_fraction": res.recast_fraction, **_prediction(res)}
         frame = self._frame("refined", state, seq, res.lightfield, self.scene.stage_ms(res), extra, res.volume)
-        return res, frame, self._known(state, res.volume, warped, res)
+        return res, frame, self._known(state, res.volume, warped, res, fresh=res)
 
 
 def _prediction(res) -> dict:

@@ -176,7 +176,7 @@
   }
   // what the picture is: who warped it and how (the layered warp's method), from how many references and layers
   function warpText(kind, h) {
-    if (h.stage === "exact" && kind !== "preview") return "ray-cast every view";
+    if (h.stage === "exact" && kind !== "preview") return "ray-cast every view";  // no warp, no layers
     const refs = h.reference_views ? h.reference_views.length : h.references;
     const K = h.layers || 1;
     let who;
@@ -184,7 +184,8 @@
     else if (h.stage === "reference") {
       const m = st.layerWarp || "backward";
       who = "page warp: " + m;
-      const per = st.warper ? st.warper.splatEstimate([st.view]) : null;
+      const views = st.quilt ? Array.from({ length: st.cfg.rows * st.cfg.cols }, function (_, v) { return v; }) : [st.view];
+      const per = st.warper ? st.warper.splatEstimate(views) : null;
       if (K > 1 && m === "backward" && per !== null) who += " (the splat would take " + per.toFixed(0) + " ms)";
       document.body.dataset.layerWarp = m;
     } else {
@@ -271,7 +272,7 @@
       st.pending = { header: m, blobs: [], need: m.stage === "reference" ? m.payloads.length : 1 };
     } else if (m.type === "progress") {
       progress.value = m.done / m.total;
-      stageLine.textContent = m.stage + " " + m.done + "/" + m.total;
+      stageLine.textContent = m.stage + " " + Math.floor(100 * m.done / m.total) + " %";
     } else if (m.type === "error") {
       api.errors.push(m.message); errorLine.textContent = m.message;
     }

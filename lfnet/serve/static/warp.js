@@ -386,8 +386,8 @@ void main() {
     const vao = gl.createVertexArray();
     const one = new Uint8Array(4);
     const st = { ref: null, quiltTex: null, quiltSize: null, src: null, fbo: null, previewIter: 3, previewTolerance: 0.3,
-                 splatRate: null, splatBudgetMs: SPLAT_BUDGET_MS, forceLayerWarp: null, lastMethod: null,
-                 lastWork: 0, splatPaints: 0, splatTried: 0 };
+                 splatRates: [], splatBudgetMs: SPLAT_BUDGET_MS, forceLayerWarp: null, lastMethod: null,
+                 lastWork: 0, splatTimed: {}, splatTried: 0 };
     gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_PREMULTIPLY_ALPHA_WEBGL, false);
     gl.pixelStorei(gl.UNPACK_COLORSPACE_CONVERSION_WEBGL, gl.NONE);
@@ -457,6 +457,7 @@ void main() {
       });
       dropReference(st.ref);
       st.ref = Object.assign({}, ref, { refs: refs });
+      if (splatPossible()) splatProgram(K);  // compiled (linked) now, not in the first paint
       makePreviewSource();
     }
 
@@ -470,28 +471,41 @@ void main() {
       return !!(ref && ref.layers > 1 && ref.layerWarp === "splat" && ref.refs.every(function (r) { return r.count; }));
     }
     // the splat's work for views `views` of the held reference: per view, its pixels × layers × the sources each
-    // pixel visits (the rows and columns its reference's disparity range times the view's shift spans)
+    // pixel visits (as the shader searches: the rows the reference's disparity range times the row shift spans,
+    // and per row the columns the disparities landing on that row allow). The reference view (no shift) reads
+    // only its own layers: no work.
     function splatWork(views) {
       const ref = st.ref;
       let work = 0;
       views.forEach(function (v) {
         const r = ref.refs[ref.nearest[v]], off = viewOffset(v, r.pos), span = r.range ? r.range[1] - r.range[0] : 0;
-        work += ref.width * ref.height * ref.layers * (Math.abs(off[1]) * span + 3) * (Math.abs(off[0]) * span + 3);
+        const dc = Math.abs(off[0]), dr = Math.abs(off[1]);
+        if (dc === 0 && dr === 0) return;
+        const cols = (dr === 0 ? dc * span : Math.min(dc * span, 2 * dc / dr)) + 3;
+        work += ref.width * ref.height * ref.layers * (dr * span + 3) * cols;
       });
       return work;
     }
-    // the splat's expected time (ms) for `views`, from the time its paints took per unit of work (null: not known)
-    function splatEstimate(views) { return st.splatRate === null || !st.ref ? null : st.splatRate * splatWork(views); }
+    // the splat's expected time (ms) for `views`: its work at the median rate of its last paints (null: unknown)
+    function splatEstimate(views) {
+      if (!st.splatRates.length || !st.ref) return null;
+      const sorted = st.splatRates.slice().sort(function (a, b) { return a - b; });
+      return sorted[Math.floor(sorted.length / 2)] * splatWork(views);
+    }
     // the layered warp for a paint of `views`: the splat, unless its expected time says it would not fit the frame
-    // budget; then the backward method (the page says which it shows). A near miss is tried again every few
-    // seconds (the load may have passed); a far one is not (a paint of seconds would stall the page).
+    // budget; then the backward method (the page says which it shows). Before any rate is known only one view is
+    // splatted (never a whole quilt: on a large display that could take minutes in software). A near miss is
+    // tried again every few seconds (the load may have passed), a far one (≤ 10× the budget) every half minute,
+    // anything slower not at all (a paint of seconds would stall the page).
     function layerMethod(views) {
       if (!st.ref || st.ref.layers === 1) return null;
       if (st.forceLayerWarp) return st.forceLayerWarp === "splat" && !splatPossible() ? "backward" : st.forceLayerWarp;
       if (!splatPossible()) return "backward";
       const ms = splatEstimate(views);
-      if (ms !== null && ms > st.splatBudgetMs) {
-        if (ms > 2 * st.splatBudgetMs || performance.now() - st.splatTried < SPLAT_RETRY_MS) return "backward";
+      if (ms === null) return views.length > 1 ? "backward" : "splat";
+      if (ms > st.splatBudgetMs) {
+        const wait = ms <= 2 * st.splatBudgetMs ? SPLAT_RETRY_MS : ms <= 10 * st.splatBudgetMs ? 10 * SPLAT_RETRY_MS : null;
+        if (wait === null || performance.now() - st.splatTried < wait) return "backward";
         st.splatTried = performance.now();
       }
       return "splat";
@@ -550,10 +564,11 @@ void main() {
     // the page's paint reports the time of its last splat paint (its pixels done): the running time per unit of
     // work that decides whether the next paint can splat
     function noteSplatTime(ms) {
-      st.splatPaints += 1;
-      if (st.splatPaints === 1 || !st.lastWork) return;  // the first includes compiling the shader
-      const rate = ms / st.lastWork;
-      st.splatRate = st.splatRate === null ? rate : 0.7 * st.splatRate + 0.3 * rate;
+      const K = st.ref ? st.ref.layers : 0;
+      if (!st.lastWork) return;  // the reference view: its own layers, nothing searched
+      if (!st.splatTimed[K]) { st.splatTimed[K] = true; return; }  // the first with K includes compiling its shader
+      st.splatRates.push(ms / st.lastWork);  // the last few: their median is what one slow paint cannot move
+      if (st.splatRates.length > 7) st.splatRates.shift();
     }
     // the view v's pixels as RGBA, top row first (readPixels of an offscreen target); with cam, its preview
     function readView(v, cam, method) {
