@@ -21,6 +21,8 @@ The page records every paint. Recorded (DESIGN §7's ``runs``):
 - ``agreement_db``: client mode, once the last pose is still: the page's views (``readPixels``) against
   ``warp_light_field`` (or the layered warp) of the very reference the page holds (``tests/page_warp.py``);
 - ``renderer``: WebGL's ``RENDERER`` string; ``stages_ms`` and ``encode_send_share`` from ``GET /stats``;
+- ``view``: the view the page shows during the orbit (``view``, default 0: a corner of the grid, the largest
+  shift; the page's first view, the reference, warps nothing);
 - ``layers`` and ``layer_warp`` (issue #38): the layers asked for and the layered warp the page showed (``splat``
   or ``backward``; the server's in server mode); ``splat_agreement_db`` (client mode with layers): the page's views
   against the server's own splat of the last pose (``format=png``, through a second client);
@@ -113,7 +115,7 @@ def drag_path(fresh: list[dict], paints: list[dict]) -> dict:
 
 
 def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | None, window=(1400, 1000),
-          layers: int = 1) -> dict:  # fmt: skip
+          layers: int = 1, view: int | None = 0) -> dict:  # fmt: skip
     chromium, wait_for = checkout_helper("browser").chromium, checkout_helper("browser").wait_for
     pw = checkout_helper("page_warp")
     agreement_db, page_inputs, page_views, python_views, server_views = (
@@ -131,6 +133,10 @@ def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | N
         if got != mode:
             raise RuntimeError(f"the page runs in {got} mode, not {mode} (no WebGL2?)")
         renderer = drv.execute_script("return lfServe.renderer || null")
+        if view is not None:  # the view the page shows (its first is the reference view, which warps nothing)
+            drv.execute_script(f"lfServe.setView({int(view)})")
+            wait_for(drv, f"return lfServe.view === {int(view)}", 30)
+        shown = drv.execute_script("return lfServe.view")
         # the orbit runs in the page (a timer at `rate` Hz calling the drag handler's setPose), as pointer events
         # would: inputs driven from here, one WebDriver round trip each, slow down when the page is busy
         drv.set_script_timeout(600)
@@ -199,6 +205,7 @@ def orbit(url: str, mode: str, poses: int, rate: float, agreement_views: int | N
         "exact_ms": after_last("exact"),
         "renderer": renderer,
         "layers": layers,
+        "view": shown,
         "layer_warp": layer_warp,
         "splat_agreement_db": None if splat is None else splat["db"],
         "splat_agreement": splat,
@@ -256,7 +263,8 @@ def run(name: str, overrides: list[str], mode: str, args, layers: int = 1) -> di
     try:
         views = None if "display=lkg_portrait" not in overrides else args.lkg_agreement_views
         result = {"name": name, "overrides": overrides,
-                  **orbit(url, mode, args.poses, args.rate, views, layers=layers)}  # fmt: skip
+                  **orbit(url, mode, args.poses, args.rate, views, layers=layers,
+                          view=getattr(args, "view", 0))}  # fmt: skip
         result |= stages(url)
         if mode == "server":
             result |= quality(url, {"azimuth": 40.0, "elevation": 10.0})
@@ -370,14 +378,15 @@ def _f(x, fmt="{:.1f}"):
 def runs_table(record: dict) -> str:
     """One row per run: the scene, layers and mode; the layered warp shown; paints and latencies; bytes; the
     agreements; refined and exact after the last input (docs/benchmarks.md, issue #38)."""
-    lines = ["| scene | layers | mode | layered warp | fresh fps | preview p50 / p95 (ms) | fresh p95 (ms) | "
+    lines = ["| scene | layers | mode | view | layered warp | fresh fps | preview p50 / p95 (ms) | fresh p95 (ms) | "
              "bytes / frame | page vs Python (dB) | page splat vs server (dB) | refined (ms) | exact (ms) |",
-             "|---|---:|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for r in record["runs"]:
         lat = r["latency_ms"]
         prev = f"{_f(lat['preview']['p50'])} / {_f(lat['preview']['p95'])}" if r["mode"] == "client" else "–"
         size = "–" if r["bytes_per_frame"] is None else f"{r['bytes_per_frame'] / 1000:.1f} kB"
-        lines.append(f"| {r['name']} | {r.get('layers', 1)} | {r['mode']} | {r.get('layer_warp') or '–'} | "
+        lines.append(f"| {r['name']} | {r.get('layers', 1)} | {r['mode']} | {r.get('view', '–')} | "
+                     f"{r.get('layer_warp') or '–'} | "
                      f"{r['fps_fresh']:.1f} | {prev} | {_f(lat['fresh']['p95'])} | {size} | "
                      f"{_f(r['agreement_db'])} | {_f(r.get('splat_agreement_db'))} | {_f(r['refined_ms'], '{:.0f}')} | "
                      f"{_f(r['exact_ms'], '{:.0f}')} |")  # fmt: skip
@@ -403,7 +412,7 @@ def drag_table(record: dict) -> str:
 
 
 FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "layers": [1, 4],
-        "lkg_agreement_views": 12, "overrides": []}  # fmt: skip
+        "lkg_agreement_views": 12, "overrides": [], "view": 0}  # fmt: skip
 SMOKE = ["camera.width=32", "camera.height=32", "camera.rows=3", "camera.cols=3", "volume.shape=[32,32,32]"]
 
 BENCHMARK = Benchmark(
@@ -434,7 +443,8 @@ def main(argv: list[str] | None = None) -> None:
     if reason:
         sys.exit(f"error: {reason}")
     params = {"poses": args.poses, "rate": args.rate, "lkg": not args.no_lkg, "modes": args.modes,
-              "layers": args.layers, "lkg_agreement_views": args.lkg_agreement_views, "overrides": []}  # fmt: skip
+              "layers": args.layers, "lkg_agreement_views": args.lkg_agreement_views, "overrides": [],
+              "view": 0}  # fmt: skip
     run_to_file(BENCHMARK, params, args.out)
 
 
