@@ -311,6 +311,7 @@ void main() {
   // a splat paint may take this long (ms) before the page shows the backward method instead (the preview's target)
   const SPLAT_BUDGET_MS = 50;
   const SPLAT_RETRY_MS = 3000;
+  const PROBE_PX = 48;  // the side of the probe's tile
 
   function compile(gl, vs, fs) {
     function shader(type, src) {
@@ -492,17 +493,39 @@ void main() {
       const sorted = st.splatRates.slice().sort(function (a, b) { return a - b; });
       return sorted[Math.floor(sorted.length / 2)] * splatWork(views);
     }
+    // the first rate: the splat of view v timed on a small tile at the image's centre (scissored; drawn twice, the
+    // first draw compiles the shader), its work scaled to the tile. A whole first paint could take seconds.
+    function probeRate(v) {
+      const ref = st.ref, W = ref.width, H = ref.height, n = Math.min(PROBE_PX, W, H);
+      const x0 = Math.floor((W - n) / 2), y0 = Math.floor((H - n) / 2), px = new Uint8Array(4);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, target(W, H).fb);
+      gl.enable(gl.SCISSOR_TEST);
+      gl.scissor(x0, y0, n, n);
+      let ms = 0;
+      for (let i = 0; i < 2; i++) {
+        const t0 = performance.now();
+        drawWarp(v, 0, 0, "splat");
+        gl.readPixels(x0, y0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, px);
+        ms = performance.now() - t0;
+      }
+      gl.disable(gl.SCISSOR_TEST);
+      gl.bindFramebuffer(gl.FRAMEBUFFER, null);
+      st.splatTimed[ref.layers] = true;
+      const work = splatWork([v]) * n * n / (W * H);
+      if (work > 0) st.splatRates.push(ms / work);
+    }
     // the layered warp for a paint of `views`: the splat, unless its expected time says it would not fit the frame
-    // budget; then the backward method (the page says which it shows). Before any rate is known only one view is
-    // splatted (never a whole quilt: on a large display that could take minutes in software). A near miss is
-    // tried again every few seconds (the load may have passed), a far one (≤ 10× the budget) every half minute,
-    // anything slower not at all (a paint of seconds would stall the page).
+    // budget; then the backward method (the page says which it shows). The first rate comes from a probe
+    // (probeRate). A near miss is tried again every few seconds (the load may have passed), a far one (≤ 10× the
+    // budget) every half minute, anything slower not at all (a paint of seconds would stall the page).
     function layerMethod(views) {
       if (!st.ref || st.ref.layers === 1) return null;
       if (st.forceLayerWarp) return st.forceLayerWarp === "splat" && !splatPossible() ? "backward" : st.forceLayerWarp;
       if (!splatPossible()) return "backward";
+      if (splatWork(views) === 0) return "splat";  // the reference view: its own layers
+      if (!st.splatRates.length) probeRate(views.find(function (v) { return splatWork([v]) > 0; }));
       const ms = splatEstimate(views);
-      if (ms === null) return views.length > 1 ? "backward" : "splat";
+      if (ms === null) return "backward";
       if (ms > st.splatBudgetMs) {
         const wait = ms <= 2 * st.splatBudgetMs ? SPLAT_RETRY_MS : ms <= 10 * st.splatBudgetMs ? 10 * SPLAT_RETRY_MS : null;
         if (wait === null || performance.now() - st.splatTried < wait) return "backward";
