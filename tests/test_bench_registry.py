@@ -229,7 +229,8 @@ def test_docs_benchmarks_tables_match_the_runs_of_record():
     for path in sorted(RECORDS.glob("*.json")):
         rec = json.loads(path.read_text())
         assert validate(rec) == [], (path.name, validate(rec))
-        assert rec["name"] == path.stem and rec["name"] in ENTRIES
+        # NAME.json, or NAME_PART.json: a part of the entry's sweep re-run beside its full run
+        assert rec["name"] in ENTRIES and (path.stem == rec["name"] or path.stem.startswith(rec["name"] + "_"))
 
 
 def test_lfnet_bench_run_and_tables_from_the_command_line(tmp_path, capsys):
