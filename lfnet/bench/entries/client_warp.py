@@ -27,6 +27,7 @@ from lfnet.bench.run import run_to_file
 from lfnet.bench.scenes import checkout_helper, no_checkout
 from lfnet.images import quantise
 from lfnet.metrics import lightfield_scores
+from lfnet.render import render
 
 
 def scene_of(overrides: list[str]):
@@ -71,9 +72,7 @@ def measure(params: dict, log=print) -> Measured:
     for az in params["poses"]:
         base = replace(scene.initial_state(), pose=Pose(az, 10.0 if az else 0.0, scene.pose0.distance))
         cam = scene.camera(base.pose)
-        exact = torch.empty(cam.n_views, 3, cam.height, cam.width)
-        views = list(range(cam.n_views))
-        exact[:] = scene.exact(base, views)[0].cpu()
+        exact = render(scene.volume, base.tf, cam, views="all", settings=scene.render_settings).rgb.cpu()
         for name in params["cases"]:
             state = replace(base, settings=replace(base.settings, **CASES[name]))
             server = scene.warp(state).lightfield.cpu()
