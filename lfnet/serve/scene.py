@@ -381,8 +381,7 @@ class LiveScene:
         cam = self.camera(state.pose)
         volume = self.volume_for(state, "still") if volume is None else volume
         hw = cam.height * cam.width
-        lf = torch.empty(cam.n_views, 3, hw, dtype=torch.float32)
-        known = torch.zeros(cam.n_views, hw, dtype=torch.bool)
+        flats, rgbs = [torch.empty(0, dtype=torch.int64)], [torch.empty(0, 3)]  # only what is known: no full tensor
         for res in results:
             if res is None or res.volume is not volume:
                 continue
@@ -396,19 +395,21 @@ class LiveScene:
                 if res.camera is not None and res.camera != cam:
                     continue
                 views, rgb = list(res.reference_views), res.reference_render.rgb
-                flat = res.recast_pixels.cpu() if res is fresh else torch.empty(0, dtype=torch.int64)
-                if flat.numel():
-                    v, p = flat // hw, flat % hw
-                    lf[v, :, p] = res.warped.reshape(cam.n_views, 3, hw)[v, :, p].cpu().to(torch.float32)
-                    known[v, p] = True
+                if res is fresh and res.recast_pixels.numel():
+                    flat = res.recast_pixels.cpu()
+                    flats.append(flat)
+                    rgbs.append(res.warped.reshape(cam.n_views, 3, hw)[flat // hw, :, flat % hw].cpu())
             if rgb.shape[0] != len(views):
                 continue
             for k, view in enumerate(views):
-                lf[view] = rgb[k].reshape(3, hw).cpu().to(torch.float32)
-                known[view] = True
-        flat = torch.nonzero(known.reshape(-1)).reshape(-1)
-        v, p = flat // hw, flat % hw
-        return flat, lf[v, :, p]
+                flats.append(view * hw + torch.arange(hw))
+                rgbs.append(rgb[k].reshape(3, hw).T.cpu())
+        flat, rgb = torch.cat(flats), torch.cat([r.to(torch.float32) for r in rgbs])
+        order = torch.argsort(flat, stable=True)  # ascending, each pixel once (two results may share a view)
+        flat, rgb = flat[order], rgb[order]
+        once = torch.ones_like(flat, dtype=torch.bool)
+        once[1:] = flat[1:] != flat[:-1]
+        return flat[once], rgb[once]
 
     def exact_chunks(self, state: ViewState, known: torch.Tensor | None = None) -> list[torch.Tensor]:
         """The rays of the exact stage still to cast (flat indices, ascending), in chunks of ``exact_chunk`` views'
