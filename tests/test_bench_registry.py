@@ -243,3 +243,12 @@ def test_lfnet_bench_run_and_tables_from_the_command_line(tmp_path, capsys):
     assert main(["run", "no_such_benchmark"]) == 2
     assert "unknown benchmark(s) no_such_benchmark" in capsys.readouterr().err
     assert main(["tables", "--check"]) == 0
+
+
+def test_markdown_tables_of_the_entries():
+    from lfnet.bench.markdown import cell, table
+
+    assert cell(None) == "–" and cell(1234.56, "{:,.0f}") == "1 235" and cell(0.5, "{:.2f}") == "0.50"
+    assert table(["a", "b"], "lr", [["x", "1"]]) == "| a | b |\n|---|---:|\n| x | 1 |"
+    with pytest.raises(ValueError, match="2 columns but 1 alignments"):
+        table(["a", "b"], "l", [])

@@ -48,6 +48,7 @@ from types import SimpleNamespace
 import numpy as np
 import torch
 
+from lfnet.bench.markdown import cell, table
 from lfnet.bench.record import figure, target
 from lfnet.bench.registry import Benchmark, Measured
 from lfnet.bench.run import run_to_file
@@ -371,44 +372,50 @@ def measure(params: dict, log=print) -> Measured:
     return Measured(out, *_figures(out))
 
 
-def _f(x, fmt="{:.1f}"):
-    return "–" if x is None else fmt.format(x)
-
-
 def runs_table(record: dict) -> str:
     """One row per run: the scene, layers and mode; the layered warp shown; paints and latencies; bytes; the
     agreements; refined and exact after the last input (docs/benchmarks.md, issue #38)."""
-    lines = ["| scene | layers | mode | view | layered warp | fresh fps | preview p50 / p95 (ms) | fresh p95 (ms) | "
-             "bytes / frame | page vs Python (dB) | page splat vs server (dB) | refined (ms) | exact (ms) |",
-             "|---|---:|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    header = [
+        "scene",
+        "layers",
+        "mode",
+        "view",
+        "layered warp",
+        "fresh fps",
+        "preview p50 / p95 (ms)",
+        "fresh p95 (ms)",
+        "bytes / frame",
+        "page vs Python (dB)",
+        "page splat vs server (dB)",
+        "refined (ms)",
+        "exact (ms)",
+    ]
+    rows = []
     for r in record["runs"]:
         lat = r["latency_ms"]
-        prev = f"{_f(lat['preview']['p50'])} / {_f(lat['preview']['p95'])}" if r["mode"] == "client" else "–"
-        size = "–" if r["bytes_per_frame"] is None else f"{r['bytes_per_frame'] / 1000:.1f} kB"
-        lines.append(f"| {r['name']} | {r.get('layers', 1)} | {r['mode']} | {r.get('view', '–')} | "
-                     f"{r.get('layer_warp') or '–'} | "
-                     f"{r['fps_fresh']:.1f} | {prev} | {_f(lat['fresh']['p95'])} | {size} | "
-                     f"{_f(r['agreement_db'])} | {_f(r.get('splat_agreement_db'))} | {_f(r['refined_ms'], '{:.0f}')} | "
-                     f"{_f(r['exact_ms'], '{:.0f}')} |")  # fmt: skip
-    return "\n".join(lines)
+        prev = f"{cell(lat['preview']['p50'])} / {cell(lat['preview']['p95'])}" if r["mode"] == "client" else "–"
+        size = cell(None if r["bytes_per_frame"] is None else r["bytes_per_frame"] / 1000, "{:.1f} kB")
+        rows.append([r["name"], str(r.get("layers", 1)), r["mode"], str(r.get("view", "–")), r.get("layer_warp") or "–",
+                     f"{r['fps_fresh']:.1f}", prev, cell(lat["fresh"]["p95"]), size, cell(r["agreement_db"]),
+                     cell(r.get("splat_agreement_db")), cell(r["refined_ms"], "{:.0f}"),
+                     cell(r["exact_ms"], "{:.0f}")])  # fmt: skip
+    return table(header, "lrlrlrrrrrrrr", rows)
 
 
 def drag_table(record: dict) -> str:
     """The drag path of each client run: the medians of its fresh reference frames' stages, and the previews."""
-    keys = ("cast", "encode", "wait_send", "decode", "paint", "preview_paint", "preview_paint_p95")
-    lines = ["| scene | layers | cast | encode | wait + send | decode | paint (warp) | preview paint p50 / p95 | "
-             "splat ms / view |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    header = ["scene", "layers", "cast", "encode", "wait + send", "decode", "paint (warp)", "preview paint p50 / p95",
+              "splat ms / view"]  # fmt: skip
+    rows = []
     for r in record["runs"]:
         d = r.get("drag_path_ms")
         if r["mode"] != "client" or not d:
             continue
-        c = {k: _f(d.get(k)) for k in keys}
-        splat = _f((r.get("splat_agreement") or {}).get("view_ms"))
-        lines.append(
-            f"| {r['name']} | {r.get('layers', 1)} | {c['cast']} | {c['encode']} | {c['wait_send']} | "
-            f"{c['decode']} | {c['paint']} | {c['preview_paint']} / {c['preview_paint_p95']} | {splat} |"
-        )
-    return "\n".join(lines)
+        c = {k: cell(v) for k, v in d.items()}
+        rows.append([r["name"], str(r.get("layers", 1)), c["cast"], c["encode"], c["wait_send"], c["decode"],
+                     c["paint"], f"{c['preview_paint']} / {c['preview_paint_p95']}",
+                     cell((r.get("splat_agreement") or {}).get("view_ms"))])  # fmt: skip
+    return table(header, "lrrrrrrrr", rows)
 
 
 FULL = {"poses": 60, "rate": 20.0, "lkg": True, "modes": ["client", "server"], "layers": [1, 4],

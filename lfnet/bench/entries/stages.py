@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import tempfile
 
+from lfnet.bench.markdown import cell, table
 from lfnet.bench.record import figure, median_figure, target
 from lfnet.bench.registry import Benchmark, Measured
 
@@ -45,36 +46,35 @@ def _label(key: str, row: dict) -> str:
 
 
 def _n(x, digits=1):
-    return "–" if x is None else f"{x:,.{digits}f}".replace(",", " ")
+    return cell(x, f"{{:,.{digits}f}}")
 
 
 def vtk_table(record: dict) -> str:
     """lfnet's marcher against VTK's per scene and step: one view, the 8×8 light field, their ratios, agreement."""
-    lines = ["| scene, step | lfnet view ms | VTK view ms | lfnet / VTK | lfnet 8×8 LF ms | VTK 8×8 LF ms | "
-             "lfnet / VTK | PSNR lfnet vs VTK |", "|---|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    header = ["scene, step", "lfnet view ms", "VTK view ms", "lfnet / VTK", "lfnet 8×8 LF ms", "VTK 8×8 LF ms",
+              "lfnet / VTK", "PSNR lfnet vs VTK"]  # fmt: skip
+    rows = []
     for key, r in record["scenes"].items():
         st = r["stages_ms"]
         psnr = "–" if r.get("vtk_psnr") is None else f"{r['vtk_psnr']:.1f} dB (min {r['vtk_psnr_min']:.1f})"
-        lines.append(f"| {_label(key, r)} | {_n(st['render_reference'])} | {_n(r.get('vtk_view_ms'))} | "
-                     f"{_n(r.get('ratio_view_lfnet_over_vtk'), 2)} | {_n(st['full_render'], 0)} | "
-                     f"{_n(r.get('vtk_lightfield_ms'), 0)} | {_n(r.get('ratio_lightfield_lfnet_over_vtk'), 2)} | "
-                     f"{psnr} |")  # fmt: skip
-    return "\n".join(lines)
+        rows.append([_label(key, r), _n(st["render_reference"]), _n(r.get("vtk_view_ms")),
+                     _n(r.get("ratio_view_lfnet_over_vtk"), 2), _n(st["full_render"], 0),
+                     _n(r.get("vtk_lightfield_ms"), 0), _n(r.get("ratio_lightfield_lfnet_over_vtk"), 2),
+                     psnr])  # fmt: skip
+    return table(header, "lrrrrrrr", rows)
 
 
 def stage_table(record: dict) -> str:
     """The synthesis stages per scene and step (ms) and the speed-ups against ray-casting every view and VTK."""
-    lines = ["| scene, step | reference | heuristic | disparity | warp | synthesis | full LF ray cast | "
-             "full / synthesis | CNN | VTK LF / synthesis |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+    header = ["scene, step", "reference", "heuristic", "disparity", "warp", "synthesis", "full LF ray cast",
+              "full / synthesis", "CNN", "VTK LF / synthesis"]  # fmt: skip
+    rows = []
     for key, r in record["scenes"].items():
         st = r["stages_ms"]
-        vtk = r.get("speedup_vs_vtk")
-        lines.append(f"| {_label(key, r)} | {_n(st['render_reference'])} | {_n(st['depth_heuristic'])} | "
-                     f"{_n(st['disparity'])} | {_n(st['warp'])} | {_n(r['synthesis_ms'])} | "
-                     f"{_n(st['full_render'], 0)} | {r['speedup_no_cnn']:.1f}× | {_n(st.get('cnn') or None, 0)} | "
-                     f"{'–' if vtk is None else f'{vtk:.1f}×'} |")  # fmt: skip
-    return "\n".join(lines)
+        rows.append([_label(key, r), _n(st["render_reference"]), _n(st["depth_heuristic"]), _n(st["disparity"]),
+                     _n(st["warp"]), _n(r["synthesis_ms"]), _n(st["full_render"], 0), f"{r['speedup_no_cnn']:.1f}×",
+                     _n(st.get("cnn") or None, 0), cell(r.get("speedup_vs_vtk"), "{:.1f}×")])  # fmt: skip
+    return table(header, "lrrrrrrrrr", rows)
 
 
 SMOKE = ["only=head", "scenes.head.volume.shape=[24,24,24]", "camera.width=16", "camera.height=16", "camera.rows=3",

@@ -22,6 +22,7 @@ import time
 
 import torch
 
+from lfnet.bench.markdown import cell, table
 from lfnet.bench.record import figure
 from lfnet.bench.registry import Benchmark, Measured
 from lfnet.bench.run import run_to_file
@@ -125,25 +126,23 @@ def measure(params: dict, log=print) -> Measured:
 FULL = {"models": MODELS, "sizes": [128, 256], "data": None, "e2e_steps": 8, "budget": 6.0}
 
 
-def table(record: dict) -> str:
+def models_table(record: dict) -> str:
     """Per network config: parameters, forward ms (channels-last, NCHW in brackets) and optimiser steps/s per size
     (the Training table of docs/benchmarks.md; the loop's steps/s when the run had ``data``)."""
     sizes = record["settings"].get("sizes", [128, 256])
     loop = any(r.get("e2e_steps_per_s") is not None for r in record["rows"])
-    head = ["model config", "parameters", *[f"forward {n}² (NCHW)" for n in sizes], *[f"steps/s {n}²" for n in sizes]]
-    head += ["`small` loop steps/s"] if loop else []
-    lines = ["| " + " | ".join(head) + " |", "|---|" + "---:|" * (len(head) - 1)]
-
-    def num(x, fmt="{:,.0f}"):
-        return "–" if x is None else fmt.format(x).replace(",", " ")
-
+    header = ["model config", "parameters", *[f"forward {n}² (NCHW)" for n in sizes], *[f"steps/s {n}²" for n in sizes]]
+    header += ["`small` loop steps/s"] if loop else []
+    rows = []
     for r in record["rows"]:
-        cells = [f"`{r['model']}`", num(r["params"])]
-        cells += [f"{num(r.get(f'fwd_ms_{n}'))} ({num(r.get(f'fwd_ms_{n}_nchw'))})" for n in sizes]
-        cells += [num(None if not r.get(f"step_s_{n}") else 1.0 / r[f"step_s_{n}"], "{:.2f}") for n in sizes]
-        cells += [num(r.get("e2e_steps_per_s"), "{:.1f}")] if loop else []
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        cells = [f"`{r['model']}`", cell(r["params"], "{:,.0f}")]
+        cells += [
+            f"{cell(r.get(f'fwd_ms_{n}'), '{:,.0f}')} ({cell(r.get(f'fwd_ms_{n}_nchw'), '{:,.0f}')})" for n in sizes
+        ]
+        cells += [cell(1.0 / r[f"step_s_{n}"] if r.get(f"step_s_{n}") else None, "{:.2f}") for n in sizes]
+        cells += [cell(r.get("e2e_steps_per_s"))] if loop else []
+        rows.append(cells)
+    return table(header, "l" + "r" * (len(header) - 1), rows)
 
 
 BENCHMARK = Benchmark(
@@ -153,7 +152,7 @@ BENCHMARK = Benchmark(
     measure=measure,
     full=FULL,
     smoke={"models": ["angular_edsr", "identity"], "sizes": [16], "data": None, "e2e_steps": 2, "budget": 0.1},
-    tables=lambda record: {"models": table(record)},
+    tables=lambda record: {"models": models_table(record)},
     script="scripts/bench_training.py",
 )
 
